@@ -1,0 +1,535 @@
+"""Scenario dataclasses: everything one experiment needs, loaded from YAML.
+
+A scenario is a tree of dataclasses read with Drake's ``yaml_load_typed``. A
+named scenario (``no_relaxation``, ``orientation_relaxation``, ``task_abort``,
+``reflex``, ...) is a YAML file shipped in ``lwr_safety/scenarios``; a path to
+any YAML file works too. A YAML file only needs the fields it changes: the
+others keep the defaults below, which are the paper's values (De Luca and
+Ferrajoli, IROS 2008, Sect. VI) wherever the paper gives one.
+
+Every field is in SI units (m, rad, s, N, Nm, kg m^2, Pa); the comment beside
+it says which. Validation (:func:`validate_scenario`) refuses a bad scenario
+with a :class:`ScenarioError` naming the field, the value and what is allowed.
+"""
+
+
+import dataclasses as dc
+import math
+import types
+import typing
+from importlib import resources
+from pathlib import Path
+
+from pydrake.common.yaml import yaml_load_data, yaml_load_typed
+
+NUM_JOINTS = 7
+"""The LWR has 7 revolute joints."""
+
+PAPER_EFFORT_LIMITS = [200.0, 200.0, 100.0, 100.0, 100.0, 40.0, 40.0]
+"""The paper's maximum joint torques (Nm), Sect. VI."""
+
+
+def _vec(*values):
+    return dc.field(default_factory=lambda: [float(v) for v in values])
+
+
+@dc.dataclass
+class RobotConfig:
+    """The arm: initial state and model options."""
+
+    # Initial joint positions (rad), 7 values.
+    q0: list[float] = _vec(0.0, 0.6, 0.0, -1.6, 0.0, 0.9, 0.0)
+    # Initial joint velocities (rad/s), 7 values.
+    v0: list[float] = _vec(0, 0, 0, 0, 0, 0, 0)
+    # Reflected actuator (rotor) inertia on each joint, link side (kg m^2),
+    # 7 values. Added to the diagonal of M(q) for both the simulated arm and
+    # the controller's model. Zero = the link-side rigid-body model alone.
+    reflected_inertia: list[float] = _vec(0, 0, 0, 0, 0, 0, 0)
+    # Actuator torque limits (Nm), 7 values: the commanded torque is
+    # saturated at these. The paper's maximum torques by default.
+    effort_limits: list[float] = dc.field(
+        default_factory=lambda: list(PAPER_EFFORT_LIMITS)
+    )
+
+
+@dc.dataclass
+class ObstacleConfig:
+    """The elastic sphere, fixed in the world and unknown to the controller."""
+
+    # Whether the sphere is in the scene at all.
+    enabled: bool = True
+    # Centre of the sphere in the world frame, p_WS (m), 3 values.
+    position: list[float] = _vec(0.45, 0.0, 0.75)
+    # Sphere radius (m). The paper: 8 cm diameter.
+    radius: float = 0.04
+    # Contact model of the sphere: "hydroelastic" (a compliant hydroelastic
+    # sphere against the arm's rigid geometry) or "point" (Drake's penalty
+    # point contact, linear in penetration with `point_stiffness`).
+    contact_model: str = "hydroelastic"
+    # Hydroelastic modulus of the compliant sphere (Pa); see models/README.md
+    # for the calibration against the paper's 1e4 N/m.
+    hydroelastic_modulus: float = 2.0e5
+    # Resolution hint of the sphere's pressure-field mesh (m).
+    mesh_resolution_hint: float = 0.005
+    # Penalty stiffness of the point contact model (N/m); the paper's sphere.
+    point_stiffness: float = 1.0e4
+    # Hunt-Crossley dissipation of the contact (s/m); 0 = purely elastic.
+    hunt_crossley_dissipation: float = 0.0
+    # Coulomb friction coefficient of the sphere (dimensionless); 0 = the
+    # paper's radially elastic sphere, which pushes along its normal only.
+    friction: float = 0.0
+
+
+@dc.dataclass
+class TrajectoryConfig:
+    """The Cartesian reference: a straight line, constant orientation."""
+
+    # Start point of the line in the world frame (m), 3 values; an empty list
+    # means the end-effector position at the initial configuration q0.
+    start: list[float] = dc.field(default_factory=list)
+    # Direction of the line in the world frame (unit vector after
+    # normalisation), 3 values. The paper's line is horizontal.
+    direction: list[float] = _vec(0.0, 1.0, 0.0)
+    # Path length L (m). The paper: 0.89 m.
+    length: float = 0.89
+    # Motion time T (s). The paper: 0.9 s.
+    duration: float = 0.9
+    # Rest before the motion starts (s). The paper: 0.1 s.
+    rest_before: float = 0.1
+    # Rest after the motion ends (s). The paper: 0.1 s.
+    rest_after: float = 0.1
+    # Fraction of each acceleration (and deceleration) phase spent ramping
+    # the acceleration up or down (dimensionless, in (0, 0.5]): 0.5 gives a
+    # triangular acceleration, smaller values a flatter trapezoid.
+    ramp_fraction: float = 0.25
+    # Constant orientation, as the task's Euler angles (rad), 3 values; an
+    # empty list means the end-effector orientation at q0.
+    orientation: list[float] = dc.field(default_factory=list)
+
+
+@dc.dataclass
+class ObserverConfig:
+    """The momentum residual observer, eq. (7)."""
+
+    # Observer gain K_I (1/s), 7 values. The paper: 100.
+    K_I: list[float] = _vec(*[100.0] * NUM_JOINTS)
+
+
+@dc.dataclass
+class ControllerConfig:
+    """The task-space controller, eqs. (20), (21), (24), (26)."""
+
+    # Cartesian stiffness K_P (1/s^2), 6 values (x, y, z, then the three Euler
+    # angles). The paper: 170.
+    K_P: list[float] = _vec(*[170.0] * 6)
+    # Cartesian damping K_D (1/s), 6 values. The paper: 20.
+    K_D: list[float] = _vec(*[20.0] * 6)
+    # Null-space joint damping K_V0 (Nm s/rad), 7 values, eq. (24).
+    K_V0: list[float] = _vec(25, 20, 15, 10, 7.5, 6.5, 5)
+    # Null-space reflex gain K_R0 (dimensionless), 7 values, eq. (24).
+    K_R0: list[float] = _vec(*[50.0] * NUM_JOINTS)
+    # Abort reflex gain K_R (dimensionless), 7 values, eq. (26). The paper:
+    # 150. Also the gain of the reflex baseline, eq. (9).
+    K_R: list[float] = _vec(*[150.0] * NUM_JOINTS)
+    # Abort joint damping K_V (Nm s/rad), 7 values, eq. (26). The paper:
+    # 2 K_V0.
+    K_V: list[float] = _vec(50, 40, 30, 20, 15, 13, 10)
+    # Damping of the task-space inverse near singularities (dimensionless,
+    # relative to the largest eigenvalue of J M^-1 J^T); see the controller.
+    singularity_damping: float = 1.0e-6
+    # Whether the commanded torque is clipped at the robot's effort limits.
+    saturate: bool = True
+
+
+@dc.dataclass
+class SupervisorConfig:
+    """The collision supervisor, eqs. (23), (25), (26)."""
+
+    # Reaction strategy: "redundancy" (the paper's method: reflex in the null
+    # space, relaxation, abort) or "reflex" (the baseline of eq. (9): on the
+    # first detection abandon the task for tau = g + K_R r).
+    strategy: str = "redundancy"
+    # Update period of the discrete supervisor (s).
+    period: float = 1.0e-3
+    # Detection thresholds r_low (Nm), 7 values, eq. (23). The paper: 1 % of
+    # the maximum torques.
+    r_low: list[float] = _vec(2, 2, 1, 1, 1, 0.4, 0.4)
+    # Relaxation threshold r_relax (Nm), eq. (25); null = never relax.
+    r_relax: float | None = None
+    # Abort threshold r_abort (Nm), eq. (26); null = never abort.
+    r_abort: float | None = None
+    # Hold time (s): the supervisor returns from REACTING or RELAXED to a
+    # lower level only after the residual has stayed below that level's
+    # threshold for this long. 0 = return at once.
+    hold_time: float = 0.0
+
+
+@dc.dataclass
+class SimulatorConfig:
+    """Integration and logging."""
+
+    # Simulated time (s). The paper: 0.1 + 0.9 + 0.1 s.
+    duration: float = 1.1
+    # Drake integrator scheme (error-controlled), e.g. "runge_kutta3",
+    # "runge_kutta5", "radau3", "implicit_euler".
+    integrator: str = "runge_kutta3"
+    # Target accuracy of the error-controlled integrator (dimensionless).
+    accuracy: float = 1.0e-4
+    # Largest step the integrator may take (s).
+    max_step: float = 1.0e-3
+    # Period of the evenly sampled logs (s).
+    logging_period: float = 1.0e-3
+
+
+@dc.dataclass
+class Scenario:
+    """One experiment: robot, obstacle, task, observer, controller, ..."""
+
+    # Short name of the scenario (free text, used in file names and plots).
+    name: str = "default"
+    # One line saying what the scenario shows.
+    description: str = ""
+    robot: RobotConfig = dc.field(default_factory=RobotConfig)
+    obstacle: ObstacleConfig = dc.field(default_factory=ObstacleConfig)
+    trajectory: TrajectoryConfig = dc.field(default_factory=TrajectoryConfig)
+    observer: ObserverConfig = dc.field(default_factory=ObserverConfig)
+    controller: ControllerConfig = dc.field(default_factory=ControllerConfig)
+    supervisor: SupervisorConfig = dc.field(default_factory=SupervisorConfig)
+    simulator: SimulatorConfig = dc.field(default_factory=SimulatorConfig)
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be run: the message names the field."""
+
+
+# Lengths of the vector fields, by dotted name.
+_LENGTHS = {
+    "robot.q0": NUM_JOINTS,
+    "robot.v0": NUM_JOINTS,
+    "robot.reflected_inertia": NUM_JOINTS,
+    "robot.effort_limits": NUM_JOINTS,
+    "obstacle.position": 3,
+    "trajectory.start": (0, 3),
+    "trajectory.direction": 3,
+    "trajectory.orientation": (0, 3),
+    "observer.K_I": NUM_JOINTS,
+    "controller.K_P": 6,
+    "controller.K_D": 6,
+    "controller.K_V0": NUM_JOINTS,
+    "controller.K_R0": NUM_JOINTS,
+    "controller.K_R": NUM_JOINTS,
+    "controller.K_V": NUM_JOINTS,
+    "supervisor.r_low": NUM_JOINTS,
+}
+# Fields that must be > 0 (every element for vectors).
+_POSITIVE = {
+    "observer.K_I",
+    "controller.K_P",
+    "controller.K_D",
+    "controller.K_V0",
+    "controller.K_V",
+    "robot.effort_limits",
+    "supervisor.r_low",
+    "supervisor.period",
+    "obstacle.radius",
+    "obstacle.hydroelastic_modulus",
+    "obstacle.mesh_resolution_hint",
+    "obstacle.point_stiffness",
+    "trajectory.duration",
+    "simulator.duration",
+    "simulator.accuracy",
+    "simulator.max_step",
+    "simulator.logging_period",
+    "supervisor.r_relax",
+    "supervisor.r_abort",
+}
+# Fields that must be >= 0.
+_NONNEGATIVE = {
+    "controller.K_R0",
+    "controller.K_R",
+    "controller.singularity_damping",
+    "robot.reflected_inertia",
+    "obstacle.hunt_crossley_dissipation",
+    "obstacle.friction",
+    "trajectory.length",
+    "trajectory.rest_before",
+    "trajectory.rest_after",
+    "supervisor.hold_time",
+}
+_CHOICES = {
+    "obstacle.contact_model": ("hydroelastic", "point"),
+    "supervisor.strategy": ("redundancy", "reflex"),
+    "simulator.integrator": (
+        "runge_kutta2",
+        "runge_kutta3",
+        "runge_kutta5",
+        "bogacki_shampine3",
+        "radau1",
+        "radau3",
+        "implicit_euler",
+        "velocity_implicit_euler",
+    ),
+}
+
+
+def _type_name(tp) -> str:
+    if tp is float:
+        return "a number"
+    if tp is int:
+        return "an integer"
+    if tp is bool:
+        return "true or false"
+    if tp is str:
+        return "a string"
+    if typing.get_origin(tp) is list:
+        return "a list of numbers"
+    if dc.is_dataclass(tp):
+        return "a mapping of fields"
+    return str(tp)
+
+
+def _check_raw(schema, data, prefix: str) -> None:
+    """Checks raw YAML data against a dataclass schema, naming the field."""
+    if not isinstance(data, dict):
+        raise ScenarioError(
+            f"scenario field '{prefix or '<top>'}': expected a mapping of "
+            f"fields, got {data!r}"
+        )
+    hints = typing.get_type_hints(schema)
+    known = {f.name for f in dc.fields(schema)}
+    for key, value in data.items():
+        name = f"{prefix}.{key}" if prefix else str(key)
+        if key not in known:
+            raise ScenarioError(
+                f"scenario field '{name}' is unknown; allowed here: "
+                f"{', '.join(sorted(known))}"
+            )
+        _check_value(hints[key], value, name)
+
+
+def _check_value(tp, value, name: str) -> None:
+    optional = False
+    if isinstance(tp, types.UnionType) or typing.get_origin(tp) is typing.Union:
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        optional = len(args) < len(typing.get_args(tp))
+        tp = args[0]
+    if value is None:
+        if optional:
+            return
+        raise ScenarioError(
+            f"scenario field '{name}': null is not allowed; expected "
+            f"{_type_name(tp)}"
+        )
+    if dc.is_dataclass(tp):
+        _check_raw(tp, value, name)
+    elif typing.get_origin(tp) is list:
+        ok = isinstance(value, list) and all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) for v in value
+        )
+        if not ok:
+            raise ScenarioError(
+                f"scenario field '{name}': expected a list of numbers, got "
+                f"{value!r}"
+            )
+    elif tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ScenarioError(
+                f"scenario field '{name}': expected a number, got {value!r}"
+            )
+    elif tp is bool:
+        if not isinstance(value, bool):
+            raise ScenarioError(
+                f"scenario field '{name}': expected true or false, got {value!r}"
+            )
+    elif tp is str:
+        if not isinstance(value, str):
+            raise ScenarioError(
+                f"scenario field '{name}': expected a string, got {value!r}"
+            )
+
+
+def _get(scenario: Scenario, dotted: str):
+    obj = scenario
+    for part in dotted.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def _finite_list(value) -> bool:
+    return all(math.isfinite(v) for v in value)
+
+
+def validate_scenario(scenario: Scenario) -> Scenario:
+    """Checks a scenario's lengths, signs, choices and threshold order.
+
+    Args:
+        scenario: the scenario to check.
+
+    Returns:
+        The same scenario, when it is valid.
+
+    Raises:
+        ScenarioError: naming the first bad field, its value and what is
+            allowed.
+    """
+    for name, length in _LENGTHS.items():
+        value = _get(scenario, name)
+        allowed = length if isinstance(length, tuple) else (length,)
+        if len(value) not in allowed:
+            want = " or ".join(str(n) for n in allowed)
+            raise ScenarioError(
+                f"scenario field '{name}': expected {want} values, got "
+                f"{len(value)} ({value})"
+            )
+        if not _finite_list(value):
+            raise ScenarioError(
+                f"scenario field '{name}': every value must be finite, got {value}"
+            )
+    for name in sorted(_POSITIVE | _NONNEGATIVE):
+        value = _get(scenario, name)
+        if value is None:
+            continue
+        values = value if isinstance(value, list) else [value]
+        strict = name in _POSITIVE
+        bad = [v for v in values if not math.isfinite(v) or (v <= 0 if strict else v < 0)]
+        if bad:
+            rule = "> 0" if strict else ">= 0"
+            raise ScenarioError(
+                f"scenario field '{name}': every value must be {rule} and "
+                f"finite, got {value}"
+            )
+    for name, choices in _CHOICES.items():
+        value = _get(scenario, name)
+        if value not in choices:
+            raise ScenarioError(
+                f"scenario field '{name}': {value!r} is not one of "
+                f"{', '.join(choices)}"
+            )
+    traj = scenario.trajectory
+    if not 0.0 < traj.ramp_fraction <= 0.5:
+        raise ScenarioError(
+            "scenario field 'trajectory.ramp_fraction': must be in (0, 0.5], "
+            f"got {traj.ramp_fraction}"
+        )
+    if math.hypot(*traj.direction) < 1e-9:
+        raise ScenarioError(
+            "scenario field 'trajectory.direction': must be a nonzero vector, "
+            f"got {traj.direction}"
+        )
+    sup = scenario.supervisor
+    if sup.r_relax is not None and sup.r_relax <= max(sup.r_low):
+        raise ScenarioError(
+            f"scenario field 'supervisor.r_relax': must exceed every r_low "
+            f"(max {max(sup.r_low)} Nm), got {sup.r_relax}"
+        )
+    if sup.r_abort is not None:
+        floor = sup.r_relax if sup.r_relax is not None else max(sup.r_low)
+        which = "r_relax" if sup.r_relax is not None else "every r_low"
+        if sup.r_abort <= floor:
+            raise ScenarioError(
+                f"scenario field 'supervisor.r_abort': must exceed {which} "
+                f"({floor} Nm), got {sup.r_abort}"
+            )
+    sim = scenario.simulator
+    if sim.logging_period > sim.duration:
+        raise ScenarioError(
+            "scenario field 'simulator.logging_period': must not exceed "
+            f"simulator.duration ({sim.duration} s), got {sim.logging_period}"
+        )
+    return scenario
+
+
+def scenario_dir() -> Path:
+    """The folder of the named scenarios shipped in the package."""
+    return Path(str(resources.files("lwr_safety") / "scenarios"))
+
+
+def scenario_names() -> list[str]:
+    """The names of the shipped scenarios, sorted."""
+    return sorted(p.stem for p in scenario_dir().glob("*.yaml"))
+
+
+def _parse(text: str, source: str, defaults: Scenario) -> Scenario:
+    try:
+        raw = yaml_load_data(data=text) if text.strip() else {}
+    except Exception as e:  # noqa: BLE001 - Drake raises RuntimeError.
+        raise ScenarioError(f"{source}: not valid YAML: {e}") from None
+    if raw is None:
+        raw = {}
+    _check_raw(Scenario, raw, "")
+    try:
+        scenario = yaml_load_typed(schema=Scenario, data=text or "{}", defaults=defaults)
+    except (RuntimeError, ValueError, TypeError) as e:
+        raise ScenarioError(f"{source}: {e}") from None
+    return scenario
+
+
+def load_scenario(name_or_path: str | Path = "no_relaxation") -> Scenario:
+    """Loads a shipped scenario by name, or a YAML file by path.
+
+    A YAML file holds only the fields it changes; the others keep the
+    defaults of the dataclasses (the paper's values). To vary a named
+    scenario, copy its file (``lwr-safety list`` shows where they are) or
+    use :func:`apply_overrides`.
+
+    Args:
+        name_or_path: a name from :func:`scenario_names` or a path to a
+            ``.yaml`` file.
+
+    Returns:
+        The validated scenario.
+
+    Raises:
+        ScenarioError: unknown name, missing file, or an invalid field.
+    """
+    text_name = str(name_or_path)
+    path = Path(text_name)
+    if path.suffix in (".yaml", ".yml") or path.exists():
+        if not path.is_file():
+            raise ScenarioError(f"scenario file not found: {path}")
+        text = path.read_text()
+        source = str(path)
+    else:
+        candidate = scenario_dir() / f"{text_name}.yaml"
+        if not candidate.is_file():
+            raise ScenarioError(
+                f"unknown scenario {text_name!r}; shipped scenarios: "
+                f"{', '.join(scenario_names())} (or give a path to a .yaml file)"
+            )
+        text = candidate.read_text()
+        source = f"scenario {text_name!r}"
+    scenario = _parse(text, source, Scenario())
+    return validate_scenario(scenario)
+
+
+def apply_overrides(scenario: Scenario, overrides: list[str]) -> Scenario:
+    """Returns a copy of ``scenario`` with ``field=value`` overrides applied.
+
+    Each override is a dotted field name and a YAML value, e.g.
+    ``supervisor.r_relax=3`` or ``observer.K_I=[50,50,50,50,50,50,50]``.
+
+    Raises:
+        ScenarioError: a malformed override or an invalid resulting field.
+    """
+    result = yaml_load_typed(schema=Scenario, data="{}", defaults=scenario)
+    for item in overrides:
+        if "=" not in item:
+            raise ScenarioError(
+                f"override {item!r}: expected FIELD=VALUE, e.g. supervisor.r_relax=3"
+            )
+        key, value = item.split("=", 1)
+        parts = key.strip().split(".")
+        if not all(parts):
+            raise ScenarioError(f"override {item!r}: empty field name")
+        text = value.strip() or "null"
+        for part in reversed(parts):
+            text = f"{{{part}: {text}}}"
+        result = _parse(text, f"override {item!r}", result)
+    return validate_scenario(result)
+
+
+def scenario_to_yaml(scenario: Scenario) -> str:
+    """Serialises a scenario to YAML text that :func:`load_scenario` reads."""
+    from pydrake.common.yaml import yaml_dump_typed
+
+    return yaml_dump_typed(scenario)
