@@ -68,7 +68,9 @@ def arm_model_path() -> Path:
     return models_dir() / "lwr.urdf"
 
 
-def add_arm(plant: MultibodyPlant, robot: RobotConfig | None = None) -> ModelInstanceIndex:
+def add_arm(
+    plant: MultibodyPlant, robot: RobotConfig | None = None
+) -> ModelInstanceIndex:
     """Adds the LWR to ``plant`` (not finalized), its base welded to the world.
 
     Args:
@@ -181,7 +183,10 @@ def make_arm_plant(robot: RobotConfig | None = None) -> MultibodyPlant:
 def effort_limits(plant: MultibodyPlant) -> np.ndarray:
     """The actuators' effort limits (Nm), in actuation order."""
     return np.array(
-        [plant.get_joint_actuator(i).effort_limit() for i in plant.GetJointActuatorIndices()]
+        [
+            plant.get_joint_actuator(i).effort_limit()
+            for i in plant.GetJointActuatorIndices()
+        ]
     )
 
 

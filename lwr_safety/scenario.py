@@ -12,7 +12,6 @@ it says which. Validation (:func:`validate_scenario`) refuses a bad scenario
 with a :class:`ScenarioError` naming the field, the value and what is allowed.
 """
 
-
 import dataclasses as dc
 import math
 import types
@@ -317,8 +316,7 @@ def _check_value(tp, value, name: str) -> None:
         if optional:
             return
         raise ScenarioError(
-            f"scenario field '{name}': null is not allowed; expected "
-            f"{_type_name(tp)}"
+            f"scenario field '{name}': null is not allowed; expected {_type_name(tp)}"
         )
     if dc.is_dataclass(tp):
         _check_raw(tp, value, name)
@@ -328,8 +326,7 @@ def _check_value(tp, value, name: str) -> None:
         )
         if not ok:
             raise ScenarioError(
-                f"scenario field '{name}': expected a list of numbers, got "
-                f"{value!r}"
+                f"scenario field '{name}': expected a list of numbers, got {value!r}"
             )
     elif tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -391,7 +388,9 @@ def validate_scenario(scenario: Scenario) -> Scenario:
             continue
         values = value if isinstance(value, list) else [value]
         strict = name in _POSITIVE
-        bad = [v for v in values if not math.isfinite(v) or (v <= 0 if strict else v < 0)]
+        bad = [
+            v for v in values if not math.isfinite(v) or (v <= 0 if strict else v < 0)
+        ]
         if bad:
             rule = "> 0" if strict else ">= 0"
             raise ScenarioError(
@@ -402,8 +401,7 @@ def validate_scenario(scenario: Scenario) -> Scenario:
         value = _get(scenario, name)
         if value not in choices:
             raise ScenarioError(
-                f"scenario field '{name}': {value!r} is not one of "
-                f"{', '.join(choices)}"
+                f"scenario field '{name}': {value!r} is not one of {', '.join(choices)}"
             )
     traj = scenario.trajectory
     if not 0.0 < traj.ramp_fraction <= 0.5:
@@ -458,7 +456,9 @@ def _parse(text: str, source: str, defaults: Scenario) -> Scenario:
         raw = {}
     _check_raw(Scenario, raw, "")
     try:
-        scenario = yaml_load_typed(schema=Scenario, data=text or "{}", defaults=defaults)
+        scenario = yaml_load_typed(
+            schema=Scenario, data=text or "{}", defaults=defaults
+        )
     except (RuntimeError, ValueError, TypeError) as e:
         raise ScenarioError(f"{source}: {e}") from None
     return scenario

@@ -1,0 +1,170 @@
+"""Scenario loading and validation: each bad input gives one clear message."""
+
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from lwr_safety.scenario import (
+    Scenario,
+    ScenarioError,
+    apply_overrides,
+    load_scenario,
+    scenario_names,
+    scenario_to_yaml,
+)
+
+PAPER_SCENARIOS = ["no_relaxation", "orientation_relaxation", "task_abort"]
+
+
+@pytest.mark.parametrize("name", PAPER_SCENARIOS + ["reflex"])
+def test_named_scenarios_ship_and_load(name):
+    assert name in scenario_names()
+    scenario = load_scenario(name)
+    assert scenario.name == name
+
+
+def test_paper_thresholds_in_named_scenarios():
+    assert load_scenario("no_relaxation").supervisor.r_relax is None
+    assert load_scenario("no_relaxation").supervisor.r_abort is None
+    assert load_scenario("orientation_relaxation").supervisor.r_relax == 3.0
+    assert load_scenario("orientation_relaxation").supervisor.r_abort is None
+    abort = load_scenario("task_abort").supervisor
+    assert (abort.r_relax, abort.r_abort) == (3.0, 4.0)
+    assert load_scenario("reflex").supervisor.strategy == "reflex"
+
+
+def test_defaults_are_the_papers_gains():
+    s = Scenario()
+    assert s.observer.K_I == [100.0] * 7
+    assert s.controller.K_R0 == [50.0] * 7
+    assert s.controller.K_V0 == [25, 20, 15, 10, 7.5, 6.5, 5]
+    assert s.controller.K_V == [2 * k for k in s.controller.K_V0]
+    assert s.controller.K_R == [150.0] * 7
+    assert s.controller.K_P == [170.0] * 6 and s.controller.K_D == [20.0] * 6
+    assert s.supervisor.r_low == [0.01 * t for t in s.robot.effort_limits]
+    assert s.trajectory.length == 0.89 and s.trajectory.duration == 0.9
+    assert s.obstacle.radius == 0.04
+
+
+def _write(tmp_path, text):
+    path = tmp_path / "s.yaml"
+    path.write_text(textwrap.dedent(text))
+    return path
+
+
+def test_yaml_file_overrides_only_its_fields(tmp_path):
+    path = _write(
+        tmp_path,
+        "supervisor: {r_relax: 5.0}\nobserver: {K_I: [50, 50, 50, 50, 50, 50, 50]}\n",
+    )
+    s = load_scenario(path)
+    assert s.supervisor.r_relax == 5.0
+    assert s.observer.K_I == [50.0] * 7
+    assert s.controller.K_P == [170.0] * 6
+
+
+def test_round_trip_through_yaml(tmp_path):
+    s = apply_overrides(
+        load_scenario("task_abort"), ["obstacle.position=[0.1, 0.2, 0.3]"]
+    )
+    path = tmp_path / "dump.yaml"
+    path.write_text(scenario_to_yaml(s))
+    assert load_scenario(path) == s
+
+
+BAD = [
+    # (YAML text, words the message must contain)
+    ("observer: {K_I: hello}", ["observer.K_I", "list of numbers", "hello"]),
+    ("observer: {K_I: [1, 2, 3]}", ["observer.K_I", "7 values", "3"]),
+    ("robot: {q0: [0, 0, 0]}", ["robot.q0", "7 values"]),
+    (
+        "controller: {K_P: [170, 170, 170, 170, 170, -1]}",
+        ["controller.K_P", "> 0", "-1"],
+    ),
+    ("controller: {K_V0: [1, 1, 1, 1, 1, 1, 0]}", ["controller.K_V0", "> 0"]),
+    ("supervisor: {period: -0.001}", ["supervisor.period", "> 0", "-0.001"]),
+    ("simulator: {logging_period: 0}", ["simulator.logging_period", "> 0"]),
+    ("supervisor: {r_relax: 1.5}", ["supervisor.r_relax", "exceed every r_low", "1.5"]),
+    (
+        "supervisor: {r_relax: 3, r_abort: 2.5}",
+        ["supervisor.r_abort", "exceed r_relax", "2.5"],
+    ),
+    ("supervisor: {r_abort: 1.0}", ["supervisor.r_abort", "exceed every r_low"]),
+    ("supervisor: {strategy: panic}", ["supervisor.strategy", "panic", "redundancy"]),
+    (
+        "simulator: {integrator: euler}",
+        ["simulator.integrator", "euler", "runge_kutta3"],
+    ),
+    ("simulator: {duration: fast}", ["simulator.duration", "a number", "fast"]),
+    ("obstacle: {enabled: 3}", ["obstacle.enabled", "true or false"]),
+    ("obstacle: {colour: red}", ["obstacle.colour", "unknown", "position"]),
+    ("robots: {}", ["robots", "unknown", "robot"]),
+    ("trajectory: {ramp_fraction: 0.7}", ["trajectory.ramp_fraction", "0.5"]),
+    ("trajectory: {direction: [0, 0, 0]}", ["trajectory.direction", "nonzero"]),
+    ("obstacle: {position: [0, .nan, 0]}", ["obstacle.position", "finite"]),
+]
+
+
+@pytest.mark.parametrize("text,words", BAD, ids=[b[0] for b in BAD])
+def test_bad_yaml_is_refused_with_a_clear_message(tmp_path, text, words):
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(_write(tmp_path, text))
+    message = str(info.value)
+    assert "\n" not in message
+    for word in words:
+        assert word in message, message
+
+
+@pytest.mark.parametrize(
+    "override,words",
+    [
+        ("supervisor.r_relax", ["FIELD=VALUE"]),
+        ("supervisor.r_relax=0.5", ["supervisor.r_relax", "r_low"]),
+        ("observer.K_I=[1,2]", ["observer.K_I", "7 values"]),
+        ("nothing.here=1", ["nothing", "unknown"]),
+    ],
+)
+def test_bad_override_is_refused(override, words):
+    with pytest.raises(ScenarioError) as info:
+        apply_overrides(load_scenario("no_relaxation"), [override])
+    for word in words:
+        assert word in str(info.value)
+
+
+def test_override_applies_and_keeps_the_rest():
+    base = load_scenario("orientation_relaxation")
+    s = apply_overrides(
+        base, ["supervisor.r_abort=6", "controller.K_R0=[10,10,10,10,10,10,10]"]
+    )
+    assert s.supervisor.r_abort == 6.0 and s.supervisor.r_relax == 3.0
+    assert s.controller.K_R0 == [10.0] * 7
+    assert base.supervisor.r_abort is None  # the input is not modified
+
+
+def test_unknown_name_and_missing_file():
+    with pytest.raises(ScenarioError, match="unknown scenario 'nope'.*no_relaxation"):
+        load_scenario("nope")
+    with pytest.raises(ScenarioError, match="not found"):
+        load_scenario("/nonexistent/file.yaml")
+
+
+def test_installed_package_finds_models_and_scenarios(tmp_path):
+    """From another folder, the package (as installed) finds its data files."""
+    code = textwrap.dedent(
+        """
+        import lwr_safety
+        from lwr_safety.plant import arm_model_path, make_arm_plant
+        from lwr_safety.scenario import load_scenario, scenario_names
+        assert arm_model_path().is_file(), arm_model_path()
+        assert {"no_relaxation", "task_abort"} <= set(scenario_names())
+        load_scenario("task_abort")
+        assert make_arm_plant().num_positions() == 7
+        print(lwr_safety.__file__)
+        """
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True
+    )
+    assert out.returncode == 0, out.stderr
