@@ -1,0 +1,204 @@
+"""CollisionSupervisor: the discrete block that decides the reaction mode."""
+
+import dataclasses as dc
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from lwr_safety.modes import Mode
+from lwr_safety.scenario import SupervisorConfig
+
+
+@dc.dataclass(frozen=True)
+class Transition:
+    """One change of mode.
+
+    Attributes:
+        time: the supervisor's update time (s).
+        from_mode: the mode before.
+        to_mode: the mode after.
+        joint: index (0-based) of the joint whose residual decided it.
+        value: that joint's residual at the time (Nm, signed).
+        cause: a short text, e.g. "CD > 1" or "r_CD > r_abort".
+    """
+
+    time: float
+    from_mode: Mode
+    to_mode: Mode
+    joint: int
+    value: float
+    cause: str
+
+    def as_dict(self) -> dict:
+        """A JSON-ready dict (mode names, 1-based joint number)."""
+        return {
+            "time": self.time,
+            "from": self.from_mode.name,
+            "to": self.to_mode.name,
+            "joint": self.joint + 1,
+            "value": self.value,
+            "cause": self.cause,
+        }
+
+
+@dc.dataclass(frozen=True)
+class _State:
+    mode: Mode = Mode.NOMINAL
+    # Last update time at which the current mode's own condition held (s).
+    last_high: float = 0.0
+    transitions: tuple = ()
+
+
+def collision_index(residual: np.ndarray, r_low: np.ndarray) -> tuple[float, int]:
+    """CD = max_i |r_i| / r_low,i of eq. (23), and the joint attaining it."""
+    ratios = np.abs(residual) / r_low
+    joint = int(np.argmax(ratios))
+    return float(ratios[joint]), joint
+
+
+def residual_max(residual: np.ndarray) -> tuple[float, int]:
+    """r_CD = max_i |r_i| of eq. (25) (Nm), and the joint attaining it."""
+    magnitudes = np.abs(residual)
+    joint = int(np.argmax(magnitudes))
+    return float(magnitudes[joint]), joint
+
+
+class CollisionSupervisor(LeafSystem):
+    """Chooses the controller's mode from the residual, eqs. (23), (25), (26).
+
+    A discrete system updated every ``config.period`` seconds. With the
+    paper's strategy ("redundancy"):
+
+    - NOMINAL while CD <= 1;
+    - REACTING while CD > 1 (the reflex goes into the task's null space);
+    - RELAXED while r_CD > r_relax (position-only task), if r_relax is set;
+    - ABORTED once r_CD > r_abort, if r_abort is set: latched, the task is
+      never resumed.
+
+    Going up a level is immediate. Going down (RELAXED to REACTING, REACTING
+    to NOMINAL, possibly two levels at once) happens once the current mode's
+    condition has not held for ``config.hold_time`` seconds (0 = at the next
+    update): this is how the paper's test 2 recovers its orientation after
+    the contact. With strategy "reflex" (the baseline of eq. (9)) the first
+    detection switches to REFLEX, latched.
+
+    Every change is recorded as a :class:`Transition` in the system's state
+    (so each context has its own record); read it with :meth:`transitions`.
+
+    Input ports:
+        residual: r (Nm), n.
+
+    Output ports:
+        mode: the Mode code as a 1-vector.
+        collision_index: CD of eq. (23), 1-vector (dimensionless).
+        residual_max: r_CD of eq. (25), 1-vector (Nm).
+    """
+
+    def __init__(self, config: SupervisorConfig, num_joints: int | None = None):
+        """Builds the supervisor.
+
+        Args:
+            config: thresholds, period, hold time and strategy.
+            num_joints: n; defaults to ``len(config.r_low)``.
+        """
+        super().__init__()
+        self._config = config
+        self._r_low = np.asarray(config.r_low, dtype=float)
+        n = len(self._r_low) if num_joints is None else num_joints
+        if len(self._r_low) != n:
+            raise ValueError(
+                f"CollisionSupervisor: r_low has {len(self._r_low)} values, "
+                f"expected {n}"
+            )
+        if np.any(self._r_low <= 0) or config.period <= 0:
+            raise ValueError("CollisionSupervisor: r_low and period must be > 0")
+        self._residual_port = self.DeclareVectorInputPort("residual", n)
+        self._state_index = self.DeclareAbstractState(AbstractValue.Make(_State()))
+        self.DeclarePeriodicUnrestrictedUpdateEvent(
+            period_sec=config.period, offset_sec=0.0, update=self._update
+        )
+        state_ticket = {self.abstract_state_ticket(self._state_index)}
+        self._mode_port = self.DeclareVectorOutputPort(
+            "mode", 1, self._calc_mode, prerequisites_of_calc=state_ticket
+        )
+        self.DeclareVectorOutputPort(
+            "collision_index",
+            1,
+            lambda context, out: out.SetAtIndex(
+                0, collision_index(self._residual(context), self._r_low)[0]
+            ),
+        )
+        self.DeclareVectorOutputPort(
+            "residual_max",
+            1,
+            lambda context, out: out.SetAtIndex(
+                0, residual_max(self._residual(context))[0]
+            ),
+        )
+
+    @property
+    def config(self) -> SupervisorConfig:
+        """The supervisor's configuration."""
+        return self._config
+
+    def _residual(self, context) -> np.ndarray:
+        return self._residual_port.Eval(context)
+
+    def _calc_mode(self, context, output: BasicVector) -> None:
+        state = context.get_abstract_state(self._state_index).get_value()
+        output.SetAtIndex(0, float(state.mode))
+
+    def mode(self, context) -> Mode:
+        """The current mode held in ``context``."""
+        return context.get_abstract_state(self._state_index).get_value().mode
+
+    def transitions(self, context) -> list[Transition]:
+        """Every transition so far in ``context``, oldest first."""
+        return list(context.get_abstract_state(self._state_index).get_value().transitions)
+
+    def _level(self, r: np.ndarray) -> tuple[Mode, int, str]:
+        """The mode that the residual alone asks for, its joint and cause."""
+        config = self._config
+        cd, cd_joint = collision_index(r, self._r_low)
+        r_cd, r_joint = residual_max(r)
+        if config.strategy == "reflex":
+            if cd > 1.0:
+                return Mode.REFLEX, cd_joint, "CD > 1"
+            return Mode.NOMINAL, cd_joint, "CD <= 1"
+        if config.r_abort is not None and r_cd > config.r_abort:
+            return Mode.ABORTED, r_joint, "r_CD > r_abort"
+        if config.r_relax is not None and r_cd > config.r_relax:
+            return Mode.RELAXED, r_joint, "r_CD > r_relax"
+        if cd > 1.0:
+            return Mode.REACTING, cd_joint, "CD > 1"
+        return Mode.NOMINAL, cd_joint, "CD <= 1"
+
+    def _next(self, state: _State, t: float, r: np.ndarray) -> _State:
+        if state.mode in (Mode.ABORTED, Mode.REFLEX):
+            return state  # latched
+        level, joint, cause = self._level(r)
+        if level >= state.mode:
+            new_mode, last_high = level, t
+        elif t - state.last_high >= self._config.hold_time:
+            new_mode, last_high = level, t
+            cause = {
+                Mode.REACTING: "r_CD <= r_relax",
+                Mode.NOMINAL: "CD <= 1",
+            }[level]
+        else:
+            return state
+        transitions = state.transitions
+        if new_mode != state.mode:
+            transitions = transitions + (
+                Transition(t, state.mode, new_mode, joint, float(r[joint]), cause),
+            )
+        return _State(new_mode, last_high, transitions)
+
+    def _update(self, context, discrete_state) -> None:
+        state = context.get_abstract_state(self._state_index).get_value()
+        new_state = self._next(state, context.get_time(), self._residual(context))
+        if new_state is not state:
+            discrete_state.get_mutable_abstract_state(self._state_index).set_value(
+                new_state
+            )
