@@ -70,7 +70,7 @@ def test_levels_up_then_back_down_with_record():
         (Mode.NOMINAL, Mode.REACTING, 3, "CD > 1"),
         (Mode.REACTING, Mode.RELAXED, 1, "r_CD > r_relax"),
         (Mode.RELAXED, Mode.REACTING, 1, "r_CD <= r_relax"),
-        (Mode.REACTING, Mode.NOMINAL, 1, "CD <= 1"),
+        (Mode.REACTING, Mode.NOMINAL, 0, "CD <= 1"),  # all zero: argmax 0
     ]
     times_seen = [t.time for t in sup.transitions(ctx)]
     np.testing.assert_allclose(times_seen, [0.010, 0.020, 0.030, 0.040], atol=1e-12)
