@@ -88,7 +88,13 @@ def add_arm(
     )
     if robot is not None:
         reflected = np.asarray(robot.reflected_inertia, dtype=float)
-        for k, index in enumerate(plant.GetJointActuatorIndices(instance)):
+        # GetJointActuatorIndices(instance) is empty before Finalize().
+        indices = [
+            i
+            for i in plant.GetJointActuatorIndices()
+            if plant.get_joint_actuator(i).model_instance() == instance
+        ]
+        for k, index in enumerate(indices):
             actuator = plant.get_joint_actuator(index)
             # Drake adds rotor_inertia * gear_ratio^2 to M(q)'s diagonal.
             actuator.set_default_gear_ratio(1.0)
