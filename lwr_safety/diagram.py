@@ -1,0 +1,182 @@
+"""build_diagram: the whole closed loop of the paper as one Drake Diagram.
+
+::
+
+    CartesianTrajectory --x_d, xd_d, xdd_d--> TaskSpaceController --actuation--> plant
+                                                ^ residual  ^ mode                  |
+                          MomentumObserver -----+--> CollisionSupervisor            |
+                          ^ state, actuation                                        |
+                          +------------------------- state (q, qdot) <--------------+
+
+The plant (arm + sphere) is simulated; the observer, the controller and the
+contact monitor get their own arm-only plant (the robot does not know where
+the sphere is). Loggers sample every signal at the scenario's logging period.
+"""
+
+import dataclasses as dc
+
+import numpy as np
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
+
+from lwr_safety.kinematics import task_pose
+from lwr_safety.plant import add_scene_plant, make_arm_plant
+from lwr_safety.scenario import Scenario
+from lwr_safety.systems.cartesian_trajectory import CartesianTrajectory
+from lwr_safety.systems.collision_supervisor import CollisionSupervisor
+from lwr_safety.systems.contact_monitor import ContactMonitor
+from lwr_safety.systems.momentum_observer import MomentumObserver
+from lwr_safety.systems.task_space_controller import TaskSpaceController
+
+
+@dc.dataclass
+class DiagramParts:
+    """Handles to the systems inside the diagram built by :func:`build_diagram`.
+
+    Attributes:
+        plant: the simulated plant (arm + sphere).
+        scene_graph: its SceneGraph.
+        arm_instance: the arm's model instance in ``plant``.
+        arm_plant: the arm-only model used by the robot's own systems.
+        trajectory, observer, controller, supervisor, monitor: the blocks.
+        loggers: the VectorLogSinks, by log name (see :data:`LOGGED`).
+        meshcat: the Meshcat instance, when visualization was asked for.
+    """
+
+    plant: MultibodyPlant
+    scene_graph: object
+    arm_instance: object
+    arm_plant: MultibodyPlant
+    trajectory: CartesianTrajectory
+    observer: MomentumObserver
+    controller: TaskSpaceController
+    supervisor: CollisionSupervisor
+    monitor: ContactMonitor
+    loggers: dict[str, VectorLogSink]
+    meshcat: object = None
+
+
+def initial_task_pose(arm_plant: MultibodyPlant, q0) -> np.ndarray:
+    """The task coordinates x = f(q0) (m, rad) at the initial configuration."""
+    context = arm_plant.CreateDefaultContext()
+    arm_plant.SetPositions(context, np.asarray(q0, dtype=float))
+    return task_pose(arm_plant, context)
+
+
+def build_diagram(scenario: Scenario, meshcat=None) -> tuple[Diagram, DiagramParts]:
+    """Builds the closed loop of the scenario.
+
+    Args:
+        scenario: a validated :class:`lwr_safety.scenario.Scenario`.
+        meshcat: a ``pydrake.geometry.Meshcat`` to draw the arm, the sphere
+            and the contact forces in; None for no visualization.
+
+    Returns:
+        (diagram, parts). Set the initial state with
+        :func:`lwr_safety.simulation.set_initial_state`.
+    """
+    builder = DiagramBuilder()
+    plant, scene_graph, arm = add_scene_plant(builder, scenario)
+    arm_plant = make_arm_plant(scenario.robot)
+    n = arm_plant.num_velocities()
+
+    x_start = initial_task_pose(arm_plant, scenario.robot.q0)
+    trajectory = builder.AddNamedSystem(
+        "trajectory", CartesianTrajectory(scenario.trajectory, x_start)
+    )
+    observer = builder.AddNamedSystem(
+        "observer", MomentumObserver(arm_plant, np.asarray(scenario.observer.K_I))
+    )
+    controller = builder.AddNamedSystem(
+        "controller",
+        TaskSpaceController(
+            arm_plant,
+            scenario.controller,
+            effort_limits=np.asarray(scenario.robot.effort_limits),
+        ),
+    )
+    supervisor = builder.AddNamedSystem(
+        "supervisor", CollisionSupervisor(scenario.supervisor, num_joints=n)
+    )
+    monitor = builder.AddNamedSystem(
+        "contact_monitor",
+        ContactMonitor(plant, scene_graph.model_inspector(), arm_plant),
+    )
+
+    state = plant.get_state_output_port(arm)
+    actuation = controller.GetOutputPort("actuation")
+    residual = observer.GetOutputPort("residual")
+    for port_name in ("x_desired", "xdot_desired", "xddot_desired"):
+        builder.Connect(
+            trajectory.GetOutputPort(port_name), controller.GetInputPort(port_name)
+        )
+    builder.Connect(state, controller.GetInputPort("state"))
+    builder.Connect(state, observer.GetInputPort("state"))
+    builder.Connect(state, monitor.GetInputPort("state"))
+    builder.Connect(actuation, plant.get_actuation_input_port(arm))
+    builder.Connect(actuation, observer.GetInputPort("actuation"))
+    builder.Connect(residual, controller.GetInputPort("residual"))
+    builder.Connect(residual, supervisor.GetInputPort("residual"))
+    builder.Connect(supervisor.GetOutputPort("mode"), controller.GetInputPort("mode"))
+    builder.Connect(
+        plant.get_contact_results_output_port(),
+        monitor.GetInputPort("contact_results"),
+    )
+
+    period = scenario.simulator.logging_period
+    sources = {
+        "state": state,
+        "tau": actuation,
+        "tau_unsaturated": controller.GetOutputPort("actuation_unsaturated"),
+        "residual": residual,
+        "tau_contact": plant.get_generalized_contact_forces_output_port(arm),
+        "contact": monitor.GetOutputPort("contact"),
+        "x": controller.GetOutputPort("x"),
+        "x_desired": trajectory.GetOutputPort("x_desired"),
+        "task_error_rate": controller.GetOutputPort("task_error_rate"),
+        "mode": supervisor.GetOutputPort("mode"),
+        "collision_index": supervisor.GetOutputPort("collision_index"),
+        "residual_max": supervisor.GetOutputPort("residual_max"),
+    }
+    loggers = {}
+    for name, port in sources.items():
+        logger = LogVectorOutput(port, builder, period)
+        logger.set_name(f"log_{name}")
+        loggers[name] = logger
+
+    if meshcat is not None:
+        from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams
+        from pydrake.multibody.meshcat import ContactVisualizer, ContactVisualizerParams
+
+        MeshcatVisualizer.AddToBuilder(
+            builder,
+            scene_graph,
+            meshcat,
+            MeshcatVisualizerParams(publish_period=period * 10),
+        )
+        ContactVisualizer.AddToBuilder(
+            builder,
+            plant,
+            meshcat,
+            ContactVisualizerParams(
+                publish_period=period * 10, newtons_per_meter=200.0
+            ),
+        )
+
+    diagram = builder.Build()
+    diagram.set_name(f"lwr_safety_{scenario.name}")
+    parts = DiagramParts(
+        plant=plant,
+        scene_graph=scene_graph,
+        arm_instance=arm,
+        arm_plant=arm_plant,
+        trajectory=trajectory,
+        observer=observer,
+        controller=controller,
+        supervisor=supervisor,
+        monitor=monitor,
+        loggers=loggers,
+        meshcat=meshcat,
+    )
+    return diagram, parts

@@ -1,0 +1,168 @@
+"""Metrics of one run, computed from its evenly sampled logs.
+
+Every number here is computed from the logs of a run (and the supervisor's
+record); nothing is copied from the paper. The paper's numbers live in
+:mod:`lwr_safety.paper` and appear only beside ours.
+"""
+
+import numpy as np
+
+from lwr_safety.modes import Mode
+
+IMPACT_FORCE_THRESHOLD = 0.1
+"""A sample belongs to an impact when the contact force exceeds this (N)."""
+
+REST_SPEED = 1.0e-2
+"""The arm is at rest when every joint speed is below this (rad/s)."""
+
+BODY_LABELS = ["base"] + [f"link {i}" for i in range(1, 8)]
+
+
+def wrap_angle(angle: np.ndarray) -> np.ndarray:
+    """Wraps angles (rad) into [-pi, pi)."""
+    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def position_error(logs: dict) -> np.ndarray:
+    """e_p = p_d - p (m), (N, 3)."""
+    return logs["x_desired"][:, :3] - logs["x"][:, :3]
+
+
+def orientation_error(logs: dict) -> np.ndarray:
+    """The Euler-angle part of e = x_d - x, wrapped (rad), (N, 3)."""
+    return wrap_angle(logs["x_desired"][:, 3:] - logs["x"][:, 3:])
+
+
+def filtered_contact_torque(time: np.ndarray, tau_K: np.ndarray, K_I) -> np.ndarray:
+    """tau_K filtered by K_I / (s + K_I), eq. (8), from zero initial value.
+
+    The filter is integrated exactly for a tau_K that is piecewise linear
+    between the samples.
+
+    Args:
+        time: sample times (s), (N,).
+        tau_K: generalized contact forces (Nm), (N, n).
+        K_I: the observer gain (1/s), scalar or (n,).
+
+    Returns:
+        The filtered torque (Nm), (N, n).
+    """
+    K = np.broadcast_to(np.asarray(K_I, dtype=float), tau_K.shape[1:])
+    y = np.zeros_like(tau_K)
+    for k in range(1, len(time)):
+        h = time[k] - time[k - 1]
+        slope = (tau_K[k] - tau_K[k - 1]) / h
+        decay = np.exp(-K * h)
+        y[k] = tau_K[k] - slope / K + (y[k - 1] - tau_K[k - 1] + slope / K) * decay
+    return y
+
+
+def find_impacts(logs: dict, threshold: float = IMPACT_FORCE_THRESHOLD) -> list[dict]:
+    """The intervals of contact, each with its peak force, links and speed.
+
+    Returns:
+        A list of dicts, in time order: ``start`` and ``end`` (s, the first and
+        last samples above ``threshold``), ``peak_force`` (N) and
+        ``peak_time`` (s), ``links`` (the bodies touched), ``speed`` and
+        ``approach_speed`` (m/s, of the arm's contact point at ``start``).
+    """
+    time = logs["time"]
+    force = logs["contact_force"]
+    above = force > threshold
+    impacts = []
+    k = 0
+    n = len(time)
+    while k < n:
+        if not above[k]:
+            k += 1
+            continue
+        start = k
+        while k < n and above[k]:
+            k += 1
+        end = k - 1
+        window = slice(start, end + 1)
+        peak = start + int(np.argmax(force[window]))
+        touched = np.any(logs["contact_force_links"][window] > threshold, axis=0)
+        impacts.append(
+            {
+                "start": float(time[start]),
+                "end": float(time[end]),
+                "peak_force": float(force[peak]),
+                "peak_time": float(time[peak]),
+                "links": [BODY_LABELS[i] for i in np.flatnonzero(touched)],
+                "speed": float(logs["contact_speed"][start]),
+                "approach_speed": float(logs["contact_approach_speed"][start]),
+            }
+        )
+    return impacts
+
+
+def _first_time(time: np.ndarray, mask: np.ndarray):
+    hits = np.flatnonzero(mask)
+    return float(time[hits[0]]) if hits.size else None
+
+
+def compute_metrics(logs: dict, transitions: list[dict]) -> dict:
+    """Every metric of a run, as plain JSON-ready numbers.
+
+    Args:
+        logs: the run's logs (see :class:`lwr_safety.results.SimulationResult`).
+        transitions: the supervisor's record, as dicts.
+
+    Returns:
+        A dict; forces in N, speeds in m/s, times in s, position errors in m,
+        orientation errors in deg, torques in Nm. Quantities that do not
+        apply to a run (no impact, no abort) are None.
+    """
+    time = logs["time"]
+    e_p = np.linalg.norm(position_error(logs), axis=1)
+    e_o = np.degrees(np.linalg.norm(orientation_error(logs), axis=1))
+    impacts = find_impacts(logs)
+    detected = logs["collision_index"] > 1.0
+    for impact in impacts:
+        after = detected & (time >= impact["start"] - 1e-12)
+        t = _first_time(time, after)
+        impact["detection_delay"] = None if t is None else t - impact["start"]
+    peak = max(impacts, key=lambda i: i["peak_force"]) if impacts else None
+    modes = [Mode(int(m)).name for m in np.unique(logs["mode"])]
+    abort_time = next(
+        (t["time"] for t in transitions if t["to"] in ("ABORTED", "REFLEX")), None
+    )
+    rest_time = None
+    if abort_time is not None:
+        moving = np.max(np.abs(logs["v"]), axis=1) >= REST_SPEED
+        after = time > abort_time
+        still_moving = np.flatnonzero(moving & after)
+        if still_moving.size == 0:
+            rest_time = abort_time
+        elif still_moving[-1] + 1 < len(time):
+            rest_time = float(time[still_moving[-1] + 1])
+    delays = [i["detection_delay"] for i in impacts if i["detection_delay"] is not None]
+    first_detection = _first_time(time, detected)
+    return {
+        "peak_contact_force": float(np.max(logs["contact_force"])),
+        "peak_contact_force_time": float(time[np.argmax(logs["contact_force"])]),
+        "contact_speed_at_peak_impact": None if peak is None else peak["speed"],
+        "approach_speed_at_peak_impact": None
+        if peak is None
+        else peak["approach_speed"],
+        "num_impacts": len(impacts),
+        "impacts": impacts,
+        "links_hit": sorted({link for i in impacts for link in i["links"]}),
+        "first_detection_time": first_detection,
+        "max_detection_delay": max(delays) if delays else None,
+        "undetected_impacts": sum(i["detection_delay"] is None for i in impacts),
+        "peak_position_error": float(np.max(e_p)),
+        "final_position_error": float(e_p[-1]),
+        "peak_orientation_error_deg": float(np.max(e_o)),
+        "final_orientation_error_deg": float(e_o[-1]),
+        "peak_residual": np.max(np.abs(logs["residual"]), axis=0).tolist(),
+        "peak_contact_torque": np.max(np.abs(logs["tau_contact"]), axis=0).tolist(),
+        "modes_visited": modes,
+        "abort_time": abort_time,
+        "rest_time": rest_time,
+        "final_joint_speed": float(np.max(np.abs(logs["v"][-1]))),
+        "saturated_fraction": float(
+            np.mean(np.any(logs["tau"] != logs["tau_unsaturated"], axis=1))
+        ),
+    }
