@@ -155,7 +155,9 @@ class CollisionSupervisor(LeafSystem):
 
     def transitions(self, context) -> list[Transition]:
         """Every transition so far in ``context``, oldest first."""
-        return list(context.get_abstract_state(self._state_index).get_value().transitions)
+        return list(
+            context.get_abstract_state(self._state_index).get_value().transitions
+        )
 
     def _level(self, r: np.ndarray) -> tuple[Mode, int, str]:
         """The mode that the residual alone asks for, its joint and cause."""
