@@ -1,0 +1,209 @@
+"""The paper's Cartesian reference: a straight line with constant orientation."""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from lwr_safety.kinematics import TASK_SIZE
+from lwr_safety.scenario import TrajectoryConfig
+
+
+def trapezoidal_acceleration_profile(
+    t: float, length: float, duration: float, ramp_fraction: float
+) -> tuple[float, float, float]:
+    """The path coordinate s(t) of a trapezoidal-acceleration motion.
+
+    The motion goes from s = 0 at t = 0 to s = ``length`` at t = ``duration``,
+    at rest at both ends. The acceleration is a trapezoid over the first half
+    (ramp up for a time ``tau = ramp_fraction * duration / 2``, flat at
+    ``a_max``, ramp down to zero at ``duration / 2``) and its mirror image,
+    negative, over the second half. The jerk is piecewise constant, so s is
+    C^2 (acceleration continuous). With h = duration / 2::
+
+        a_max = length / (h (h - tau)),   sdot_max = a_max (h - tau) at t = h.
+
+    ``ramp_fraction = 0.5`` gives a triangular acceleration.
+
+    Args:
+        t: time since the motion started (s); before 0 the profile is at
+            rest at 0, after ``duration`` at rest at ``length``.
+        length: path length L (m), >= 0.
+        duration: motion time T (s), > 0.
+        ramp_fraction: in (0, 0.5].
+
+    Returns:
+        (s, sdot, sddot) in m, m/s, m/s^2.
+    """
+    if not duration > 0.0:
+        raise ValueError(f"duration must be > 0, got {duration}")
+    if not 0.0 < ramp_fraction <= 0.5:
+        raise ValueError(f"ramp_fraction must be in (0, 0.5], got {ramp_fraction}")
+    if t <= 0.0:
+        return 0.0, 0.0, 0.0
+    if t >= duration:
+        return float(length), 0.0, 0.0
+    h = 0.5 * duration
+    if t > h:
+        s, sd, sdd = _first_half(duration - t, length, h, ramp_fraction * h)
+        return length - s, sd, -sdd
+    return _first_half(t, length, h, ramp_fraction * h)
+
+
+def _first_half(t, length, h, tau):
+    a = length / (h * (h - tau))
+    j = a / tau
+    if t <= tau:
+        return j * t**3 / 6.0, 0.5 * j * t**2, j * t
+    # End of the ramp up.
+    s1, v1 = j * tau**3 / 6.0, 0.5 * j * tau**2
+    t2 = h - tau
+    if t <= t2:
+        u = t - tau
+        return s1 + v1 * u + 0.5 * a * u**2, v1 + a * u, a
+    u2 = t2 - tau
+    s2, v2 = s1 + v1 * u2 + 0.5 * a * u2**2, v1 + a * u2
+    u = t - t2
+    return (
+        s2 + v2 * u + 0.5 * a * u**2 - j * u**3 / 6.0,
+        v2 + a * u - 0.5 * j * u**2,
+        a - j * u,
+    )
+
+
+class CartesianTrajectory(LeafSystem):
+    """The desired task x_d(t): a straight line, constant orientation.
+
+    The position moves along ``config.direction`` (normalised) from the start
+    point by s(t) of :func:`trapezoidal_acceleration_profile`, with s = 0
+    for t < ``rest_before`` and s = L after ``rest_before + duration``. The
+    orientation (the task's roll-pitch-yaw angles, see
+    :mod:`lwr_safety.kinematics`) is constant. The outputs depend on time
+    only.
+
+    .. pydrake_system::
+
+        name: CartesianTrajectory
+        output_ports:
+        - x_desired
+        - xdot_desired
+        - xddot_desired
+
+    Output ports (6 each: position in m, then Euler angles in rad, and their
+    first and second time derivatives):
+
+    - ``x_desired``: x_d.
+    - ``xdot_desired``: xdot_d.
+    - ``xddot_desired``: xddot_d.
+    """
+
+    def __init__(self, config: TrajectoryConfig, x_start):
+        """Builds the reference.
+
+        Args:
+            config: the scenario's trajectory. An empty ``start`` (or
+                ``orientation``) means the position (or the angles) of
+                ``x_start``.
+            x_start: the task coordinates at the initial configuration,
+                6 values.
+        """
+        super().__init__()
+        x_start = np.asarray(x_start, dtype=float)
+        if x_start.shape != (TASK_SIZE,) or not np.all(np.isfinite(x_start)):
+            raise ValueError(f"x_start must be 6 finite values, got {x_start}")
+        direction = np.asarray(config.direction, dtype=float)
+        norm = np.linalg.norm(direction)
+        if direction.shape != (3,) or not norm > 0.0:
+            raise ValueError(
+                f"trajectory.direction must be a nonzero 3-vector, got {direction}"
+            )
+        self._config = config
+        self._direction = direction / norm
+        self._p_start = (
+            np.asarray(config.start, dtype=float) if config.start else x_start[:3]
+        )
+        self._rpy = (
+            np.asarray(config.orientation, dtype=float)
+            if config.orientation
+            else x_start[3:]
+        )
+        # Validate once now, so a bad config fails at construction.
+        self.profile(0.0)
+        time_only = {self.time_ticket()}
+        self._x_port = self.DeclareVectorOutputPort(
+            "x_desired", BasicVector(TASK_SIZE), self._calc_x, time_only
+        )
+        self._xdot_port = self.DeclareVectorOutputPort(
+            "xdot_desired", BasicVector(TASK_SIZE), self._calc_xdot, time_only
+        )
+        self._xddot_port = self.DeclareVectorOutputPort(
+            "xddot_desired", BasicVector(TASK_SIZE), self._calc_xddot, time_only
+        )
+
+    @property
+    def start_position(self) -> np.ndarray:
+        """The start point of the line in W (m)."""
+        return self._p_start.copy()
+
+    @property
+    def end_position(self) -> np.ndarray:
+        """The end point of the line in W (m)."""
+        return self._p_start + self._config.length * self._direction
+
+    @property
+    def direction(self) -> np.ndarray:
+        """The unit direction of the line in W."""
+        return self._direction.copy()
+
+    @property
+    def orientation(self) -> np.ndarray:
+        """The constant roll-pitch-yaw angles (rad)."""
+        return self._rpy.copy()
+
+    @property
+    def end_time(self) -> float:
+        """The time at which the motion ends (s): rest_before + duration."""
+        return self._config.rest_before + self._config.duration
+
+    def profile(self, t: float) -> tuple[float, float, float]:
+        """(s, sdot, sddot) at simulation time t (s)."""
+        c = self._config
+        return trapezoidal_acceleration_profile(
+            t - c.rest_before, c.length, c.duration, c.ramp_fraction
+        )
+
+    def desired(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(x_d, xdot_d, xddot_d) at simulation time t, 6 values each."""
+        s, sd, sdd = self.profile(t)
+        x = np.concatenate([self._p_start + s * self._direction, self._rpy])
+        xd = np.concatenate([sd * self._direction, np.zeros(3)])
+        xdd = np.concatenate([sdd * self._direction, np.zeros(3)])
+        return x, xd, xdd
+
+    def _calc_x(self, context, output):
+        output.SetFromVector(self.desired(context.get_time())[0])
+
+    def _calc_xdot(self, context, output):
+        output.SetFromVector(self.desired(context.get_time())[1])
+
+    def _calc_xddot(self, context, output):
+        output.SetFromVector(self.desired(context.get_time())[2])
+
+
+def profile_peaks(config: TrajectoryConfig) -> tuple[float, float]:
+    """The largest path speed (m/s) and acceleration (m/s^2) of the motion.
+
+    The speed peaks at mid-motion: sdot_max = 2 L / T, whatever the ramps;
+    the acceleration is a_max = L / (h (h - tau)), h = T / 2,
+    tau = ramp_fraction h.
+    """
+    h = 0.5 * config.duration
+    tau = config.ramp_fraction * h
+    return config.length / h, config.length / (h * (h - tau))
+
+
+__all__ = [
+    "CartesianTrajectory",
+    "profile_peaks",
+    "trapezoidal_acceleration_profile",
+]
