@@ -67,7 +67,7 @@ class ObstacleConfig:
     contact_model: str = "hydroelastic"
     # Hydroelastic modulus of the compliant sphere (Pa); see models/README.md
     # for the calibration against the paper's 1e4 N/m.
-    hydroelastic_modulus: float = 2.0e5
+    hydroelastic_modulus: float = 1.6e6
     # Resolution hint of the sphere's pressure-field mesh (m).
     mesh_resolution_hint: float = 0.005
     # Penalty stiffness of the point contact model (N/m); the paper's sphere.
