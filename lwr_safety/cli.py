@@ -1,0 +1,298 @@
+"""The ``lwr-safety`` command line.
+
+::
+
+    lwr-safety list
+    lwr-safety simulate SCENARIO [--set FIELD=VALUE ...] [--out DIR]
+                        [--meshcat] [--html FILE]
+    lwr-safety reproduce [--out DIR] [--no-html] [--set FIELD=VALUE ...]
+
+SCENARIO is a shipped scenario's name (``lwr-safety list``) or a path to a
+YAML file. An error in the input (unknown scenario, bad override, bad YAML,
+an output folder that cannot be written) is reported as one line on stderr
+with exit status 2; a simulation that fails reports one line with status 1
+(``--debug`` shows the traceback instead).
+"""
+
+import argparse
+import sys
+from pathlib import Path
+
+from lwr_safety.scenario import (
+    ScenarioError,
+    apply_overrides,
+    load_scenario,
+    scenario_dir,
+    scenario_names,
+)
+
+PROG = "lwr-safety"
+EXIT_USAGE = 2
+EXIT_FAILURE = 1
+
+METRIC_UNITS = {
+    "peak_contact_force": "N",
+    "peak_contact_force_time": "s",
+    "contact_speed_at_peak_impact": "m/s",
+    "approach_speed_at_peak_impact": "m/s",
+    "first_detection_time": "s",
+    "max_detection_delay": "s",
+    "peak_position_error": "m",
+    "final_position_error": "m",
+    "peak_orientation_error_deg": "deg",
+    "final_orientation_error_deg": "deg",
+    "peak_residual": "Nm",
+    "peak_contact_torque": "Nm",
+    "abort_time": "s",
+    "rest_time": "s",
+    "final_joint_speed": "rad/s",
+    "final_torque_minus_gravity": "Nm",
+}
+"""The unit of each metric of :func:`lwr_safety.metrics.compute_metrics`."""
+
+
+def _format_value(value) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    if isinstance(value, list):
+        if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+            return "[" + ", ".join(f"{v:.3g}" for v in value) + "]"
+        return ", ".join(str(v) for v in value) if value else "-"
+    return str(value)
+
+
+def format_metrics(metrics: dict) -> str:
+    """The metrics of one run as a readable two-column table, then the impacts."""
+    rows = []
+    for key, value in metrics.items():
+        if key == "impacts":
+            continue
+        unit = METRIC_UNITS.get(key, "")
+        text = _format_value(value)
+        if unit and value is not None:
+            text = f"{text} {unit}"
+        rows.append((key, text))
+    width = max(len(k) for k, _ in rows) if rows else 0
+    lines = [f"  {k:<{width}}  {v}" for k, v in rows]
+    impacts = metrics.get("impacts") or []
+    if impacts:
+        lines.append("")
+        lines.append("  impacts:")
+        lines.append(
+            f"  {'#':>3}  {'start [s]':>9}  {'end [s]':>8}  {'peak [N]':>8}  "
+            f"{'speed [m/s]':>11}  links"
+        )
+        for k, i in enumerate(impacts, start=1):
+            lines.append(
+                f"  {k:>3}  {i['start']:>9.3f}  {i['end']:>8.3f}  "
+                f"{i['peak_force']:>8.2f}  {i['speed']:>11.3f}  {', '.join(i['links'])}"
+            )
+    return "\n".join(lines)
+
+
+def format_transitions(transitions: list[dict]) -> str:
+    """The supervisor's mode changes, one line each."""
+    if not transitions:
+        return "  (none)"
+    lines = []
+    for t in transitions:
+        joint = t.get("joint")
+        value = t.get("value")
+        why = t.get("cause", "")
+        where = ""
+        if joint is not None and value is not None:
+            where = f" (r_{joint} = {value:.3g} Nm)"
+        lines.append(f"  t = {t['time']:.3f} s  {t['from']} -> {t['to']}{where}  {why}")
+    return "\n".join(lines)
+
+
+def _cmd_list(args) -> int:
+    names = scenario_names()
+    width = max(len(n) for n in names)
+    for name in names:
+        scenario = load_scenario(name)
+        print(f"{name:<{width}}  {scenario.description}")
+    print(f"(YAML files in {scenario_dir()})", file=sys.stderr)
+    return 0
+
+
+def _cmd_simulate(args) -> int:
+    from lwr_safety.reproduce import ensure_writable_dir
+
+    scenario = apply_overrides(load_scenario(args.scenario), args.overrides)
+    out = Path(args.out) if args.out else Path("results") / scenario.name
+    ensure_writable_dir(out)
+    html = Path(args.html) if args.html else None
+    if html is not None:
+        ensure_writable_dir(html.parent if str(html.parent) else Path("."))
+    # Imported only now: a bad input is reported before Drake's diagram loads.
+    from lwr_safety.simulation import simulate
+
+    meshcat = None
+    if args.meshcat:
+        from pydrake.geometry import Meshcat
+
+        meshcat = Meshcat()
+        print(f"Meshcat: {meshcat.web_url()}", file=sys.stderr, flush=True)
+        if html is None:
+            meshcat.StartRecording(frames_per_second=100.0)
+    print(f"{scenario.name}: {scenario.description}", file=sys.stderr, flush=True)
+    result = simulate(
+        scenario, progress=not args.quiet, meshcat=meshcat, html_path=html
+    )
+    folder = result.save(out)
+    print(f"scenario {scenario.name}: metrics")
+    print(format_metrics(result.metrics))
+    print("\n  supervisor transitions:")
+    print(format_transitions(result.transitions))
+    stats = result.stats
+    print(
+        f"\n  {stats['wall_time']:.2f} s wall, real-time factor "
+        f"{_format_value(stats.get('real_time_factor'))}, {stats['steps']} steps"
+    )
+    print(f"saved in {folder}")
+    if html is not None:
+        print(f"animation in {html}")
+    if meshcat is not None:
+        if html is None:
+            meshcat.StopRecording()
+            meshcat.PublishRecording()
+        if sys.stdin.isatty():
+            input(f"Meshcat at {meshcat.web_url()}: press Enter to quit. ")
+    return 0
+
+
+def _cmd_reproduce(args) -> int:
+    from lwr_safety.reproduce import PAPER_SCENARIOS, reproduce
+
+    names = args.only or list(PAPER_SCENARIOS)
+    reproduce(
+        args.out,
+        names=names,
+        overrides=args.overrides,
+        html=not args.no_html,
+        progress=not args.quiet,
+    )
+    print(f"reproduced in {args.out}: see {Path(args.out) / 'comparison.md'}")
+    return 0
+
+
+def make_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``lwr-safety``."""
+    parser = argparse.ArgumentParser(
+        prog=PROG,
+        description=(
+            "Sensorless collision detection and redundancy-based reaction on a "
+            "7-dof KUKA/DLR LWR (De Luca and Ferrajoli, IROS 2008), on Drake."
+        ),
+    )
+    parser.add_argument(
+        "--debug",
+        action="store_true",
+        help="show tracebacks instead of one-line errors",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p_list = sub.add_parser("list", help="list the shipped scenarios")
+    p_list.set_defaults(func=_cmd_list)
+
+    override_help = (
+        "override one scenario field, e.g. --set supervisor.r_relax=3 "
+        "(a YAML value; repeatable)"
+    )
+    p_sim = sub.add_parser("simulate", help="run one scenario and print its metrics")
+    p_sim.add_argument(
+        "scenario", metavar="SCENARIO", help="a shipped name or a YAML path"
+    )
+    p_sim.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help=override_help,
+    )
+    p_sim.add_argument(
+        "--out", metavar="DIR", help="result folder (default results/<name>)"
+    )
+    p_sim.add_argument(
+        "--meshcat", action="store_true", help="animate the run live in Meshcat"
+    )
+    p_sim.add_argument(
+        "--html", metavar="FILE", help="write a self-contained HTML animation"
+    )
+    p_sim.add_argument("--quiet", action="store_true", help="no progress bar")
+    p_sim.set_defaults(func=_cmd_simulate)
+
+    p_rep = sub.add_parser(
+        "reproduce",
+        help="run the paper's three tests; write Figs. 2-12 and the comparison",
+    )
+    p_rep.add_argument(
+        "--out",
+        metavar="DIR",
+        default="reproduction",
+        help="output folder (default reproduction)",
+    )
+    p_rep.add_argument(
+        "--no-html", action="store_true", help="skip the HTML animations"
+    )
+    p_rep.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override a field in every scenario (e.g. simulator.duration=0.5)",
+    )
+    p_rep.add_argument(
+        "--only",
+        action="append",
+        metavar="SCENARIO",
+        help="run only this scenario (repeatable; default the paper's three)",
+    )
+    p_rep.add_argument("--quiet", action="store_true", help="no progress bars")
+    p_rep.set_defaults(func=_cmd_reproduce)
+    return parser
+
+
+def _error(message: str) -> None:
+    # One line, always: multi-line messages (YAML parser errors) are joined.
+    print(f"{PROG}: error: {' '.join(message.split())}", file=sys.stderr)
+
+
+def main(argv=None) -> int:
+    """Runs the command line; returns the exit status."""
+    parser = make_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except ScenarioError as e:
+        if args.debug:
+            raise
+        _error(str(e))
+        return EXIT_USAGE
+    except OSError as e:
+        if args.debug:
+            raise
+        detail = e.strerror if e.strerror else str(e)
+        name = f" '{e.filename}'" if e.filename else ""
+        _error(f"{detail}{name}")
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        _error("interrupted")
+        return 130
+    except (RuntimeError, ValueError) as e:
+        if args.debug:
+            raise
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        _error(f"simulation failed: {first} (run with --debug for the traceback)")
+        return EXIT_FAILURE
+
+
+if __name__ == "__main__":
+    sys.exit(main())

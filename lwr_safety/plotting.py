@@ -1,0 +1,585 @@
+"""Plots of one run, laid out like the paper's Figs. 2-12.
+
+Every function takes a :class:`~lwr_safety.results.SimulationResult` and
+returns a ``matplotlib.figure.Figure`` (made without pyplot, so it works in
+scripts, tests and notebooks alike; a notebook shows a returned figure).
+Common to all of them:
+
+- the impact intervals (``result.metrics["impacts"]``: contact force above
+  :data:`lwr_safety.metrics.IMPACT_FORCE_THRESHOLD`) are shaded;
+- the supervisor's mode changes (``result.transitions``) are vertical lines
+  coloured by the mode entered;
+- units are SI except angles in deg (as the paper reports them).
+
+The paper's figures are drawn by :func:`plot_paper_figure`; the others
+(:func:`plot_contact_force`, :func:`plot_residual_vs_contact_torque`,
+:func:`plot_modes`) explain the method in the overview notebook.
+
+Artists that tests look for carry a ``gid``: ``"r_low"``, ``"r_relax"``,
+``"r_abort"`` (threshold lines), ``"impact"`` (shaded intervals),
+``"transition"`` (mode changes), ``"gravity"`` (g(q) beside the torques).
+"""
+
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
+
+from lwr_safety import paper
+from lwr_safety.metrics import (
+    filtered_contact_torque,
+    orientation_error,
+    position_error,
+)
+from lwr_safety.modes import Mode
+
+MODE_COLORS = {
+    Mode.NOMINAL: "tab:green",
+    Mode.REACTING: "tab:orange",
+    Mode.RELAXED: "tab:purple",
+    Mode.ABORTED: "tab:red",
+    Mode.REFLEX: "tab:brown",
+}
+"""Colour of each mode's transition line."""
+
+IMPACT_COLOR = "0.85"
+AXIS_COLORS = ("tab:blue", "tab:orange", "tab:green")
+TIME_LABEL = "t [s]"
+
+
+def _time(result) -> np.ndarray:
+    return np.asarray(result.logs["time"])
+
+
+def _window_mask(time, window):
+    if window is None:
+        return np.ones_like(time, dtype=bool)
+    return (time >= window[0] - 1e-12) & (time <= window[1] + 1e-12)
+
+
+def _decorate(ax, result, window=None) -> None:
+    """Shades the impacts and marks the mode changes on one axes."""
+    for impact in result.metrics.get("impacts", []):
+        if window is not None and (
+            impact["end"] < window[0] or impact["start"] > window[1]
+        ):
+            continue
+        # An impact of one sample is still shown, a logging period wide.
+        end = max(impact["end"], impact["start"] + _period(result))
+        ax.axvspan(
+            impact["start"],
+            end,
+            color=IMPACT_COLOR,
+            alpha=0.8,
+            lw=0,
+            zorder=0,
+            gid="impact",
+        )
+    for transition in result.transitions:
+        t = transition["time"]
+        if window is not None and not window[0] <= t <= window[1]:
+            continue
+        ax.axvline(
+            t,
+            color=MODE_COLORS[Mode[transition["to"]]],
+            lw=0.8,
+            ls=(0, (4, 2)),
+            zorder=1,
+            gid="transition",
+        )
+    ax.grid(True, lw=0.3, alpha=0.6)
+    if window is not None:
+        ax.set_xlim(*window)
+    else:
+        time = _time(result)
+        ax.set_xlim(time[0], time[-1])
+
+
+def _period(result) -> float:
+    time = _time(result)
+    return float(time[1] - time[0]) if len(time) > 1 else 1e-3
+
+
+def _context_handles(result, window=None) -> list:
+    """Legend entries for the shading and the mode lines actually drawn."""
+    handles = []
+    if result.metrics.get("impacts"):
+        handles.append(Patch(color=IMPACT_COLOR, label="contact (F > 0.1 N)"))
+    entered = []
+    for transition in result.transitions:
+        if window is not None and not window[0] <= transition["time"] <= window[1]:
+            continue
+        mode = Mode[transition["to"]]
+        if mode not in entered:
+            entered.append(mode)
+    for mode in sorted(entered):
+        handles.append(
+            Line2D(
+                [],
+                [],
+                color=MODE_COLORS[mode],
+                lw=0.8,
+                ls=(0, (4, 2)),
+                label=f"-> {mode.name}",
+            )
+        )
+    return handles
+
+
+def _title(result, caption: str | None, default: str) -> str:
+    name = result.scenario.name
+    if caption is None:
+        caption = f"{paper.SCENARIO_TITLES.get(name, name)}: {default}"
+    return f"{caption}\n(lwr_safety, scenario '{name}')"
+
+
+def plot_position_errors(result, window=None, caption=None) -> Figure:
+    """The position errors e_p = p_d - p (m) on x, y, z (Figs. 2, 6, 10)."""
+    time = _time(result)
+    mask = _window_mask(time, window)
+    e_p = position_error(result.logs)
+    fig = Figure(figsize=(8.0, 4.2), layout="constrained")
+    ax = fig.add_subplot()
+    _decorate(ax, result, window)
+    for k, axis in enumerate("xyz"):
+        ax.plot(
+            time[mask], e_p[mask, k], color=AXIS_COLORS[k], lw=1.2, label=f"e_{axis}"
+        )
+    ax.set_xlabel(TIME_LABEL)
+    ax.set_ylabel("position error [m]")
+    ax.set_title(_title(result, caption, "Position errors"), fontsize=10)
+    ax.legend(
+        handles=ax.get_legend_handles_labels()[0] + _context_handles(result, window),
+        fontsize=8,
+        loc="best",
+    )
+    return fig
+
+
+def plot_orientation_errors(result, window=None, caption=None) -> Figure:
+    """The Euler-angle errors (deg), roll, pitch, yaw (Figs. 3, 7)."""
+    time = _time(result)
+    mask = _window_mask(time, window)
+    e_o = np.degrees(orientation_error(result.logs))
+    fig = Figure(figsize=(8.0, 4.2), layout="constrained")
+    ax = fig.add_subplot()
+    _decorate(ax, result, window)
+    for k, angle in enumerate(("roll", "pitch", "yaw")):
+        ax.plot(
+            time[mask], e_o[mask, k], color=AXIS_COLORS[k], lw=1.2, label=f"e_{angle}"
+        )
+    ax.set_xlabel(TIME_LABEL)
+    ax.set_ylabel("orientation error (RPY angles) [deg]")
+    ax.set_title(_title(result, caption, "Orientation errors"), fontsize=10)
+    ax.legend(
+        handles=ax.get_legend_handles_labels()[0] + _context_handles(result, window),
+        fontsize=8,
+        loc="best",
+    )
+    return fig
+
+
+def _joint_grid(num_joints: int, extra_panel: bool):
+    """A figure with one axes per joint (two columns) and maybe one more."""
+    panels = num_joints + (1 if extra_panel else 0)
+    cols = 1 if panels <= 3 else 2
+    rows = int(np.ceil(panels / cols))
+    fig = Figure(
+        figsize=(10.0 if cols == 2 else 8.0, 1.9 * rows + 1.0), layout="constrained"
+    )
+    axes = fig.subplots(rows, cols, sharex=True, squeeze=False).ravel()
+    for ax in axes[panels:]:
+        ax.set_visible(False)
+    return fig, axes[:panels]
+
+
+def _threshold_lines(ax, value, gid, style, label) -> None:
+    for sign in (1.0, -1.0):
+        ax.axhline(
+            sign * value,
+            color=style[0],
+            ls=style[1],
+            lw=0.9,
+            gid=gid,
+            label=label if sign > 0 else None,
+            zorder=2,
+        )
+
+
+def plot_residuals(
+    result, joints=None, window=None, caption=None, contact_torque=True
+) -> Figure:
+    """The residuals r_i (Nm) with the thresholds (Figs. 4, 8, 11).
+
+    One panel per joint with +-r_low,i (eq. (23)) and, when the scenario sets
+    them, +-r_relax and +-r_abort (eqs. (25), (26); they apply to
+    r_CD = max_i |r_i|, so they are drawn on every panel). A last panel shows
+    r_CD itself against r_relax and r_abort.
+
+    Args:
+        result: the run.
+        joints: the 1-based joints to plot (default all).
+        window: the time interval (s) shown, or None for the whole run.
+        caption: the title; default the paper's wording.
+        contact_torque: also draw the plant's true contact torque tau_K
+            filtered by K_I / (s + K_I) (what the residual estimates, eq. (8)),
+            as a thin dashed line.
+    """
+    joints = tuple(range(1, 8)) if joints is None else tuple(joints)
+    time = _time(result)
+    mask = _window_mask(time, window)
+    residual = np.asarray(result.logs["residual"])
+    sup = result.scenario.supervisor
+    truth = None
+    if contact_torque:
+        truth = filtered_contact_torque(
+            time, np.asarray(result.logs["tau_contact"]), result.scenario.observer.K_I
+        )
+    fig, axes = _joint_grid(len(joints), extra_panel=True)
+    for ax, j in zip(axes, joints, strict=False):
+        _decorate(ax, result, window)
+        ax.plot(
+            time[mask], residual[mask, j - 1], color="tab:blue", lw=1.2, label=f"r_{j}"
+        )
+        if truth is not None:
+            ax.plot(
+                time[mask],
+                truth[mask, j - 1],
+                color="k",
+                lw=0.7,
+                ls="--",
+                label="tau_K filtered (plant)",
+            )
+        _threshold_lines(
+            ax,
+            sup.r_low[j - 1],
+            "r_low",
+            ("tab:green", ":"),
+            f"r_low,{j} = {sup.r_low[j - 1]:g} Nm",
+        )
+        if sup.r_relax is not None:
+            _threshold_lines(
+                ax,
+                sup.r_relax,
+                "r_relax",
+                ("tab:purple", "--"),
+                f"r_relax = {sup.r_relax:g} Nm",
+            )
+        if sup.r_abort is not None:
+            _threshold_lines(
+                ax,
+                sup.r_abort,
+                "r_abort",
+                ("tab:red", "-."),
+                f"r_abort = {sup.r_abort:g} Nm",
+            )
+        ax.set_ylabel(f"r_{j} [Nm]")
+        _autoscale_to_signal(ax, residual[mask, j - 1], sup.r_low[j - 1])
+    # The last panel: r_CD = max_i |r_i| against the relax/abort thresholds.
+    ax = axes[-1]
+    _decorate(ax, result, window)
+    r_cd = np.asarray(result.logs["residual_max"])
+    ax.plot(time[mask], r_cd[mask], color="tab:blue", lw=1.2, label="r_CD = max |r_i|")
+    if sup.r_relax is not None:
+        ax.axhline(
+            sup.r_relax,
+            color="tab:purple",
+            ls="--",
+            lw=0.9,
+            gid="r_relax",
+            label=f"r_relax = {sup.r_relax:g} Nm",
+        )
+    if sup.r_abort is not None:
+        ax.axhline(
+            sup.r_abort,
+            color="tab:red",
+            ls="-.",
+            lw=0.9,
+            gid="r_abort",
+            label=f"r_abort = {sup.r_abort:g} Nm",
+        )
+    ax.set_ylabel("r_CD [Nm]")
+    ax.set_ylim(bottom=0.0)
+    for ax in axes[-2:]:
+        ax.set_xlabel(TIME_LABEL)
+    handles = [
+        Line2D([], [], color="tab:blue", lw=1.2, label="residual r_i"),
+    ]
+    if truth is not None:
+        handles.append(
+            Line2D(
+                [],
+                [],
+                color="k",
+                lw=0.7,
+                ls="--",
+                label="K_I/(s+K_I) tau_K (plant's contact torque)",
+            )
+        )
+    handles.append(
+        Line2D([], [], color="tab:green", ls=":", label="+-r_low,i (detection)")
+    )
+    if sup.r_relax is not None:
+        handles.append(
+            Line2D(
+                [],
+                [],
+                color="tab:purple",
+                ls="--",
+                label=f"+-r_relax = {sup.r_relax:g} Nm",
+            )
+        )
+    if sup.r_abort is not None:
+        handles.append(
+            Line2D(
+                [],
+                [],
+                color="tab:red",
+                ls="-.",
+                label=f"+-r_abort = {sup.r_abort:g} Nm",
+            )
+        )
+    handles += _context_handles(result, window)
+    fig.legend(handles=handles, loc="outside lower center", ncol=3, fontsize=8)
+    fig.suptitle(_title(result, caption, "Residuals"), fontsize=10)
+    return fig
+
+
+def _autoscale_to_signal(ax, signal, floor) -> None:
+    """Y limits that show the signal and at least the detection threshold."""
+    peak = max(float(np.max(np.abs(signal))) if signal.size else 0.0, 1.5 * floor)
+    ax.set_ylim(-1.1 * peak, 1.1 * peak)
+
+
+def _gravity_torques(result) -> np.ndarray:
+    """g(q(t)) (Nm), (N, 7), from the arm-only model of the scenario."""
+    from lwr_safety import dynamics
+    from lwr_safety.plant import make_arm_plant
+
+    plant = make_arm_plant(result.scenario.robot)
+    context = plant.CreateDefaultContext()
+    q = np.asarray(result.logs["q"])
+    g = np.empty_like(q)
+    for k in range(len(q)):
+        plant.SetPositions(context, q[k])
+        g[k] = dynamics.gravity(plant, context)
+    return g
+
+
+def plot_torques(
+    result, joints=None, window=None, caption=None, gravity=None
+) -> Figure:
+    """The commanded (saturated) control torques tau_i (Nm) (Figs. 5, 9, 12).
+
+    Args:
+        result: the run.
+        joints: the 1-based joints to plot (default all; Fig. 12: 1-3).
+        window: the time interval (s) shown, or None for the whole run.
+        caption: the title; default the paper's wording.
+        gravity: also draw the gravity torque g(q) (dashed), to compare with
+            the steady torque after an abort; default: when the run aborted.
+    """
+    joints = tuple(range(1, 8)) if joints is None else tuple(joints)
+    time = _time(result)
+    mask = _window_mask(time, window)
+    tau = np.asarray(result.logs["tau"])
+    if gravity is None:
+        gravity = result.metrics.get("abort_time") is not None
+    g = _gravity_torques(result) if gravity else None
+    limits = result.scenario.robot.effort_limits
+    fig, axes = _joint_grid(len(joints), extra_panel=False)
+    for ax, j in zip(axes, joints, strict=False):
+        _decorate(ax, result, window)
+        ax.plot(
+            time[mask], tau[mask, j - 1], color="tab:blue", lw=1.2, label=f"tau_{j}"
+        )
+        if g is not None:
+            ax.plot(
+                time[mask],
+                g[mask, j - 1],
+                color="k",
+                lw=0.8,
+                ls="--",
+                gid="gravity",
+                label=f"g_{j}(q)",
+            )
+        ax.set_ylabel(f"tau_{j} [Nm]")
+        peak = float(np.max(np.abs(tau[mask, j - 1])))
+        if peak >= 0.9 * limits[j - 1]:
+            for sign in (1.0, -1.0):
+                ax.axhline(
+                    sign * limits[j - 1], color="0.4", lw=0.7, ls=":", gid="limit"
+                )
+    axes[-1].set_xlabel(TIME_LABEL)
+    if len(axes) > 1:
+        axes[-2].set_xlabel(TIME_LABEL)
+    handles = [Line2D([], [], color="tab:blue", lw=1.2, label="commanded torque tau_i")]
+    if g is not None:
+        handles.append(
+            Line2D([], [], color="k", lw=0.8, ls="--", label="gravity g_i(q)")
+        )
+    handles += _context_handles(result, window)
+    fig.legend(handles=handles, loc="outside lower center", ncol=4, fontsize=8)
+    fig.suptitle(_title(result, caption, "Control torques"), fontsize=10)
+    return fig
+
+
+_PLOTTERS = {
+    "position_errors": plot_position_errors,
+    "orientation_errors": plot_orientation_errors,
+    "residuals": plot_residuals,
+    "torques": plot_torques,
+}
+
+
+def plot_paper_figure(result, number: int) -> Figure:
+    """The paper's figure ``number`` (2-12) drawn from our ``result``.
+
+    Raises:
+        KeyError: no such figure.
+        ValueError: the result is not of the figure's scenario.
+    """
+    fig_spec = paper.figure(number)
+    if result.scenario.name != fig_spec.scenario:
+        raise ValueError(
+            f"Fig. {number} belongs to scenario {fig_spec.scenario!r}, "
+            f"not {result.scenario.name!r}"
+        )
+    caption = f"Fig. {number}. {fig_spec.caption}"
+    plotter = _PLOTTERS[fig_spec.quantity]
+    kwargs = {"window": fig_spec.time_window, "caption": caption}
+    if fig_spec.quantity in ("residuals", "torques"):
+        kwargs["joints"] = fig_spec.joints
+    return plotter(result, **kwargs)
+
+
+def plot_contact_force(result, window=None) -> Figure:
+    """The contact force on the arm (N) per body, with the impacts shaded."""
+    time = _time(result)
+    mask = _window_mask(time, window)
+    fig = Figure(figsize=(8.0, 3.8), layout="constrained")
+    ax = fig.add_subplot()
+    _decorate(ax, result, window)
+    ax.plot(
+        time[mask],
+        result.logs["contact_force"][mask],
+        color="k",
+        lw=1.4,
+        label="|F| total",
+    )
+    per_link = np.asarray(result.logs["contact_force_links"])
+    for i in range(per_link.shape[1]):
+        if np.any(per_link[mask, i] > 0.1):
+            label = "base" if i == 0 else f"link {i}"
+            ax.plot(time[mask], per_link[mask, i], lw=1.0, ls="--", label=label)
+    ax.set_xlabel(TIME_LABEL)
+    ax.set_ylabel("contact force [N]")
+    ax.set_title(
+        f"Contact force on the arm (scenario '{result.scenario.name}')", fontsize=10
+    )
+    ax.legend(
+        handles=ax.get_legend_handles_labels()[0] + _context_handles(result, window),
+        fontsize=8,
+    )
+    return fig
+
+
+def plot_residual_vs_contact_torque(result, joints=(1, 2, 4), window=None) -> Figure:
+    """The residual r beside tau_K and K_I/(s + K_I) tau_K, per joint.
+
+    Eq. (8): each r_i is tau_K,i filtered by a unit-gain first-order lag of
+    time constant 1/K_I. The plant's generalized contact force tau_K (the
+    ground truth) is drawn raw (thin grey) and filtered (dashed black).
+    """
+    joints = tuple(joints)
+    time = _time(result)
+    mask = _window_mask(time, window)
+    tau_K = np.asarray(result.logs["tau_contact"])
+    filtered = filtered_contact_torque(time, tau_K, result.scenario.observer.K_I)
+    residual = np.asarray(result.logs["residual"])
+    fig = Figure(figsize=(8.0, 2.2 * len(joints) + 0.8), layout="constrained")
+    axes = fig.subplots(len(joints), 1, sharex=True, squeeze=False).ravel()
+    for ax, j in zip(axes, joints, strict=True):
+        _decorate(ax, result, window)
+        ax.plot(
+            time[mask], tau_K[mask, j - 1], color="0.55", lw=0.8, label="tau_K (plant)"
+        )
+        ax.plot(
+            time[mask],
+            filtered[mask, j - 1],
+            color="k",
+            lw=1.0,
+            ls="--",
+            label="K_I/(s+K_I) tau_K",
+        )
+        ax.plot(
+            time[mask],
+            residual[mask, j - 1],
+            color="tab:blue",
+            lw=1.2,
+            label="r (observer)",
+        )
+        ax.set_ylabel(f"joint {j} [Nm]")
+    axes[0].legend(fontsize=8, loc="best")
+    axes[-1].set_xlabel(TIME_LABEL)
+    fig.suptitle(
+        "The residual estimates the filtered contact torque "
+        f"(scenario '{result.scenario.name}')",
+        fontsize=10,
+    )
+    return fig
+
+
+def plot_modes(result, window=None) -> Figure:
+    """The supervisor's mode over time, with r_CD and its thresholds."""
+    time = _time(result)
+    mask = _window_mask(time, window)
+    fig = Figure(figsize=(8.0, 4.6), layout="constrained")
+    ax_r, ax_m = fig.subplots(2, 1, sharex=True, height_ratios=(2, 1))
+    sup = result.scenario.supervisor
+    _decorate(ax_r, result, window)
+    ax_r.plot(
+        time[mask],
+        result.logs["residual_max"][mask],
+        color="tab:blue",
+        lw=1.2,
+        label="r_CD = max |r_i|",
+    )
+    ax_r.plot(
+        time[mask],
+        result.logs["collision_index"][mask],
+        color="tab:gray",
+        lw=0.9,
+        label="CD = max |r_i| / r_low,i",
+    )
+    ax_r.axhline(
+        1.0, color="tab:green", ls=":", lw=0.9, gid="r_low", label="CD = 1 (detection)"
+    )
+    if sup.r_relax is not None:
+        ax_r.axhline(
+            sup.r_relax,
+            color="tab:purple",
+            ls="--",
+            lw=0.9,
+            gid="r_relax",
+            label=f"r_relax = {sup.r_relax:g} Nm",
+        )
+    if sup.r_abort is not None:
+        ax_r.axhline(
+            sup.r_abort,
+            color="tab:red",
+            ls="-.",
+            lw=0.9,
+            gid="r_abort",
+            label=f"r_abort = {sup.r_abort:g} Nm",
+        )
+    ax_r.set_ylabel("r_CD [Nm], CD [-]")
+    ax_r.legend(fontsize=8)
+    _decorate(ax_m, result, window)
+    ax_m.step(time[mask], result.logs["mode"][mask], where="post", color="k", lw=1.2)
+    ax_m.set_yticks([int(m) for m in Mode], [m.name for m in Mode], fontsize=8)
+    ax_m.set_ylim(-0.5, max(Mode) + 0.5)
+    ax_m.set_ylabel("mode")
+    ax_m.set_xlabel(TIME_LABEL)
+    fig.suptitle(f"Supervisor (scenario '{result.scenario.name}')", fontsize=10)
+    return fig

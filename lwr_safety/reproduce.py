@@ -1,0 +1,492 @@
+"""Reproduce the paper: run its three tests, draw Figs. 2-12, compare numbers.
+
+:func:`reproduce` (the command ``lwr-safety reproduce --out DIR``) runs the
+scenarios ``no_relaxation``, ``orientation_relaxation`` and ``task_abort``
+and writes into ``DIR``:
+
+- ``figNN_<scenario>_<quantity>.png``: the paper's Figs. 2-12 drawn from our
+  runs (:func:`lwr_safety.plotting.plot_paper_figure`);
+- ``metrics.json``: per scenario, the metrics, the supervisor's transitions
+  and the run statistics (the same metrics as in each saved result);
+- ``comparison.md``: every number the paper reports in Sect. VI beside ours
+  (:func:`comparison_rows`, the paper's values from :mod:`lwr_safety.paper`);
+- ``<scenario>_animation.html``: a self-contained Meshcat animation of each
+  run (the paper's "accompanying video clip");
+- ``<scenario>/``: each result, saved with
+  :meth:`lwr_safety.results.SimulationResult.save`.
+"""
+
+import errno
+import json
+import sys
+from collections.abc import Callable, Iterable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from lwr_safety import paper
+from lwr_safety.metrics import position_error
+from lwr_safety.scenario import apply_overrides, load_scenario
+
+PAPER_SCENARIOS = tuple(paper.TEST_SCENARIOS.values())
+"""The scenarios of the paper's tests 1-3, in order."""
+
+METRICS_FILE = "metrics.json"
+COMPARISON_FILE = "comparison.md"
+
+SAME_RUN_TOLERANCE = 1.0e-4
+"""Two runs "behave the same" while their joint positions differ by less (rad)."""
+
+
+def animation_file(scenario_name: str) -> str:
+    """The file name of a scenario's HTML animation."""
+    return f"{scenario_name}_animation.html"
+
+
+def _log(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
+
+
+def ensure_writable_dir(path) -> Path:
+    """Creates the folder ``path`` if needed and checks that it is writable.
+
+    Raises:
+        OSError: the folder cannot be created or written (e.g. it is a file,
+            or permission is denied), with a message naming it.
+    """
+    folder = Path(path)
+    if folder.exists() and not folder.is_dir():
+        raise OSError(
+            errno.ENOTDIR, f"output folder '{folder}' exists and is not a folder"
+        )
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = folder / ".lwr_safety_write_test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as e:
+        reason = e.strerror or str(e)
+        raise OSError(
+            e.errno, f"cannot write to output folder '{folder}': {reason}"
+        ) from None
+    return folder
+
+
+def run_scenarios(
+    out_dir,
+    names: Sequence[str] = PAPER_SCENARIOS,
+    overrides: Sequence[str] = (),
+    html: bool = True,
+    progress: bool = True,
+    log: Callable[[str], None] = _log,
+) -> dict:
+    """Runs scenarios and saves each result in ``out_dir/<name>/``.
+
+    Args:
+        out_dir: the output folder.
+        names: the scenarios (names or YAML paths).
+        overrides: ``field=value`` overrides applied to every scenario (e.g.
+            a shorter ``simulator.duration``).
+        html: write each run's HTML animation into ``out_dir``.
+        progress: draw a progress bar of simulated time on stderr.
+        log: where the one-line announcements go.
+
+    Returns:
+        The results, by scenario name, in run order.
+    """
+    scenarios = [
+        apply_overrides(load_scenario(name), list(overrides)) for name in names
+    ]
+    folder = ensure_writable_dir(out_dir)
+    # Imported only now: a bad input is reported before Drake's diagram loads.
+    from lwr_safety.simulation import simulate
+
+    results = {}
+    for k, scenario in enumerate(scenarios, start=1):
+        log(f"[{k}/{len(scenarios)}] {scenario.name}: {scenario.description}")
+        html_path = folder / animation_file(scenario.name) if html else None
+        result = simulate(scenario, progress=progress, html_path=html_path)
+        result.save(folder / scenario.name)
+        stats = result.stats
+        log(
+            f"      {stats['wall_time']:.1f} s wall, {stats['steps']} steps; "
+            f"peak force {result.metrics['peak_contact_force']:.1f} N, "
+            f"{result.metrics['num_impacts']} impacts"
+        )
+        results[scenario.name] = result
+    return results
+
+
+def write_figures(results: dict, out_dir) -> list[Path]:
+    """Writes one PNG per paper figure whose scenario is in ``results``."""
+    from lwr_safety.plotting import plot_paper_figure
+
+    folder = Path(out_dir)
+    written = []
+    for fig_spec in paper.FIGURES:
+        result = results.get(fig_spec.scenario)
+        if result is None:
+            continue
+        fig = plot_paper_figure(result, fig_spec.number)
+        path = folder / fig_spec.file_name
+        fig.savefig(path, dpi=110)
+        written.append(path)
+    return written
+
+
+def metrics_payload(results: dict) -> dict:
+    """What ``metrics.json`` holds: per scenario metrics, transitions, stats."""
+    return {
+        "paper": "De Luca and Ferrajoli, IROS 2008, Sect. VI",
+        "scenarios": {
+            name: {
+                "description": result.scenario.description,
+                "metrics": result.metrics,
+                "transitions": result.transitions,
+                "stats": result.stats,
+            }
+            for name, result in results.items()
+        },
+        "comparison": comparison_rows(results),
+    }
+
+
+def write_metrics_json(results: dict, out_dir) -> Path:
+    """Writes ``metrics.json`` (see :func:`metrics_payload`)."""
+    path = Path(out_dir) / METRICS_FILE
+    path.write_text(json.dumps(metrics_payload(results), indent=2) + "\n")
+    return path
+
+
+# ---------------------------------------------------------------- comparison
+
+
+def _impacts_on(metrics: dict, link: str) -> list[dict]:
+    return [i for i in metrics["impacts"] if link in i["links"]]
+
+
+def _describe_impacts(metrics: dict) -> str:
+    impacts = metrics["impacts"]
+    if not impacts:
+        return "no impact"
+    parts = [
+        f"{i['start']:.3f}-{i['end']:.3f} s on {', '.join(i['links'])} "
+        f"({i['peak_force']:.1f} N)"
+        for i in impacts
+    ]
+    return f"{len(impacts)}: " + "; ".join(parts)
+
+
+def _fmt(value, unit: str = "", digits: int = 3) -> str:
+    if value is None:
+        return "n/a"
+    if isinstance(value, str):
+        return value
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, int):
+        text = str(value)
+    else:
+        text = f"{value:.{digits}g}"
+    return f"{text} {unit}".strip()
+
+
+def _ratio(a, b):
+    if a is None or b is None or b == 0:
+        return None
+    return a / b
+
+
+def _first_divergence(a, b, tolerance: float = SAME_RUN_TOLERANCE):
+    """The first time (s) two runs' joint positions differ by > tolerance."""
+    n = min(len(a.logs["time"]), len(b.logs["time"]))
+    diff = np.max(np.abs(a.logs["q"][:n] - b.logs["q"][:n]), axis=1)
+    hits = np.flatnonzero(diff > tolerance)
+    return float(a.logs["time"][hits[0]]) if hits.size else None
+
+
+def _impact_index_at(metrics: dict, t: float):
+    """The 1-based index of the impact in progress (or just over) at t."""
+    for k, impact in enumerate(metrics["impacts"], start=1):
+        if impact["start"] - 1e-9 <= t <= impact["end"] + 0.05:
+            return k
+    return None
+
+
+def _test1(r) -> dict:
+    m = r.metrics
+    on4 = _impacts_on(m, "link 4")
+    on5 = _impacts_on(m, "link 5")
+    aborted = m["abort_time"] is not None
+    out = {
+        "full_task": (
+            "no" if aborted else "yes",
+            f"modes visited: {', '.join(m['modes_visited'])}; final position "
+            f"error {m['final_position_error'] * 1e3:.2f} mm",
+        ),
+        "major_impacts": (len(on4), f"all impacts: {_describe_impacts(m)}"),
+        "major_impacts_window": (
+            f"{on4[0]['start']:.3f}-{on4[-1]['end']:.3f} s" if on4 else "n/a",
+            "first to last contact on link 4",
+        ),
+        "peak_force": (
+            m["peak_contact_force"],
+            f"at t = {m['peak_contact_force_time']:.3f} s",
+        ),
+        "contact_speed": (
+            m["contact_speed_at_peak_impact"],
+            "speed of the arm's contact point at the start of the peak impact; "
+            "approach (normal) speed "
+            f"{_fmt(m['approach_speed_at_peak_impact'], 'm/s')}",
+        ),
+        "link5_impact": (
+            ", ".join(f"{i['start']:.3f} s" for i in on5) if on5 else "none",
+            "start of each contact involving link 5",
+        ),
+    }
+    if on5:
+        window = (r.logs["time"] >= on5[0]["start"]) & (
+            r.logs["time"] <= on5[-1]["end"] + 0.05
+        )
+        peak5 = float(np.max(np.abs(r.logs["residual"][window, 4])))
+        r_low5 = r.scenario.supervisor.r_low[4]
+        out["link5_residual"] = (
+            f"peak |r_5| {peak5:.2f} Nm",
+            f"r_low,5 = {r_low5:g} Nm, during the link-5 contacts + 50 ms",
+        )
+    else:
+        out["link5_residual"] = ("no link-5 impact", "")
+    return out
+
+
+def _test2(r) -> dict:
+    m = r.metrics
+    on4 = _impacts_on(m, "link 4")
+    on5 = _impacts_on(m, "link 5")
+    only4 = all(i["links"] == ["link 4"] for i in m["impacts"])
+    return {
+        "impacts": (
+            len(on4),
+            f"{'only link 4' if only4 else 'not only link 4'}; {_describe_impacts(m)}",
+        ),
+        "peak_force": (
+            m["peak_contact_force"],
+            f"at t = {m['peak_contact_force_time']:.3f} s",
+        ),
+        "contact_speed": (
+            m["contact_speed_at_peak_impact"],
+            "approach (normal) speed "
+            f"{_fmt(m['approach_speed_at_peak_impact'], 'm/s')}",
+        ),
+        "no_link5": (
+            "none" if not on5 else ", ".join(f"at {i['start']:.3f} s" for i in on5),
+            "",
+        ),
+        "peak_orientation_error": (
+            m["peak_orientation_error_deg"],
+            "norm of the roll-pitch-yaw error",
+        ),
+        "orientation_recovered": (
+            f"{m['final_orientation_error_deg']:.2f} deg",
+            "at the end of the run",
+        ),
+    }
+
+
+def _test3(r, r2) -> dict:
+    m = r.metrics
+    on4 = _impacts_on(m, "link 4")
+    aborts = [t for t in r.transitions if t["to"] == "ABORTED"]
+    out = {
+        "impacts": (len(on4), _describe_impacts(m)),
+    }
+    if r2 is not None:
+        t_div = _first_divergence(r, r2)
+        out["same_as_test2_until"] = (
+            t_div if t_div is not None else "never diverges",
+            f"first time the joint positions of tests 2 and 3 differ by > "
+            f"{SAME_RUN_TOLERANCE:g} rad",
+        )
+    else:
+        out["same_as_test2_until"] = ("test 2 not run", "")
+    if aborts:
+        a = aborts[0]
+        k = _impact_index_at(m, a["time"])
+        where = f"during impact {k}" if k is not None else "outside any impact"
+        out["abort_joint"] = (
+            a["joint"],
+            f"r_{a['joint']} = {a['value']:.2f} Nm at t = {a['time']:.3f} s, {where}",
+        )
+    else:
+        out["abort_joint"] = ("never aborted", "")
+    out["rest_time"] = (m["rest_time"], f"abort at {_fmt(m['abort_time'], 's')}")
+    if m["rest_time"] is not None:
+        time = r.logs["time"]
+        e_p = np.linalg.norm(position_error(r.logs), axis=1)
+        e_rest = float(np.interp(m["rest_time"], time, e_p))
+        out["position_error_grows"] = (
+            "yes" if e_p[-1] > e_rest else "no",
+            f"|e_p| {e_rest:.3f} m at rest, {e_p[-1]:.3f} m at the end",
+        )
+    else:
+        out["position_error_grows"] = ("the arm does not come to rest", "")
+    out["gravity_torque"] = (
+        f"max |tau - g(q)| = {m['final_torque_minus_gravity']:.3g} Nm",
+        f"at the end; final joint speed {m['final_joint_speed']:.2g} rad/s",
+    )
+    return out
+
+
+def comparison_rows(results: dict) -> list[dict]:
+    """Every claim of the paper (:data:`lwr_safety.paper.CLAIMS`) beside ours.
+
+    Args:
+        results: results by scenario name; claims of a test not in it say
+            "not run".
+
+    Returns:
+        Dicts with ``test``, ``key``, ``what``, ``paper``, ``ours`` (numbers
+        or short texts), ``ours_text`` (formatted with its unit), ``unit``,
+        ``note`` (how ours was measured) and ``source`` (where in the paper).
+    """
+    r1 = results.get(paper.TEST_SCENARIOS[1])
+    r2 = results.get(paper.TEST_SCENARIOS[2])
+    r3 = results.get(paper.TEST_SCENARIOS[3])
+    ours = {
+        1: _test1(r1) if r1 is not None else {},
+        2: _test2(r2) if r2 is not None else {},
+        3: _test3(r3, r2) if r3 is not None else {},
+        0: {},
+    }
+    if r1 is not None and r2 is not None:
+        m1, m2 = r1.metrics, r2.metrics
+        ours[0] = {
+            "force_ratio": (
+                _ratio(m2["peak_contact_force"], m1["peak_contact_force"]),
+                "peak contact force of test 2 / test 1",
+            ),
+            "orientation_ratio": (
+                _ratio(
+                    m2["peak_orientation_error_deg"], m1["peak_orientation_error_deg"]
+                ),
+                "peak orientation error of test 2 / test 1",
+            ),
+            "position_ratio": (
+                _ratio(m1["peak_position_error"], m2["peak_position_error"]),
+                f"peak |e_p|: {m1['peak_position_error'] * 1e3:.2f} mm (test 1), "
+                f"{m2['peak_position_error'] * 1e3:.2f} mm (test 2)",
+            ),
+        }
+    rows = []
+    for c in paper.CLAIMS:
+        value, note = ours[c.test].get(c.key, ("not run", ""))
+        unit = c.unit if not isinstance(value, str) else ""
+        rows.append(
+            {
+                "test": c.test,
+                "key": c.key,
+                "what": c.what,
+                "paper": c.paper,
+                "paper_text": _fmt(c.paper, c.unit),
+                "ours": value,
+                "ours_text": _fmt(value, unit),
+                "unit": c.unit,
+                "note": note,
+                "source": c.source,
+            }
+        )
+    return rows
+
+
+def comparison_markdown(results: dict) -> str:
+    """The comparison table (Markdown) of :func:`comparison_rows`."""
+    names = {0: "1 vs 2", **{k: f"{k} ({v})" for k, v in paper.TEST_SCENARIOS.items()}}
+    lines = [
+        "# The paper's numbers beside ours",
+        "",
+        "De Luca and Ferrajoli, IROS 2008, Sect. VI (Simulink) beside lwr_safety "
+        "(Drake). Written by `lwr-safety reproduce`; every number in the *ours* "
+        "column is computed from the saved logs of this run.",
+        "",
+        "| test | quantity | paper | ours | how ours is measured | paper source |",
+        "|---|---|---|---|---|---|",
+    ]
+    order = [1, 2, 3, 0]
+    rows = sorted(comparison_rows(results), key=lambda row: order.index(row["test"]))
+    for row in rows:
+        cells = [
+            names[row["test"]],
+            row["what"],
+            row["paper_text"],
+            row["ours_text"],
+            row["note"],
+            row["source"],
+        ]
+        lines.append("| " + " | ".join(str(c).replace("|", "/") for c in cells) + " |")
+    lines += ["", "Run statistics:", ""]
+    lines += [
+        "| scenario | wall time | real-time factor | integrator steps |",
+        "|---|---|---|---|",
+    ]
+    for name, result in results.items():
+        s = result.stats
+        rtf = s.get("real_time_factor")
+        lines.append(
+            f"| {name} | {s['wall_time']:.1f} s | "
+            f"{'n/a' if rtf is None else f'{rtf:.2f}'} | {s['steps']} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def write_comparison(results: dict, out_dir) -> Path:
+    """Writes ``comparison.md``."""
+    path = Path(out_dir) / COMPARISON_FILE
+    path.write_text(comparison_markdown(results))
+    return path
+
+
+def expected_files(
+    names: Iterable[str] = PAPER_SCENARIOS, html: bool = True
+) -> list[str]:
+    """The files :func:`reproduce` writes (relative to its folder)."""
+    names = list(names)
+    files = [f.file_name for f in paper.FIGURES if f.scenario in names]
+    files += [METRICS_FILE, COMPARISON_FILE]
+    if html:
+        files += [animation_file(n) for n in names]
+    return files
+
+
+def reproduce(
+    out_dir,
+    names: Sequence[str] = PAPER_SCENARIOS,
+    overrides: Sequence[str] = (),
+    html: bool = True,
+    progress: bool = True,
+    log: Callable[[str], None] = _log,
+) -> dict:
+    """Runs the paper's tests and writes figures, metrics, table, animations.
+
+    Args:
+        out_dir: the output folder (created if needed).
+        names: the scenarios to run (default the paper's three).
+        overrides: ``field=value`` overrides applied to every scenario.
+        html: write the HTML animations.
+        progress: draw progress bars on stderr.
+        log: where the per-scenario announcements go.
+
+    Returns:
+        The results, by scenario name.
+    """
+    folder = Path(out_dir)
+    results = run_scenarios(
+        folder, names, overrides, html=html, progress=progress, log=log
+    )
+    figures = write_figures(results, folder)
+    write_metrics_json(results, folder)
+    write_comparison(results, folder)
+    log(
+        f"wrote {len(figures)} figures, {METRICS_FILE} and {COMPARISON_FILE} "
+        f"in {folder}"
+    )
+    return results
