@@ -16,8 +16,11 @@ The task coordinates are the paper's eq. (11), m = 6::
 The angle set is singular at pitch = +-pi/2, i.e. whenever E's x axis is
 vertical (R_WE[2, 0] = -sin(pitch) = -+1): there the angle rates cannot be
 recovered from the angular velocity and the analytical Jacobian blows up.
-Keep the task orientation well away from it: |pitch| < 1 rad (E's x axis at
-least about 30 degrees from the vertical) is comfortable. The LWR with its
+Within 0.46 degrees of it Drake's RollPitchYaw raises a RuntimeError
+("gimbal-lock"), so :func:`analytical_jacobian` (and the controller) stop
+with that error rather than return huge numbers. Keep the task orientation
+well away from it: |pitch| < 1 rad (E's x axis at least about 30 degrees
+from the vertical) is comfortable. The LWR with its
 flange pointing down (E's z axis along -z_W, the orientation of the default
 q0) has pitch near 0 and roll near +-pi: that is far from the singularity,
 but roll sits at the wrap, so x jumps by 2 pi there; :func:`task_error`

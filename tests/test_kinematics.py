@@ -158,3 +158,14 @@ def test_solve_task_pose_reaches_target(arm):
     np.testing.assert_allclose(
         task_error(target, task_pose(plant, context)), 0, atol=1e-9
     )
+
+
+def test_representation_singularity_is_a_clear_error(arm):
+    """At pitch = -pi/2 (E's x axis vertical) Drake refuses the angle rates."""
+    plant, context = arm
+    plant.SetPositions(context, [0.0, np.pi / 2 - 0.05, 0, 0, 0, 0, 0])
+    assert abs(task_pose(plant, context)[4] + np.pi / 2) == pytest.approx(0.05)
+    assert np.isfinite(analytical_jacobian(plant, context)).all()
+    plant.SetPositions(context, [0.0, np.pi / 2, 0, 0, 0, 0, 0])
+    with pytest.raises(RuntimeError, match="gimbal-lock"):
+        analytical_jacobian(plant, context)
