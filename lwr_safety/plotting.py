@@ -82,8 +82,8 @@ def _decorate(ax, result, window=None) -> None:
         ax.axvline(
             t,
             color=MODE_COLORS[Mode[transition["to"]]],
-            lw=0.8,
-            ls=(0, (4, 2)),
+            lw=1.0,
+            alpha=0.8,
             zorder=1,
             gid="transition",
         )
@@ -118,8 +118,8 @@ def _context_handles(result, window=None) -> list:
                 [],
                 [],
                 color=MODE_COLORS[mode],
-                lw=0.8,
-                ls=(0, (4, 2)),
+                lw=1.0,
+                alpha=0.8,
                 label=f"-> {mode.name}",
             )
         )
@@ -143,7 +143,7 @@ def plot_position_errors(result, window=None, caption=None) -> Figure:
     _decorate(ax, result, window)
     for k, axis in enumerate("xyz"):
         ax.plot(
-            time[mask], e_p[mask, k], color=AXIS_COLORS[k], lw=1.2, label=f"e_{axis}"
+            time[mask], e_p[mask, k], color=AXIS_COLORS[k], lw=1.2, label=f"$e_{axis}$"
         )
     ax.set_xlabel(TIME_LABEL)
     ax.set_ylabel("position error [m]")
@@ -166,7 +166,11 @@ def plot_orientation_errors(result, window=None, caption=None) -> Figure:
     _decorate(ax, result, window)
     for k, angle in enumerate(("roll", "pitch", "yaw")):
         ax.plot(
-            time[mask], e_o[mask, k], color=AXIS_COLORS[k], lw=1.2, label=f"e_{angle}"
+            time[mask],
+            e_o[mask, k],
+            color=AXIS_COLORS[k],
+            lw=1.2,
+            label=f"$e_{{\\mathrm{{{angle}}}}}$",
         )
     ax.set_xlabel(TIME_LABEL)
     ax.set_ylabel("orientation error (RPY angles) [deg]")
@@ -180,16 +184,26 @@ def plot_orientation_errors(result, window=None, caption=None) -> Figure:
 
 
 def _joint_grid(num_joints: int, extra_panel: bool):
-    """A figure with one axes per joint (two columns) and maybe one more."""
+    """A figure with one axes per joint (two columns) and maybe one more.
+
+    The lowest visible axes of each column carries the time label and ticks.
+    """
     panels = num_joints + (1 if extra_panel else 0)
     cols = 1 if panels <= 3 else 2
     rows = int(np.ceil(panels / cols))
     fig = Figure(
         figsize=(10.0 if cols == 2 else 8.0, 1.9 * rows + 1.0), layout="constrained"
     )
-    axes = fig.subplots(rows, cols, sharex=True, squeeze=False).ravel()
+    grid = fig.subplots(rows, cols, sharex=True, squeeze=False)
+    axes = grid.ravel()
     for ax in axes[panels:]:
         ax.set_visible(False)
+    for k in range(panels):
+        row, col = divmod(k, cols)
+        below = (row + 1) * cols + col
+        if below >= panels:
+            grid[row, col].xaxis.set_tick_params(labelbottom=True)
+            grid[row, col].set_xlabel(TIME_LABEL)
     return fig, axes[:panels]
 
 
@@ -239,7 +253,11 @@ def plot_residuals(
     for ax, j in zip(axes, joints, strict=False):
         _decorate(ax, result, window)
         ax.plot(
-            time[mask], residual[mask, j - 1], color="tab:blue", lw=1.2, label=f"r_{j}"
+            time[mask],
+            residual[mask, j - 1],
+            color="tab:blue",
+            lw=1.2,
+            label=f"$r_{j}$",
         )
         if truth is not None:
             ax.plot(
@@ -248,14 +266,14 @@ def plot_residuals(
                 color="k",
                 lw=0.7,
                 ls="--",
-                label="tau_K filtered (plant)",
+                label=r"$K_I/(s+K_I)\,\tau_{K}$ (plant)",
             )
         _threshold_lines(
             ax,
             sup.r_low[j - 1],
             "r_low",
             ("tab:green", ":"),
-            f"r_low,{j} = {sup.r_low[j - 1]:g} Nm",
+            f"$r_{{low,{j}}}$ = {sup.r_low[j - 1]:g} Nm",
         )
         if sup.r_relax is not None:
             _threshold_lines(
@@ -263,7 +281,7 @@ def plot_residuals(
                 sup.r_relax,
                 "r_relax",
                 ("tab:purple", "--"),
-                f"r_relax = {sup.r_relax:g} Nm",
+                rf"$r_{{relax}}$ = {sup.r_relax:g} Nm",
             )
         if sup.r_abort is not None:
             _threshold_lines(
@@ -271,15 +289,21 @@ def plot_residuals(
                 sup.r_abort,
                 "r_abort",
                 ("tab:red", "-."),
-                f"r_abort = {sup.r_abort:g} Nm",
+                rf"$r_{{abort}}$ = {sup.r_abort:g} Nm",
             )
-        ax.set_ylabel(f"r_{j} [Nm]")
+        ax.set_ylabel(f"$r_{j}$ [Nm]")
         _autoscale_to_signal(ax, residual[mask, j - 1], sup.r_low[j - 1])
     # The last panel: r_CD = max_i |r_i| against the relax/abort thresholds.
     ax = axes[-1]
     _decorate(ax, result, window)
     r_cd = np.asarray(result.logs["residual_max"])
-    ax.plot(time[mask], r_cd[mask], color="tab:blue", lw=1.2, label="r_CD = max |r_i|")
+    ax.plot(
+        time[mask],
+        r_cd[mask],
+        color="tab:blue",
+        lw=1.2,
+        label=r"$r_{CD} = \max_i |r_i|$",
+    )
     if sup.r_relax is not None:
         ax.axhline(
             sup.r_relax,
@@ -287,7 +311,7 @@ def plot_residuals(
             ls="--",
             lw=0.9,
             gid="r_relax",
-            label=f"r_relax = {sup.r_relax:g} Nm",
+            label=rf"$r_{{relax}}$ = {sup.r_relax:g} Nm",
         )
     if sup.r_abort is not None:
         ax.axhline(
@@ -296,14 +320,12 @@ def plot_residuals(
             ls="-.",
             lw=0.9,
             gid="r_abort",
-            label=f"r_abort = {sup.r_abort:g} Nm",
+            label=rf"$r_{{abort}}$ = {sup.r_abort:g} Nm",
         )
-    ax.set_ylabel("r_CD [Nm]")
+    ax.set_ylabel(r"$r_{CD}$ [Nm]")
     ax.set_ylim(bottom=0.0)
-    for ax in axes[-2:]:
-        ax.set_xlabel(TIME_LABEL)
     handles = [
-        Line2D([], [], color="tab:blue", lw=1.2, label="residual r_i"),
+        Line2D([], [], color="tab:blue", lw=1.2, label=r"residual $r_i$"),
     ]
     if truth is not None:
         handles.append(
@@ -313,11 +335,11 @@ def plot_residuals(
                 color="k",
                 lw=0.7,
                 ls="--",
-                label="K_I/(s+K_I) tau_K (plant's contact torque)",
+                label=r"$K_I/(s+K_I)\,\tau_K$ (the plant's contact torque)",
             )
         )
     handles.append(
-        Line2D([], [], color="tab:green", ls=":", label="+-r_low,i (detection)")
+        Line2D([], [], color="tab:green", ls=":", label=r"$\pm r_{low,i}$ (detection)")
     )
     if sup.r_relax is not None:
         handles.append(
@@ -326,7 +348,7 @@ def plot_residuals(
                 [],
                 color="tab:purple",
                 ls="--",
-                label=f"+-r_relax = {sup.r_relax:g} Nm",
+                label=rf"$\pm r_{{relax}}$ = {sup.r_relax:g} Nm",
             )
         )
     if sup.r_abort is not None:
@@ -336,7 +358,7 @@ def plot_residuals(
                 [],
                 color="tab:red",
                 ls="-.",
-                label=f"+-r_abort = {sup.r_abort:g} Nm",
+                label=rf"$\pm r_{{abort}}$ = {sup.r_abort:g} Nm",
             )
         )
     handles += _context_handles(result, window)
@@ -391,7 +413,7 @@ def plot_torques(
     for ax, j in zip(axes, joints, strict=False):
         _decorate(ax, result, window)
         ax.plot(
-            time[mask], tau[mask, j - 1], color="tab:blue", lw=1.2, label=f"tau_{j}"
+            time[mask], tau[mask, j - 1], color="tab:blue", lw=1.2, label=rf"$\tau_{j}$"
         )
         if g is not None:
             ax.plot(
@@ -401,22 +423,21 @@ def plot_torques(
                 lw=0.8,
                 ls="--",
                 gid="gravity",
-                label=f"g_{j}(q)",
+                label=f"$g_{j}(q)$",
             )
-        ax.set_ylabel(f"tau_{j} [Nm]")
+        ax.set_ylabel(rf"$\tau_{j}$ [Nm]")
         peak = float(np.max(np.abs(tau[mask, j - 1])))
         if peak >= 0.9 * limits[j - 1]:
             for sign in (1.0, -1.0):
                 ax.axhline(
                     sign * limits[j - 1], color="0.4", lw=0.7, ls=":", gid="limit"
                 )
-    axes[-1].set_xlabel(TIME_LABEL)
-    if len(axes) > 1:
-        axes[-2].set_xlabel(TIME_LABEL)
-    handles = [Line2D([], [], color="tab:blue", lw=1.2, label="commanded torque tau_i")]
+    handles = [
+        Line2D([], [], color="tab:blue", lw=1.2, label=r"commanded torque $\tau_i$")
+    ]
     if g is not None:
         handles.append(
-            Line2D([], [], color="k", lw=0.8, ls="--", label="gravity g_i(q)")
+            Line2D([], [], color="k", lw=0.8, ls="--", label=r"gravity $g_i(q)$")
         )
     handles += _context_handles(result, window)
     fig.legend(handles=handles, loc="outside lower center", ncol=4, fontsize=8)
@@ -465,7 +486,7 @@ def plot_contact_force(result, window=None) -> Figure:
         result.logs["contact_force"][mask],
         color="k",
         lw=1.4,
-        label="|F| total",
+        label=r"$|F|$ total",
     )
     per_link = np.asarray(result.logs["contact_force_links"])
     for i in range(per_link.shape[1]):
@@ -502,7 +523,11 @@ def plot_residual_vs_contact_torque(result, joints=(1, 2, 4), window=None) -> Fi
     for ax, j in zip(axes, joints, strict=True):
         _decorate(ax, result, window)
         ax.plot(
-            time[mask], tau_K[mask, j - 1], color="0.55", lw=0.8, label="tau_K (plant)"
+            time[mask],
+            tau_K[mask, j - 1],
+            color="0.55",
+            lw=0.8,
+            label=r"$\tau_K$ (plant)",
         )
         ax.plot(
             time[mask],
@@ -510,14 +535,14 @@ def plot_residual_vs_contact_torque(result, joints=(1, 2, 4), window=None) -> Fi
             color="k",
             lw=1.0,
             ls="--",
-            label="K_I/(s+K_I) tau_K",
+            label=r"$K_I/(s+K_I)\,\tau_K$",
         )
         ax.plot(
             time[mask],
             residual[mask, j - 1],
             color="tab:blue",
             lw=1.2,
-            label="r (observer)",
+            label="$r$ (observer)",
         )
         ax.set_ylabel(f"joint {j} [Nm]")
     axes[0].legend(fontsize=8, loc="best")
@@ -543,17 +568,22 @@ def plot_modes(result, window=None) -> Figure:
         result.logs["residual_max"][mask],
         color="tab:blue",
         lw=1.2,
-        label="r_CD = max |r_i|",
+        label=r"$r_{CD} = \max_i |r_i|$",
     )
     ax_r.plot(
         time[mask],
         result.logs["collision_index"][mask],
         color="tab:gray",
         lw=0.9,
-        label="CD = max |r_i| / r_low,i",
+        label=r"$CD = \max_i |r_i| / r_{low,i}$",
     )
     ax_r.axhline(
-        1.0, color="tab:green", ls=":", lw=0.9, gid="r_low", label="CD = 1 (detection)"
+        1.0,
+        color="tab:green",
+        ls=":",
+        lw=0.9,
+        gid="r_low",
+        label="$CD$ = 1 (detection)",
     )
     if sup.r_relax is not None:
         ax_r.axhline(
@@ -562,7 +592,7 @@ def plot_modes(result, window=None) -> Figure:
             ls="--",
             lw=0.9,
             gid="r_relax",
-            label=f"r_relax = {sup.r_relax:g} Nm",
+            label=rf"$r_{{relax}}$ = {sup.r_relax:g} Nm",
         )
     if sup.r_abort is not None:
         ax_r.axhline(
@@ -571,9 +601,9 @@ def plot_modes(result, window=None) -> Figure:
             ls="-.",
             lw=0.9,
             gid="r_abort",
-            label=f"r_abort = {sup.r_abort:g} Nm",
+            label=rf"$r_{{abort}}$ = {sup.r_abort:g} Nm",
         )
-    ax_r.set_ylabel("r_CD [Nm], CD [-]")
+    ax_r.set_ylabel(r"$r_{CD}$ [Nm], $CD$ [-]")
     ax_r.legend(fontsize=8)
     _decorate(ax_m, result, window)
     ax_m.step(time[mask], result.logs["mode"][mask], where="post", color="k", lw=1.2)

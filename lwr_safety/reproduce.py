@@ -181,7 +181,7 @@ def _fmt(value, unit: str = "", digits: int = 3) -> str:
     if value is None:
         return "n/a"
     if isinstance(value, str):
-        return value
+        return f"{value} {unit}".strip()
     if isinstance(value, bool):
         return "yes" if value else "no"
     if isinstance(value, int):
@@ -422,7 +422,7 @@ def comparison_markdown(results: dict) -> str:
             row["note"],
             row["source"],
         ]
-        lines.append("| " + " | ".join(str(c).replace("|", "/") for c in cells) + " |")
+        lines.append("| " + " | ".join(str(c).replace("|", "\\|") for c in cells) + " |")
     lines += ["", "Run statistics:", ""]
     lines += [
         "| scenario | wall time | real-time factor | integrator steps |",

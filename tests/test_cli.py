@@ -1,0 +1,215 @@
+"""The ``lwr-safety`` command line: outputs, exit codes and one-line errors."""
+
+import json
+import re
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from lwr_safety import cli
+from lwr_safety.results import SimulationResult
+from lwr_safety.scenario import scenario_dir
+
+SHORT = "simulator.duration=0.03"
+
+
+def run_cli(*args, cwd=None):
+    return subprocess.run(
+        [sys.executable, "-m", "lwr_safety", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=300,
+    )
+
+
+def assert_one_line_error(proc, *fragments):
+    assert proc.returncode == cli.EXIT_USAGE, proc.stderr
+    assert "Traceback" not in proc.stderr
+    lines = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1, proc.stderr
+    assert lines[0].startswith("lwr-safety: error: ")
+    for fragment in fragments:
+        assert fragment in lines[0]
+    assert proc.stdout == ""
+
+
+def test_list_shows_every_shipped_scenario_with_its_description():
+    proc = run_cli("list")
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.strip().splitlines()
+    files = sorted(scenario_dir().glob("*.yaml"))
+    assert len(lines) == len(files)
+    for line, path in zip(lines, files, strict=True):
+        # The description as written in the YAML file itself.
+        match = re.search(r'^description:\s*"(.*)"\s*$', path.read_text(), re.M)
+        assert match, path
+        name, description = line.split(None, 1)
+        assert name == path.stem
+        assert description.strip() == match.group(1)
+
+
+def test_no_command_is_a_usage_error():
+    proc = run_cli()
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+
+
+def test_unknown_scenario():
+    proc = run_cli("simulate", "no_such_scenario")
+    assert_one_line_error(proc, "unknown scenario 'no_such_scenario'", "no_relaxation")
+
+
+def test_missing_yaml_file(tmp_path):
+    proc = run_cli("simulate", str(tmp_path / "missing.yaml"))
+    assert_one_line_error(proc, "scenario file not found", "missing.yaml")
+
+
+def test_bad_yaml_syntax_is_one_line(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("supervisor: {r_relax: [1,\n")
+    proc = run_cli("simulate", str(bad))
+    assert_one_line_error(proc, "not valid YAML", str(bad))
+
+
+def test_yaml_with_unknown_field(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("supervisor:\n  r_relaks: 3\n")
+    proc = run_cli("simulate", str(bad))
+    assert_one_line_error(proc, "supervisor.r_relaks", "unknown")
+
+
+@pytest.mark.parametrize(
+    "override, fragments",
+    [
+        ("supervisor.r_relax", ("expected FIELD=VALUE",)),
+        ("supervisor.no_such_field=1", ("supervisor.no_such_field", "unknown")),
+        ("supervisor.r_relax=abc", ("supervisor.r_relax", "expected a number")),
+        ("supervisor.r_relax=0.5", ("supervisor.r_relax", "must exceed every r_low")),
+        ("observer.K_I=[1,2]", ("observer.K_I", "expected 7 values")),
+        ("simulator.duration=-1", ("simulator.duration",)),
+        ("simulator.integrator=euler", ("simulator.integrator", "not one of")),
+    ],
+)
+def test_bad_override(override, fragments, tmp_path):
+    proc = run_cli(
+        "simulate", "no_relaxation", "--set", override, "--out", str(tmp_path)
+    )
+    assert_one_line_error(proc, *fragments)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_output_folder_that_is_a_file(tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    proc = run_cli("simulate", "no_relaxation", "--set", SHORT, "--out", str(blocker))
+    assert_one_line_error(proc, "a_file", "not a folder")
+    assert blocker.read_text() == "not a folder"
+
+
+def test_output_folder_below_a_file(tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    out = blocker / "results"
+    proc = run_cli("simulate", "no_relaxation", "--set", SHORT, "--out", str(out))
+    assert_one_line_error(proc, "cannot write to output folder", str(out))
+
+
+def test_reproduce_into_a_file_is_an_error(tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    proc = run_cli("reproduce", "--out", str(blocker), "--no-html", "--set", SHORT)
+    assert_one_line_error(proc, "not a folder")
+
+
+def test_reproduce_with_unknown_scenario(tmp_path):
+    proc = run_cli("reproduce", "--out", str(tmp_path / "out"), "--only", "nope")
+    assert_one_line_error(proc, "unknown scenario 'nope'")
+    assert not (tmp_path / "out").exists()
+
+
+def test_simulate_saves_the_result_and_prints_its_metrics(tmp_path):
+    out = tmp_path / "run"
+    proc = run_cli(
+        "simulate",
+        "task_abort",
+        "--set",
+        SHORT,
+        "--set",
+        "supervisor.r_abort=5",
+        "--out",
+        str(out),
+    )
+    assert proc.returncode == 0, proc.stderr
+    result = SimulationResult.load(out)
+    # The overrides reached the run.
+    assert result.scenario.supervisor.r_abort == 5.0
+    assert result.logs["time"][-1] == pytest.approx(0.03)
+    # Every metric is printed, with its unit, and the value is the saved one.
+    for key, unit in cli.METRIC_UNITS.items():
+        assert key in result.metrics
+        value = result.metrics[key]
+        line = next(ln for ln in proc.stdout.splitlines() if ln.split()[:1] == [key])
+        if isinstance(value, float):
+            printed = float(line.split()[1])
+            assert printed == pytest.approx(value, rel=1e-3, abs=1e-12)
+            assert line.rstrip().endswith(unit)
+    assert str(out) in proc.stdout
+    # Progress in simulated time went to stderr, reaching the end.
+    assert "t =  0.030 / 0.030 s" in proc.stderr
+    # result.json is plain JSON with the same metrics.
+    payload = json.loads((out / "result.json").read_text())
+    assert payload["metrics"]["num_impacts"] == result.metrics["num_impacts"]
+    assert np.isfinite(result.logs["q"]).all()
+
+
+def test_simulate_default_folder_is_results_name(tmp_path):
+    proc = run_cli("simulate", "no_relaxation", "--set", SHORT, "--quiet", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "results" / "no_relaxation" / "logs.npz").is_file()
+    # --quiet: no progress bar.
+    assert "t = " not in proc.stderr
+
+
+def test_simulate_writes_a_self_contained_html(tmp_path):
+    html = tmp_path / "anim" / "run.html"
+    proc = run_cli(
+        "simulate",
+        "no_relaxation",
+        "--set",
+        SHORT,
+        "--out",
+        str(tmp_path / "r"),
+        "--html",
+        str(html),
+        "--quiet",
+    )
+    assert proc.returncode == 0, proc.stderr
+    text = html.read_text()
+    assert len(text) > 100_000  # three.js and the scene are inlined
+    assert not re.search(r"<script[^>]*\bsrc\s*=", text, re.I)
+    assert not re.search(r"<link[^>]*\bhref\s*=\s*[\"']https?:", text, re.I)
+
+
+def test_format_metrics_lists_impacts():
+    metrics = {
+        "peak_contact_force": 12.5,
+        "num_impacts": 1,
+        "abort_time": None,
+        "links_hit": ["link 4"],
+        "impacts": [
+            {
+                "start": 0.25,
+                "end": 0.3,
+                "peak_force": 12.5,
+                "speed": 1.5,
+                "links": ["link 4"],
+            }
+        ],
+    }
+    text = cli.format_metrics(metrics)
+    assert "12.5 N" in text
+    assert re.search(r"abort_time\s+-$", text, re.M)
+    assert re.search(r"1\s+0.250\s+0.300\s+12.50\s+1.500\s+link 4", text)
