@@ -143,7 +143,10 @@ class TaskSpaceController(LeafSystem):
     ``config.singularity_damping``). Friction is not modelled (f = 0). The
     ``actuation`` output is clipped at the effort limits when
     ``config.saturate``; ``actuation_unsaturated`` is the torque before
-    clipping (log both to see the saturation).
+    clipping (log both to see the saturation). Note that Drake's continuous
+    MultibodyPlant itself clamps its actuation input at the actuators' effort
+    limits, so with the default limits the plant applies exactly
+    ``actuation`` either way.
 
     Every heavy term is computed once per state in a cache entry that
     depends on the ``state`` input only: the internal plant context, the
