@@ -1,0 +1,141 @@
+"""``lwr-safety reproduce``: the files it writes and what they hold."""
+
+import json
+import re
+import struct
+
+import pytest
+
+from lwr_safety import paper, reproduce
+from lwr_safety.results import SimulationResult
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def png_size(path):
+    """(width, height) read from the PNG's IHDR chunk."""
+    data = path.read_bytes()[:24]
+    assert data[:8] == PNG_SIGNATURE, path
+    assert data[12:16] == b"IHDR"
+    return struct.unpack(">II", data[16:24])
+
+
+def assert_metrics_json_matches_saved_results(folder, names):
+    payload = json.loads((folder / reproduce.METRICS_FILE).read_text())
+    assert sorted(payload["scenarios"]) == sorted(names)
+    for name in names:
+        saved = SimulationResult.load(folder / name)
+        assert saved.scenario.name == name
+        entry = payload["scenarios"][name]
+        assert entry["metrics"] == saved.metrics
+        assert entry["transitions"] == saved.transitions
+        # And the saved metrics are those of the saved logs.
+        assert saved.metrics["num_impacts"] == len(saved.metrics["impacts"])
+        assert saved.metrics["peak_contact_force"] == pytest.approx(
+            float(saved.logs["contact_force"].max())
+        )
+    return payload
+
+
+def test_paper_figures_are_2_to_12_once_each():
+    assert [f.number for f in paper.FIGURES] == list(range(2, 13))
+    assert {f.scenario for f in paper.FIGURES} == set(paper.TEST_SCENARIOS.values())
+    names = [f.file_name for f in paper.FIGURES]
+    assert len(set(names)) == len(names)
+    assert paper.figure(12).joints == (1, 2, 3)
+    assert paper.figure(4).time_window == (0.2, 0.8)
+    assert paper.figure(11).time_window is None
+
+
+def test_paper_claims_are_consistent_with_each_other():
+    # The ratios the paper states agree with its absolute numbers.
+    f1 = paper.claim(1, "peak_force").paper
+    f2 = paper.claim(2, "peak_force").paper
+    assert f2 / f1 == pytest.approx(paper.claim(0, "force_ratio").paper, rel=0.05)
+    keys = [(c.test, c.key) for c in paper.CLAIMS]
+    assert len(set(keys)) == len(keys)
+    assert all(c.source.startswith("Sect. VI") for c in paper.CLAIMS)
+
+
+def test_short_reproduce_of_one_test(tmp_path):
+    """One scenario, 50 ms, no animation: figures 2-5 and the tables."""
+    results = reproduce.reproduce(
+        tmp_path,
+        names=["no_relaxation"],
+        overrides=["simulator.duration=0.05"],
+        html=False,
+        progress=False,
+        log=lambda message: None,
+    )
+    assert list(results) == ["no_relaxation"]
+    expected = reproduce.expected_files(["no_relaxation"], html=False)
+    assert sorted(expected) == sorted(
+        [
+            "fig02_no_relaxation_position_errors.png",
+            "fig03_no_relaxation_orientation_errors.png",
+            "fig04_no_relaxation_residuals.png",
+            "fig05_no_relaxation_torques.png",
+            "metrics.json",
+            "comparison.md",
+        ]
+    )
+    for name in expected:
+        assert (tmp_path / name).is_file(), name
+    assert not list(tmp_path.glob("fig06*"))
+    assert_metrics_json_matches_saved_results(tmp_path, ["no_relaxation"])
+    table = (tmp_path / "comparison.md").read_text()
+    # The tests that were not run say so instead of inventing a number.
+    rows = [ln for ln in table.splitlines() if ln.startswith("| 2 (")]
+    assert rows and all("| not run |" in row for row in rows)
+
+
+@pytest.mark.slow
+def test_reproduce_writes_every_file(reproduce_dir):
+    from pydrake.geometry import Meshcat
+
+    empty_viewer = len(Meshcat().StaticHtml())
+    for name in reproduce.expected_files():
+        path = reproduce_dir / name
+        assert path.is_file(), name
+        if name.endswith(".png"):
+            width, height = png_size(path)
+            assert width >= 600 and height >= 400, name
+            assert path.stat().st_size > 20_000, name
+    for name in reproduce.PAPER_SCENARIOS:
+        html = (reproduce_dir / reproduce.animation_file(name)).read_text()
+        assert len(html) > 100_000
+        # Self-contained: no script or stylesheet is fetched from the web.
+        assert not re.search(r"<script[^>]*\bsrc\s*=", html, re.I)
+        assert not re.search(r"<link[^>]*\bhref\s*=\s*[\"']https?:", html, re.I)
+        # Beyond the bare viewer, the scene and the run's recording are embedded.
+        assert len(html) > empty_viewer + 10_000
+
+
+@pytest.mark.slow
+def test_metrics_json_agrees_with_the_saved_results(reproduce_dir):
+    payload = assert_metrics_json_matches_saved_results(
+        reproduce_dir, reproduce.PAPER_SCENARIOS
+    )
+    assert len(payload["comparison"]) == len(paper.CLAIMS)
+
+
+@pytest.mark.slow
+def test_comparison_table_puts_every_paper_number_beside_ours(reproduce_dir):
+    table = (reproduce_dir / reproduce.COMPARISON_FILE).read_text()
+    rows = [ln for ln in table.splitlines() if ln.startswith("| ") and "---" not in ln]
+    claim_rows = [r for r in rows if re.match(r"\| (\d \(|1 vs 2)", r)]
+    assert len(claim_rows) == len(paper.CLAIMS)
+    for claim in paper.CLAIMS:
+        matching = [r for r in claim_rows if f"| {claim.what} |" in r]
+        assert matching, claim.what
+        cells = [c.strip() for c in matching[0].strip("|").split(" | ")]
+        paper_cell, ours_cell = cells[2], cells[3]
+        if isinstance(claim.paper, (int, float)):
+            assert paper_cell.split()[0] == f"{claim.paper:.3g}"
+        assert ours_cell not in ("", "not run")
+    saved = SimulationResult.load(reproduce_dir / "no_relaxation")
+    (peak_row,) = [
+        r for r in claim_rows if r.startswith("| 1 (") and "peak contact force" in r
+    ]
+    ours = float(peak_row.split(" | ")[3].split()[0])
+    assert ours == pytest.approx(saved.metrics["peak_contact_force"], rel=1e-2)
