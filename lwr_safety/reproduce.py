@@ -398,8 +398,14 @@ def comparison_rows(results: dict) -> list[dict]:
     return rows
 
 
-def comparison_markdown(results: dict) -> str:
-    """The comparison table (Markdown) of :func:`comparison_rows`."""
+def comparison_markdown(results: dict, tests: Iterable[int] | None = None) -> str:
+    """The comparison table (Markdown) of :func:`comparison_rows`.
+
+    Args:
+        results: results by scenario name.
+        tests: only the claims of these tests (1, 2, 3; 0 for the ratios
+            between tests 1 and 2); default all.
+    """
     names = {0: "1 vs 2", **{k: f"{k} ({v})" for k, v in paper.TEST_SCENARIOS.items()}}
     lines = [
         "# The paper's numbers beside ours",
@@ -413,6 +419,9 @@ def comparison_markdown(results: dict) -> str:
     ]
     order = [1, 2, 3, 0]
     rows = sorted(comparison_rows(results), key=lambda row: order.index(row["test"]))
+    if tests is not None:
+        wanted = set(tests)
+        rows = [row for row in rows if row["test"] in wanted]
     for row in rows:
         cells = [
             names[row["test"]],
@@ -422,7 +431,9 @@ def comparison_markdown(results: dict) -> str:
             row["note"],
             row["source"],
         ]
-        lines.append("| " + " | ".join(str(c).replace("|", "\\|") for c in cells) + " |")
+        lines.append(
+            "| " + " | ".join(str(c).replace("|", "\\|") for c in cells) + " |"
+        )
     lines += ["", "Run statistics:", ""]
     lines += [
         "| scenario | wall time | real-time factor | integrator steps |",
