@@ -11,7 +11,6 @@ from pathlib import Path
 
 import nbformat
 import pytest
-from jupyter_client.kernelspec import NATIVE_KERNEL_NAME
 from nbclient import NotebookClient
 
 NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.ipynb"))
@@ -46,14 +45,15 @@ def test_notebooks_are_stored_without_outputs():
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
 def test_notebook_runs(path, tmp_path, monkeypatch):
     monkeypatch.setenv("LWR_SAFETY_NOTEBOOK_DURATION", DURATION)
-    # The kernel is this interpreter (ipykernel's native "python3" spec runs
-    # sys.executable), so a fresh venv needs no registered kernel.
-    assert NATIVE_KERNEL_NAME == "python3"
+    # The kernel must be this interpreter: ipykernel's "python3" spec runs
+    # "python", which jupyter_client replaces by sys.executable; the PATH is
+    # a second guard. A fresh venv needs no registered kernel.
     monkeypatch.setenv(
         "PATH", str(Path(sys.executable).parent) + os.pathsep + os.environ["PATH"]
     )
     book = nbformat.read(path, as_version=4)
     book.cells.insert(0, nbformat.v4.new_code_cell(WARNINGS_AS_ERRORS))
+    book.cells.insert(1, nbformat.v4.new_code_cell("import sys\nprint(sys.executable)"))
     client = NotebookClient(
         book,
         timeout=600,
@@ -61,6 +61,8 @@ def test_notebook_runs(path, tmp_path, monkeypatch):
         resources={"metadata": {"path": str(tmp_path)}},
     )
     client.execute()  # raises CellExecutionError naming the failing cell
+    kernel_python = book.cells[1].outputs[0]["text"].strip()
+    assert Path(kernel_python).resolve() == Path(sys.executable).resolve()
     errors = [
         output
         for cell in book.cells
