@@ -1,0 +1,236 @@
+"""The momentum residual observer of eq. (7) and the detection signals.
+
+:class:`MomentumObserver` is the LeafSystem; :func:`collision_detection_index`
+(eq. (23)) and :func:`residual_max` (eq. (25)) are the scalar detection
+signals the supervisor computes from its output.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import MultibodyForces
+from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
+
+from lwr_safety import dynamics
+
+
+class _Scratch:
+    """Per-context scratch: the internal plant context and dynamic terms.
+
+    The terms are computed from it once per value of the ``state`` input.
+    """
+
+    def __init__(self, plant: MultibodyPlant):
+        self.plant = plant
+        self.plant_context = plant.CreateDefaultContext()
+        self.forces = MultibodyForces(plant)
+        n = plant.num_velocities()
+        self.p = np.zeros(n)
+        self.terms = np.zeros(n)
+
+    def __deepcopy__(self, memo):
+        # Every cache entry value gets its own plant context.
+        other = _Scratch.__new__(_Scratch)
+        other.plant = self.plant
+        other.plant_context = self.plant_context.Clone()
+        other.forces = MultibodyForces(self.plant)
+        other.p = self.p.copy()
+        other.terms = self.terms.copy()
+        return other
+
+
+class MomentumObserver(LeafSystem):
+    r"""The momentum-based residual r of eq. (7), as a continuous-state system.
+
+    .. math::
+        r(t) = K_I \left[p(t) - p(0) - \int_0^t (\tau + C^T(q, \dot q)\dot q
+               - g(q) - f(q, \dot q) + r)\, ds\right],\quad p = M(q)\dot q.
+
+    Its dynamics are eq. (8), dr/dt = K_I (tau_K - r): r is the external
+    (collision) joint torque tau_K passed through K_I / (s + K_I), whatever
+    the commanded torque.
+
+    The n continuous states are z = p(0) + integral(...), so that
+    r = K_I (p - z) and dz/dt = tau + C^T qd - g - f + r. The residual is zero
+    at t = 0 when z(0) = p(0), whatever the initial velocity: an
+    initialization event sets z = p(q, qd) from the ``state`` input when a
+    Simulator is initialized, and :meth:`set_initial_state` does the same by
+    hand (for a context that is not run by a Simulator, or to restart). A
+    context's default state is z = 0, correct only for a robot at rest.
+
+    The dynamic terms come from the plant it is given (the arm-only model,
+    never the simulated scene): M(q), g(q) = gravity, f = joint damping and
+    every other force element (:func:`lwr_safety.dynamics.dissipative_forces`)
+    and C^T qd (:class:`lwr_safety.dynamics.CoriolisTransposeTimesV`, exact).
+    They are computed once per context per value of the ``state`` input, in a
+    cache entry that also holds the internal plant context.
+
+    .. pydrake_system::
+
+        name: MomentumObserver
+        input_ports:
+        - state
+        - actuation
+        output_ports:
+        - residual
+
+    - ``state`` (2n): the robot state [q; qd] (rad, rad/s), the plant's
+      state output.
+    - ``actuation`` (n): the commanded generalized torque tau (Nm), in the
+      plant's velocity order. For the LWR (one actuator per joint, B = I) it
+      is the plant's actuation input; for an underactuated plant pass B u.
+    - ``residual`` (n): r (Nm). It has no direct feedthrough from
+      ``actuation`` (only from ``state``), so a controller may read the
+      residual and drive the observer's actuation without an algebraic loop.
+
+    Args:
+        plant: a finalized MultibodyPlant with revolute or prismatic joints
+            (num_positions == num_velocities == n), the robot model.
+        K_I: the observer gain (1/s), a positive scalar or n positive values.
+
+    Raises:
+        ValueError: if K_I is not positive and finite, or has the wrong length,
+            or the plant is not supported.
+    """
+
+    def __init__(self, plant: MultibodyPlant, K_I):
+        super().__init__()
+        if not plant.is_finalized():
+            raise ValueError("MomentumObserver needs a finalized plant")
+        n = plant.num_velocities()
+        if plant.num_positions() != n:
+            raise ValueError(
+                f"MomentumObserver needs qdot = v: the plant has "
+                f"{plant.num_positions()} positions and {n} velocities"
+            )
+        K = np.asarray(K_I, dtype=float)
+        if K.ndim == 0:
+            K = np.full(n, float(K))
+        if K.shape != (n,):
+            raise ValueError(
+                f"K_I must be a scalar or {n} values (one per joint), got shape "
+                f"{np.shape(K_I)}"
+            )
+        if not np.all(np.isfinite(K)) or np.any(K <= 0):
+            raise ValueError(f"K_I must be positive and finite, got {K.tolist()}")
+        self._plant = plant
+        self._n = n
+        self._K_I = K
+        self._coriolis_transpose = dynamics.coriolis_transpose_evaluator(plant)
+
+        self._state_port = self.DeclareVectorInputPort("state", 2 * n)
+        self._actuation_port = self.DeclareVectorInputPort("actuation", n)
+        self.DeclareContinuousState(n)
+        state_ticket = self.input_port_ticket(self._state_port.get_index())
+        self._scratch = self.DeclareCacheEntry(
+            description="plant context and dynamic terms",
+            value_producer=ValueProducer(
+                allocate=lambda: AbstractValue.Make(_Scratch(plant)),
+                calc=self._calc_scratch,
+            ),
+            prerequisites_of_calc={state_ticket},
+        )
+        self._residual_port = self.DeclareVectorOutputPort(
+            "residual",
+            BasicVector(n),
+            self._calc_residual,
+            prerequisites_of_calc={state_ticket, self.xc_ticket()},
+        )
+        self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
+
+    @property
+    def K_I(self) -> np.ndarray:
+        """The observer gains (1/s), n values."""
+        return self._K_I.copy()
+
+    def get_state_input_port(self):
+        """The ``state`` input port (2n)."""
+        return self._state_port
+
+    def get_actuation_input_port(self):
+        """The ``actuation`` input port (n)."""
+        return self._actuation_port
+
+    def get_residual_output_port(self):
+        """The ``residual`` output port (n)."""
+        return self._residual_port
+
+    def _calc_scratch(self, context, abstract_value):
+        scratch = abstract_value.get_mutable_value()
+        plant, plant_context = scratch.plant, scratch.plant_context
+        x = self._state_port.Eval(context)
+        plant.SetPositionsAndVelocities(plant_context, x)
+        v = x[self._n :]
+        scratch.p = plant.CalcMassMatrix(plant_context) @ v
+        # -g - f: every force element (gravity, damping, ...), Drake's sign.
+        forces = dynamics.force_element_forces(plant, plant_context, scratch.forces)
+        scratch.terms = self._coriolis_transpose(plant_context, v) + forces
+
+    def _eval_scratch(self, context) -> _Scratch:
+        return self._scratch.Eval(context)
+
+    def _residual(self, context) -> np.ndarray:
+        z = context.get_continuous_state_vector().CopyToVector()
+        return self._K_I * (self._eval_scratch(context).p - z)
+
+    def _calc_residual(self, context, output):
+        output.SetFromVector(self._residual(context))
+
+    def DoCalcTimeDerivatives(self, context, derivatives):
+        """dz/dt = tau + C^T qd - g - f + r."""
+        scratch = self._eval_scratch(context)
+        z = context.get_continuous_state_vector().CopyToVector()
+        r = self._K_I * (scratch.p - z)
+        tau = self._actuation_port.Eval(context)
+        derivatives.get_mutable_vector().SetFromVector(tau + scratch.terms + r)
+
+    def _initialize(self, context, state):
+        state.get_mutable_continuous_state().get_mutable_vector().SetFromVector(
+            self._eval_scratch(context).p
+        )
+
+    def set_initial_state(self, context, q0, v0) -> None:
+        """Sets z = p(q0, v0) in ``context``, so that r = 0 at q0, v0.
+
+        Args:
+            context: a context of this system (not of the plant).
+            q0: the robot's initial positions (n).
+            v0: the robot's initial velocities (n).
+        """
+        scratch = _Scratch(self._plant)
+        plant = self._plant
+        plant.SetPositionsAndVelocities(scratch.plant_context, np.r_[q0, v0])
+        p0 = plant.CalcMassMatrix(scratch.plant_context) @ np.asarray(v0, float)
+        context.SetContinuousState(p0)
+
+
+def collision_detection_index(r, r_low) -> float:
+    """CD = max_i |r_i| / r_low,i of eq. (23) (dimensionless).
+
+    A collision is detected when CD > 1, i.e. when any |r_i| exceeds its
+    threshold r_low,i.
+
+    Args:
+        r: the residual (Nm), n values.
+        r_low: the detection thresholds (Nm), a positive scalar or n values.
+    """
+    r = np.asarray(r, dtype=float)
+    r_low = np.broadcast_to(np.asarray(r_low, dtype=float), r.shape)
+    if np.any(r_low <= 0):
+        raise ValueError(f"r_low must be positive, got {r_low.tolist()}")
+    return float(np.max(np.abs(r) / r_low))
+
+
+def residual_max(r) -> tuple[float, int]:
+    """r_CD = max_i |r_i| of eq. (25) (Nm), and the joint i (0-based) attaining it.
+
+    Ties go to the lowest joint index.
+    """
+    a = np.abs(np.asarray(r, dtype=float))
+    i = int(np.argmax(a))
+    return float(a[i]), i
+
+
+__all__ = ["MomentumObserver", "collision_detection_index", "residual_max"]
