@@ -7,6 +7,7 @@ record); nothing is copied from the paper. The paper's numbers live in
 
 import numpy as np
 
+from lwr_safety.kinematics import wrap_angle
 from lwr_safety.modes import Mode
 
 IMPACT_FORCE_THRESHOLD = 0.1
@@ -16,11 +17,6 @@ REST_SPEED = 1.0e-2
 """The arm is at rest when every joint speed is below this (rad/s)."""
 
 BODY_LABELS = ["base"] + [f"link {i}" for i in range(1, 8)]
-
-
-def wrap_angle(angle: np.ndarray) -> np.ndarray:
-    """Wraps angles (rad) into [-pi, pi)."""
-    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
 
 
 def position_error(logs: dict) -> np.ndarray:
@@ -102,12 +98,22 @@ def _first_time(time: np.ndarray, mask: np.ndarray):
     return float(time[hits[0]]) if hits.size else None
 
 
-def compute_metrics(logs: dict, transitions: list[dict]) -> dict:
+def compute_metrics(logs: dict, transitions: list[dict], r_low=None) -> dict:
     """Every metric of a run, as plain JSON-ready numbers.
+
+    Each impact gets two detection delays: ``detection_delay``, from the
+    impact's start (contact force above :data:`IMPACT_FORCE_THRESHOLD`) to
+    the first CD > 1; and ``detection_delay_from_threshold``, from the first
+    instant at which the true contact torque itself crosses a detection
+    threshold (max_i |tau_K,i| / r_low,i > 1) to the first CD > 1: the delay
+    that the observer adds, since no residual can flag a torque that is
+    still below the thresholds. None where the event never happens.
 
     Args:
         logs: the run's logs (see :class:`lwr_safety.results.SimulationResult`).
         transitions: the supervisor's record, as dicts.
+        r_low: the detection thresholds (Nm), n values; None to skip the
+            threshold-based delay.
 
     Returns:
         A dict; forces in N, speeds in m/s, times in s, position errors in m,
@@ -119,10 +125,22 @@ def compute_metrics(logs: dict, transitions: list[dict]) -> dict:
     e_o = np.degrees(np.linalg.norm(orientation_error(logs), axis=1))
     impacts = find_impacts(logs)
     detected = logs["collision_index"] > 1.0
+    true_above = (
+        np.max(np.abs(logs["tau_contact"]) / np.asarray(r_low), axis=1) > 1.0
+        if r_low is not None
+        else np.zeros(len(time), dtype=bool)
+    )
     for impact in impacts:
         after = detected & (time >= impact["start"] - 1e-12)
         t = _first_time(time, after)
         impact["detection_delay"] = None if t is None else t - impact["start"]
+        during = (time >= impact["start"] - 1e-12) & (time <= impact["end"] + 1e-12)
+        t_true = _first_time(time, true_above & during)
+        impact["torque_above_threshold"] = t_true is not None
+        t_det = _first_time(time, detected & (time >= (t_true or 0.0) - 1e-12))
+        impact["detection_delay_from_threshold"] = (
+            None if t_true is None or t_det is None else t_det - t_true
+        )
     peak = max(impacts, key=lambda i: i["peak_force"]) if impacts else None
     modes = [Mode(int(m)).name for m in np.unique(logs["mode"])]
     abort_time = next(
@@ -138,6 +156,11 @@ def compute_metrics(logs: dict, transitions: list[dict]) -> dict:
         elif still_moving[-1] + 1 < len(time):
             rest_time = float(time[still_moving[-1] + 1])
     delays = [i["detection_delay"] for i in impacts if i["detection_delay"] is not None]
+    delays_thr = [
+        i["detection_delay_from_threshold"]
+        for i in impacts
+        if i["detection_delay_from_threshold"] is not None
+    ]
     first_detection = _first_time(time, detected)
     return {
         "peak_contact_force": float(np.max(logs["contact_force"])),
@@ -151,6 +174,7 @@ def compute_metrics(logs: dict, transitions: list[dict]) -> dict:
         "links_hit": sorted({link for i in impacts for link in i["links"]}),
         "first_detection_time": first_detection,
         "max_detection_delay": max(delays) if delays else None,
+        "max_detection_delay_from_threshold": max(delays_thr) if delays_thr else None,
         "undetected_impacts": sum(i["detection_delay"] is None for i in impacts),
         "peak_position_error": float(np.max(e_p)),
         "final_position_error": float(e_p[-1]),

@@ -36,8 +36,10 @@ def _vec(*values):
 class RobotConfig:
     """The arm: initial state and model options."""
 
-    # Initial joint positions (rad), 7 values.
-    q0: list[float] = _vec(0.0, 0.6, 0.0, -1.6, 0.0, 0.9, 0.0)
+    # Initial joint positions (rad), 7 values. The default puts the flange,
+    # pointing down, at the start of the paper's line (0.89 m along +y at
+    # x = -0.35 m, z = 0.35 m), elbow up; see the README for the choice.
+    q0: list[float] = _vec(0.9937, 0.6316, -0.1302, -1.4995, 0.0903, 1.0163, 0.8407)
     # Initial joint velocities (rad/s), 7 values.
     v0: list[float] = _vec(0, 0, 0, 0, 0, 0, 0)
     # Reflected actuator (rotor) inertia on each joint, link side (kg m^2),
@@ -57,14 +59,18 @@ class ObstacleConfig:
 
     # Whether the sphere is in the scene at all.
     enabled: bool = True
-    # Centre of the sphere in the world frame, p_WS (m), 3 values.
-    position: list[float] = _vec(0.45, 0.0, 0.75)
+    # Centre of the sphere in the world frame, p_WS (m), 3 values. The default
+    # lies above the path, near the elbow halfway along it: in free motion the
+    # link-4 capsule would first touch it at t = 0.40 s and sink 3 cm into it.
+    position: list[float] = _vec(-0.121, -0.008, 0.779)
     # Sphere radius (m). The paper: 8 cm diameter.
     radius: float = 0.04
-    # Contact model of the sphere: "hydroelastic" (a compliant hydroelastic
-    # sphere against the arm's rigid geometry) or "point" (Drake's penalty
-    # point contact, linear in penetration with `point_stiffness`).
-    contact_model: str = "hydroelastic"
+    # Contact model of the sphere: "point" (Drake's penalty point contact,
+    # linear in penetration with `point_stiffness`: the paper's "uniform
+    # stiffness") or "hydroelastic" (a compliant hydroelastic sphere against
+    # the arm's rigid geometry; its force grows like d^2, so its secant
+    # stiffness varies by +-44 % over 10-60 N: see models/README.md).
+    contact_model: str = "point"
     # Hydroelastic modulus of the compliant sphere (Pa); see models/README.md
     # for the calibration against the paper's 1e4 N/m.
     hydroelastic_modulus: float = 1.6e6
@@ -133,8 +139,9 @@ class ControllerConfig:
     # Abort joint damping K_V (Nm s/rad), 7 values, eq. (26). The paper:
     # 2 K_V0.
     K_V: list[float] = _vec(50, 40, 30, 20, 15, 13, 10)
-    # Damping of the task-space inverse near singularities (dimensionless,
-    # relative to the largest eigenvalue of J M^-1 J^T); see the controller.
+    # Damping of the task-space inverse near singularities (dimensionless):
+    # the floor on the eigenvalues of the Jacobi-scaled J M^-1 J^T, relative
+    # to its largest; see TaskSpaceController.
     singularity_damping: float = 1.0e-6
     # Whether the commanded torque is clipped at the robot's effort limits.
     saturate: bool = True

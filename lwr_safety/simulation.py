@@ -159,7 +159,7 @@ def simulate(
             parts.supervisor.GetMyContextFromRoot(context)
         )
     ]
-    metrics = compute_metrics(logs, transitions)
+    metrics = compute_metrics(logs, transitions, r_low=scenario.supervisor.r_low)
     # The steady torque against gravity at the final configuration (Nm).
     arm_context = parts.arm_plant.CreateDefaultContext()
     parts.arm_plant.SetPositions(arm_context, logs["q"][-1])

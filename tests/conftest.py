@@ -9,3 +9,30 @@ from lwr_safety.scenario import load_scenario
 def default_scenario():
     """The shipped ``no_relaxation`` scenario, freshly loaded."""
     return load_scenario("no_relaxation")
+
+
+PAPER_SCENARIOS = ("no_relaxation", "orientation_relaxation", "task_abort")
+
+
+@pytest.fixture(scope="session")
+def reproduce_dir(tmp_path_factory):
+    """A folder where ``lwr_safety.reproduce.reproduce`` ran once this session.
+
+    The paper's three full runs are the slowest part of the suite: every test
+    of the paper's claims and of the reproduce command reads them from here.
+    """
+    from lwr_safety.reproduce import reproduce
+
+    out = tmp_path_factory.mktemp("reproduce")
+    reproduce(out)
+    return out
+
+
+@pytest.fixture(scope="session")
+def paper_results(reproduce_dir):
+    """The three saved results of the paper's tests, by scenario name."""
+    from lwr_safety.results import SimulationResult
+
+    return {
+        name: SimulationResult.load(reproduce_dir / name) for name in PAPER_SCENARIOS
+    }

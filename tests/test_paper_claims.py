@@ -1,0 +1,102 @@
+"""The paper's claims on full runs of its three tests (Sect. VI).
+
+The runs come from the session fixture ``paper_results`` (one run of each
+scenario, shared with the reproduce tests). Ground truth for the residual is
+the simulated plant's own generalized contact forces.
+"""
+
+import numpy as np
+import pytest
+
+from lwr_safety import load_scenario
+from lwr_safety.modes import Mode
+
+pytestmark = pytest.mark.slow
+
+
+def _filtered(time, tau_K, K_I):
+    """tau_K through K_I / (s + K_I), integrated here by the trapezoidal rule."""
+    y = np.zeros_like(tau_K)
+    for k in range(1, len(time)):
+        h = time[k] - time[k - 1]
+        # Trapezoidal (Tustin) step of ydot = K (u - y).
+        a = 0.5 * K_I * h
+        y[k] = ((1 - a) * y[k - 1] + a * (tau_K[k] + tau_K[k - 1])) / (1 + a)
+    return y
+
+
+def test_no_relaxation_hits_link_4_and_completes_the_task(paper_results):
+    m = paper_results["no_relaxation"].metrics
+    assert "link 4" in m["links_hit"]
+    assert m["num_impacts"] >= 1
+    assert m["final_position_error"] < 5e-3
+
+
+def test_no_relaxation_detects_every_impact_within_5_ms(paper_results):
+    """Each impact is flagged (CD > 1) at most 5 ms after its contact torque
+    crosses a detection threshold, and the strongest one within 5 ms of its
+    first contact. (A gentle touch whose torque stays below r_low for a while
+    is, by design, not a detectable collision until it crosses it.)"""
+    m = paper_results["no_relaxation"].metrics
+    assert m["impacts"]
+    for impact in m["impacts"]:
+        assert impact["detection_delay"] is not None, impact
+        if impact["torque_above_threshold"]:
+            assert impact["detection_delay_from_threshold"] <= 5e-3, impact
+    strongest = max(m["impacts"], key=lambda i: i["peak_force"])
+    assert strongest["detection_delay"] <= 5e-3, strongest
+
+
+def test_no_relaxation_only_nominal_and_reacting(paper_results):
+    modes = set(paper_results["no_relaxation"].logs["mode"].tolist())
+    assert modes <= {Mode.NOMINAL, Mode.REACTING}
+    assert Mode.REACTING in modes
+
+
+def test_relaxation_trades_orientation_for_force_and_position(paper_results):
+    full = paper_results["no_relaxation"].metrics
+    relaxed = paper_results["orientation_relaxation"].metrics
+    assert Mode.RELAXED.name in relaxed["modes_visited"]
+    assert relaxed["peak_contact_force"] < full["peak_contact_force"]
+    assert relaxed["peak_orientation_error_deg"] > full["peak_orientation_error_deg"]
+    assert relaxed["final_orientation_error_deg"] < 1.0
+    assert relaxed["peak_position_error"] < full["peak_position_error"]
+
+
+def test_task_abort_latches_and_comes_to_rest_on_gravity(paper_results):
+    result = paper_results["task_abort"]
+    m, mode = result.metrics, result.logs["mode"]
+    aborted = np.flatnonzero(mode == Mode.ABORTED)
+    assert aborted.size > 0
+    assert np.all(mode[aborted[0] :] == Mode.ABORTED)  # latched
+    assert m["rest_time"] is not None
+    assert m["rest_time"] - m["abort_time"] <= 0.15
+    assert np.max(np.abs(result.logs["v"][-1])) < 1e-2
+    assert m["final_torque_minus_gravity"] < 1e-6
+
+
+@pytest.mark.parametrize(
+    "name", ["no_relaxation", "orientation_relaxation", "task_abort"]
+)
+def test_residual_tracks_filtered_contact_torque(paper_results, name):
+    result = paper_results[name]
+    logs = result.logs
+    K_I = np.asarray(result.scenario.observer.K_I)
+    expected = _filtered(logs["time"], logs["tau_contact"], K_I)
+    peak = np.max(np.abs(logs["tau_contact"]))
+    assert peak > 1.0  # there was a real contact
+    error = np.max(np.abs(logs["residual"] - expected))
+    assert error < 0.05 * peak, (error, peak)
+
+
+def test_no_obstacle_no_false_positive():
+    from lwr_safety import apply_overrides, simulate
+
+    scenario = apply_overrides(
+        load_scenario("no_relaxation"), ["obstacle.enabled=false"]
+    )
+    result = simulate(scenario)
+    assert result.metrics["num_impacts"] == 0
+    assert np.max(result.logs["collision_index"]) < 1.0
+    assert set(result.logs["mode"].tolist()) == {Mode.NOMINAL}
+    assert result.transitions == []
