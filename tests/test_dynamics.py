@@ -1,0 +1,151 @@
+"""Tests of lwr_safety.dynamics against Pinocchio, AutoDiff and the plant."""
+
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pydrake
+import pytest
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import RevoluteSpring, SpatialInertia
+
+from lwr_safety import dynamics
+from lwr_safety.plant import arm_model_path, make_arm_plant
+
+ACROBOT = Path(pydrake.__file__).parent / "share/drake/examples/acrobot/Acrobot.urdf"
+TEST_ROBOT = Path(__file__).parent / "models" / "three_link_prismatic.urdf"
+
+
+def _drake_plant(path):
+    plant = MultibodyPlant(0.0)
+    Parser(plant).AddModels(str(path))
+    plant.Finalize()
+    return plant
+
+
+def _pinocchio_model(path):
+    # Pinocchio (urdfdom) wants the "world" link that Drake's URDFs only name.
+    xml = Path(path).read_text()
+    if '"world"' in xml and 'link name="world"' not in xml:
+        head, tail = xml.split("<robot", 1)
+        tag, rest = tail.split(">", 1)
+        xml = f'{head}<robot{tag}>\n<link name="world"/>{rest}'
+    # Pinocchio's "continuous" joints take (cos, sin) positions: use revolute.
+    xml = xml.replace(
+        'type="continuous">',
+        'type="revolute"><limit lower="-9" upper="9" effort="1" velocity="1"/>',
+    )
+    return pin.buildModelFromXML(xml)
+
+
+def _random_states(n, count, seed):
+    rng = np.random.default_rng(seed)
+    return rng.uniform(-np.pi, np.pi, (count, n)), rng.uniform(-3, 3, (count, n))
+
+
+def _rel(a, b):
+    return np.linalg.norm(a - b) / max(np.linalg.norm(b), 1e-300)
+
+
+@pytest.mark.parametrize("path", [arm_model_path(), ACROBOT, TEST_ROBOT], ids=str)
+def test_coriolis_transpose_matches_pinocchio(path):
+    plant = make_arm_plant() if path == arm_model_path() else _drake_plant(path)
+    context = plant.CreateDefaultContext()
+    model = _pinocchio_model(path)
+    data = model.createData()
+    assert model.nv == plant.num_velocities()
+    qs, vs = _random_states(model.nv, 50, seed=3)
+    worst = 0.0
+    for q, v in zip(qs, vs, strict=True):
+        plant.SetPositions(context, q)
+        plant.SetVelocities(context, v)
+        expected = pin.computeCoriolisMatrix(model, data, q, v).T @ v
+        # The Pinocchio and Drake models agree (same file): check M too.
+        np.testing.assert_allclose(
+            pin.crba(model, data, q), plant.CalcMassMatrix(context), atol=1e-10
+        )
+        worst = max(
+            worst, _rel(dynamics.coriolis_transpose_times_v(plant, context), expected)
+        )
+    assert worst < 1e-9
+
+
+@pytest.mark.parametrize("path", [arm_model_path(), ACROBOT, TEST_ROBOT], ids=str)
+def test_fast_equals_autodiff_baseline(path):
+    plant = make_arm_plant() if path == arm_model_path() else _drake_plant(path)
+    context = plant.CreateDefaultContext()
+    qs, vs = _random_states(plant.num_velocities(), 50, seed=4)
+    for q, v in zip(qs, vs, strict=True):
+        plant.SetPositions(context, q)
+        plant.SetVelocities(context, v)
+        fast = dynamics.coriolis_transpose_times_v(plant, context)
+        slow = dynamics.coriolis_transpose_times_v_autodiff(plant, context)
+        assert _rel(fast, slow) < 1e-9
+
+
+def test_first_joint_is_cyclic_and_factorization_matches():
+    # C^T v = dT/dq: the first joint of a fixed-base arm with a vertical
+    # first axis is cyclic. And Pinocchio's C (for which Mdot = C + C^T) gives
+    # Drake's C v: the two use the same factorization.
+    plant = make_arm_plant()
+    context = plant.CreateDefaultContext()
+    model = _pinocchio_model(arm_model_path())
+    data = model.createData()
+    q, v = _random_states(7, 1, seed=5)
+    plant.SetPositions(context, q[0])
+    plant.SetVelocities(context, v[0])
+    ctv = dynamics.coriolis_transpose_times_v(plant, context)
+    assert abs(ctv[0]) < 1e-12 * np.linalg.norm(ctv)
+    C = pin.computeCoriolisMatrix(model, data, q[0], v[0])
+    assert _rel(C @ v[0], plant.CalcBiasTerm(context)) < 1e-9
+
+
+def test_dissipative_forces_acrobot_damping():
+    plant = _drake_plant(ACROBOT)
+    context = plant.CreateDefaultContext()
+    plant.SetPositions(context, [0.3, -0.7])
+    plant.SetVelocities(context, [1.5, -2.0])
+    damping = np.array(
+        [plant.GetJointByName(name).default_damping() for name in ("shoulder", "elbow")]
+    )
+    assert np.all(damping > 0)
+    np.testing.assert_allclose(
+        dynamics.dissipative_forces(plant, context), damping * [1.5, -2.0], rtol=1e-12
+    )
+    # Gravity is not double counted: force elements = -(g + f).
+    np.testing.assert_allclose(
+        dynamics.force_element_forces(plant, context),
+        -(dynamics.gravity(plant, context) + damping * [1.5, -2.0]),
+        rtol=1e-12,
+    )
+
+
+def test_dissipative_forces_include_other_force_elements():
+    plant = MultibodyPlant(0.0)
+    Parser(plant).AddModels(str(ACROBOT))
+    elbow = plant.GetJointByName("elbow")
+    plant.AddForceElement(RevoluteSpring(elbow, nominal_angle=0.2, stiffness=3.0))
+    plant.Finalize()
+    context = plant.CreateDefaultContext()
+    plant.SetPositions(context, [0.1, 0.5])
+    plant.SetVelocities(context, [0.0, 0.0])
+    f = dynamics.dissipative_forces(plant, context)
+    np.testing.assert_allclose(f, [0.0, 3.0 * (0.5 - 0.2)], atol=1e-12)
+
+
+def test_lwr_has_no_dissipative_forces():
+    plant = make_arm_plant()
+    context = plant.CreateDefaultContext()
+    plant.SetVelocities(context, np.ones(7))
+    np.testing.assert_array_equal(dynamics.dissipative_forces(plant, context), 0.0)
+
+
+def test_rejects_floating_body():
+    plant = MultibodyPlant(0.0)
+    Parser(plant).AddModels(str(ACROBOT))
+    instance = plant.AddModelInstance("free")
+    plant.AddRigidBody("free", instance, SpatialInertia.SolidSphereWithMass(1.0, 0.1))
+    plant.Finalize()
+    with pytest.raises(ValueError, match="revolute and prismatic"):
+        dynamics.CoriolisTransposeTimesV(plant)
