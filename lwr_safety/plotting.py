@@ -34,16 +34,17 @@ from lwr_safety.metrics import (
 from lwr_safety.modes import Mode
 
 MODE_COLORS = {
-    Mode.NOMINAL: "tab:green",
+    Mode.NOMINAL: "0.55",
     Mode.REACTING: "tab:orange",
     Mode.RELAXED: "tab:purple",
     Mode.ABORTED: "tab:red",
     Mode.REFLEX: "tab:brown",
 }
-"""Colour of each mode's transition line."""
+"""Colour of each mode: its transition lines and its band on top of the axes."""
 
 IMPACT_COLOR = "0.85"
-AXIS_COLORS = ("tab:blue", "tab:orange", "tab:green")
+AXIS_COLORS = ("tab:blue", "tab:green", "k")
+"""Colours of the x, y, z (roll, pitch, yaw) curves: none is a mode colour."""
 TIME_LABEL = "t [s]"
 
 
@@ -82,17 +83,44 @@ def _decorate(ax, result, window=None) -> None:
         ax.axvline(
             t,
             color=MODE_COLORS[Mode[transition["to"]]],
-            lw=1.0,
-            alpha=0.8,
+            lw=0.9,
+            ls=":",
             zorder=1,
             gid="transition",
         )
+    _mode_band(ax, result)
     ax.grid(True, lw=0.3, alpha=0.6)
     if window is not None:
         ax.set_xlim(*window)
     else:
         time = _time(result)
         ax.set_xlim(time[0], time[-1])
+
+
+def _mode_band(ax, result) -> None:
+    """A thin band along the top of the axes, coloured by the mode (not NOMINAL)."""
+    time = _time(result)
+    mode = np.asarray(result.logs["mode"])
+    if mode.size == 0:
+        return
+    changes = np.flatnonzero(np.diff(mode)) + 1
+    starts = np.concatenate(([0], changes))
+    ends = np.concatenate((changes, [len(mode)]))
+    for a, b in zip(starts, ends, strict=True):
+        m = Mode(int(mode[a]))
+        if m == Mode.NOMINAL:
+            continue
+        t_end = time[b] if b < len(time) else time[-1]
+        ax.axvspan(
+            time[a],
+            t_end,
+            ymin=0.965,
+            ymax=1.0,
+            color=MODE_COLORS[m],
+            lw=0,
+            zorder=3,
+            gid="mode",
+        )
 
 
 def _period(result) -> float:
@@ -118,9 +146,11 @@ def _context_handles(result, window=None) -> list:
                 [],
                 [],
                 color=MODE_COLORS[mode],
-                lw=1.0,
-                alpha=0.8,
-                label=f"-> {mode.name}",
+                lw=0.9,
+                ls=":",
+                label=f"{mode.name} (band on top; dotted: entered)"
+                if mode != Mode.NOMINAL
+                else "back to NOMINAL (dotted)",
             )
         )
     return handles
