@@ -126,8 +126,11 @@ def test_comparison_table_puts_every_paper_number_beside_ours(reproduce_dir):
     claim_rows = [r for r in rows if re.match(r"\| (\d \(|1 vs 2)", r)]
     assert len(claim_rows) == len(paper.CLAIMS)
     for claim in paper.CLAIMS:
-        matching = [r for r in claim_rows if f"| {claim.what} |" in r]
-        assert matching, claim.what
+        prefix = "| 1 vs 2 |" if claim.test == 0 else f"| {claim.test} ("
+        matching = [
+            r for r in claim_rows if r.startswith(prefix) and f"| {claim.what} |" in r
+        ]
+        assert len(matching) == 1, claim.what
         cells = [c.strip() for c in matching[0].strip("|").split(" | ")]
         paper_cell, ours_cell = cells[2], cells[3]
         if isinstance(claim.paper, (int, float)):
