@@ -10,6 +10,9 @@ The public API::
     result = simulate(scenario)
 """
 
+from lwr_safety.diagram import DiagramParts, build_diagram
+from lwr_safety.modes import Mode
+from lwr_safety.results import SimulationResult
 from lwr_safety.scenario import (
     Scenario,
     ScenarioError,
@@ -17,13 +20,19 @@ from lwr_safety.scenario import (
     load_scenario,
     scenario_names,
 )
+from lwr_safety.simulation import simulate
 
 __all__ = [
+    "DiagramParts",
+    "Mode",
     "Scenario",
     "ScenarioError",
+    "SimulationResult",
     "apply_overrides",
+    "build_diagram",
     "load_scenario",
     "scenario_names",
+    "simulate",
 ]
 
 __version__ = "0.1.0"

@@ -1,0 +1,16 @@
+"""The LeafSystems of the closed loop, one module each."""
+
+from lwr_safety.systems.cartesian_trajectory import CartesianTrajectory
+from lwr_safety.systems.collision_supervisor import CollisionSupervisor, Transition
+from lwr_safety.systems.contact_monitor import ContactMonitor
+from lwr_safety.systems.momentum_observer import MomentumObserver
+from lwr_safety.systems.task_space_controller import TaskSpaceController
+
+__all__ = [
+    "CartesianTrajectory",
+    "CollisionSupervisor",
+    "ContactMonitor",
+    "MomentumObserver",
+    "TaskSpaceController",
+    "Transition",
+]
