@@ -213,3 +213,28 @@ def test_format_metrics_lists_impacts():
     assert "12.5 N" in text
     assert re.search(r"abort_time\s+-$", text, re.M)
     assert re.search(r"1\s+0.250\s+0.300\s+12.50\s+1.500\s+link 4", text)
+
+
+def test_simulate_with_live_meshcat_does_not_wait_without_a_terminal(tmp_path):
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "lwr_safety",
+            "simulate",
+            "no_relaxation",
+            "--set",
+            SHORT,
+            "--out",
+            str(tmp_path),
+            "--meshcat",
+            "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+        stdin=subprocess.DEVNULL,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert re.search(r"^Meshcat: http://\S+", proc.stderr, re.M)
+    assert (tmp_path / "logs.npz").is_file()
