@@ -7,8 +7,10 @@ Common to all of them:
 
 - the impact intervals (``result.metrics["impacts"]``: contact force above
   :data:`lwr_safety.metrics.IMPACT_FORCE_THRESHOLD`) are shaded;
-- the supervisor's mode changes (``result.transitions``) are vertical lines
-  coloured by the mode entered;
+- the supervisor's mode is a coloured band along the top of each axes
+  (orange REACTING, purple RELAXED, red ABORTED; none while NOMINAL) and each
+  mode change (``result.transitions``) a dotted vertical line coloured by the
+  mode entered;
 - units are SI except angles in deg (as the paper reports them).
 
 The paper's figures are drawn by :func:`plot_paper_figure`; the others
@@ -17,7 +19,8 @@ The paper's figures are drawn by :func:`plot_paper_figure`; the others
 
 Artists that tests look for carry a ``gid``: ``"r_low"``, ``"r_relax"``,
 ``"r_abort"`` (threshold lines), ``"impact"`` (shaded intervals),
-``"transition"`` (mode changes), ``"gravity"`` (g(q) beside the torques).
+``"transition"`` (mode changes), ``"mode"`` (the mode bands), ``"gravity"``
+(g(q) beside the torques), ``"limit"`` (effort limits, drawn when reached).
 """
 
 import numpy as np
@@ -129,31 +132,22 @@ def _period(result) -> float:
 
 
 def _context_handles(result, window=None) -> list:
-    """Legend entries for the shading and the mode lines actually drawn."""
+    """Legend entries for the contact shading, the mode bands and mode changes."""
     handles = []
     if result.metrics.get("impacts"):
         handles.append(Patch(color=IMPACT_COLOR, label="contact (F > 0.1 N)"))
-    entered = []
-    for transition in result.transitions:
-        if window is not None and not window[0] <= transition["time"] <= window[1]:
-            continue
-        mode = Mode[transition["to"]]
-        if mode not in entered:
-            entered.append(mode)
-    for mode in sorted(entered):
-        handles.append(
-            Line2D(
-                [],
-                [],
-                color=MODE_COLORS[mode],
-                lw=0.9,
-                ls=":",
-                label=f"{mode.name} (band on top; dotted: entered)"
-                if mode != Mode.NOMINAL
-                else "back to NOMINAL (dotted)",
-            )
-        )
+    visited = sorted({Mode(int(m)) for m in np.unique(result.logs["mode"])})
+    for mode in visited:
+        if mode != Mode.NOMINAL:
+            handles.append(Patch(color=MODE_COLORS[mode], label=f"mode {mode.name}"))
+    if result.transitions:
+        handles.append(Line2D([], [], color="0.4", lw=0.9, ls=":", label="mode change"))
     return handles
+
+
+def lines_with_gid(ax, gid: str) -> list:
+    """The lines of ``ax`` whose gid is ``gid`` (e.g. "r_low", "transition")."""
+    return [line for line in ax.get_lines() if line.get_gid() == gid]
 
 
 def _title(result, caption: str | None, default: str) -> str:
@@ -470,7 +464,12 @@ def plot_torques(
             Line2D([], [], color="k", lw=0.8, ls="--", label=r"gravity $g_i(q)$")
         )
     handles += _context_handles(result, window)
-    fig.legend(handles=handles, loc="outside lower center", ncol=4, fontsize=8)
+    if any(lines_with_gid(ax, "limit") for ax in axes):
+        handles.append(
+            Line2D([], [], color="0.4", lw=0.7, ls=":", label="effort limit")
+        )
+    ncol = 4 if len(axes) > 3 else 3
+    fig.legend(handles=handles, loc="outside lower center", ncol=ncol, fontsize=8)
     fig.suptitle(_title(result, caption, "Control torques"), fontsize=10)
     return fig
 
