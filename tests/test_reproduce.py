@@ -1,5 +1,6 @@
 """``lwr-safety reproduce``: the files it writes and what they hold."""
 
+import base64
 import json
 import re
 import struct
@@ -10,6 +11,17 @@ from lwr_safety import paper, reproduce
 from lwr_safety.results import SimulationResult
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def meshcat_paths(html: str) -> set:
+    """The Meshcat scene paths in a StaticHtml page's embedded messages."""
+    paths = set()
+    for blob in re.findall(
+        r"data:application/octet-binary;base64,([A-Za-z0-9+/=]+)", html
+    ):
+        raw = base64.b64decode(blob)
+        paths.update(m.decode() for m in re.findall(rb"/drake/[A-Za-z0-9_/.-]+", raw))
+    return paths
 
 
 def png_size(path):
@@ -109,6 +121,16 @@ def test_reproduce_writes_every_file(reproduce_dir):
         assert not re.search(r"<link[^>]*\bhref\s*=\s*[\"']https?:", html, re.I)
         # Beyond the bare viewer, the scene and the run's recording are embedded.
         assert len(html) > empty_viewer + 10_000
+        # The arm, the sphere and the contact forces are in the scene.
+        paths = meshcat_paths(html)
+        for link in ["lwr_base_link"] + [f"lwr_link_{i}" for i in range(1, 8)]:
+            assert any(p.startswith(f"/drake/visualizer/lwr/{link}") for p in paths), (
+                link
+            )
+        assert any("obstacle" in p for p in paths)
+        saved = SimulationResult.load(reproduce_dir / name)
+        if saved.metrics["num_impacts"] > 0:
+            assert any(p.startswith("/drake/contact_forces/") for p in paths)
 
 
 @pytest.mark.slow
