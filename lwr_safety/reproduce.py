@@ -398,6 +398,18 @@ def comparison_rows(results: dict) -> list[dict]:
     return rows
 
 
+def _versions() -> str:
+    from importlib import metadata
+
+    import lwr_safety
+
+    try:
+        drake = metadata.version("drake")
+    except metadata.PackageNotFoundError:
+        drake = "unknown"
+    return f"lwr_safety {lwr_safety.__version__}, Drake {drake}"
+
+
 def comparison_markdown(results: dict, tests: Iterable[int] | None = None) -> str:
     """The comparison table (Markdown) of :func:`comparison_rows`.
 
@@ -411,8 +423,11 @@ def comparison_markdown(results: dict, tests: Iterable[int] | None = None) -> st
         "# The paper's numbers beside ours",
         "",
         "De Luca and Ferrajoli, IROS 2008, Sect. VI (Simulink) beside lwr_safety "
-        "(Drake). Written by `lwr-safety reproduce`; every number in the *ours* "
-        "column is computed from the saved logs of this run.",
+        "(Drake), written by `lwr-safety reproduce` "
+        "(`lwr_safety.reproduce.comparison_markdown`); every number in the "
+        "*ours* column is computed from the logs of the runs named here.",
+        "",
+        f"Versions: {_versions()}.",
         "",
         "| test | quantity | paper | ours | how ours is measured | paper source |",
         "|---|---|---|---|---|---|",
