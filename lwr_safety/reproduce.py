@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from lwr_safety import paper
-from lwr_safety.metrics import position_error
+from lwr_safety.metrics import orientation_error, position_error
 from lwr_safety.scenario import apply_overrides, load_scenario
 
 PAPER_SCENARIOS = tuple(paper.TEST_SCENARIOS.values())
@@ -259,6 +259,11 @@ def _test1(r) -> dict:
     return out
 
 
+def _peak_angle_deg(r) -> float:
+    """The largest |roll|, |pitch| or |yaw| error of a run (deg)."""
+    return float(np.degrees(np.max(np.abs(orientation_error(r.logs)))))
+
+
 def _test2(r) -> dict:
     m = r.metrics
     on4 = _impacts_on(m, "link 4")
@@ -284,7 +289,8 @@ def _test2(r) -> dict:
         ),
         "peak_orientation_error": (
             m["peak_orientation_error_deg"],
-            "norm of the roll-pitch-yaw error",
+            "norm of the roll-pitch-yaw error; largest single angle "
+            f"{_peak_angle_deg(r):.1f} deg",
         ),
         "orientation_recovered": (
             f"{m['final_orientation_error_deg']:.2f} deg",
