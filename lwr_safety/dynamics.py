@@ -277,7 +277,7 @@ class CoriolisTransposeTimesV:
         H = self._desc @ h[:, :, 0]  # Subtree momenta (backward pass), swapped.
         # (V_k x S_k) . H_k.
         B = (H @ _MOTION_CROSS_SWAPPED).reshape(nv, 6, 6)
-        return np.einsum("kj,kjm,km->k", V[:nv], B, S)
+        return ((V[:nv, None, :] @ B) @ S[:, :, None]).reshape(nv)
 
 
 _evaluators: "weakref.WeakKeyDictionary[MultibodyPlant, CoriolisTransposeTimesV]" = (
