@@ -115,7 +115,12 @@ def build_diagram(scenario: Scenario, meshcat=None) -> tuple[Diagram, DiagramPar
     builder.Connect(state, observer.GetInputPort("state"))
     builder.Connect(state, monitor.GetInputPort("state"))
     builder.Connect(actuation, plant.get_actuation_input_port(arm))
-    builder.Connect(actuation, observer.GetInputPort("actuation"))
+    # The observer reads the torque the plant actually applies (the plant
+    # clamps its input at the effort limits too), so the residual stays right
+    # even with controller.saturate = false.
+    builder.Connect(
+        plant.get_net_actuation_output_port(arm), observer.GetInputPort("actuation")
+    )
     builder.Connect(residual, controller.GetInputPort("residual"))
     builder.Connect(residual, supervisor.GetInputPort("residual"))
     builder.Connect(supervisor.GetOutputPort("mode"), controller.GetInputPort("mode"))

@@ -16,9 +16,11 @@ The task coordinates are the paper's eq. (11), m = 6::
 The angle set is singular at pitch = +-pi/2, i.e. whenever E's x axis is
 vertical (R_WE[2, 0] = -sin(pitch) = -+1): there the angle rates cannot be
 recovered from the angular velocity and the analytical Jacobian blows up.
-Within 0.46 degrees of it Drake's RollPitchYaw raises a RuntimeError
-("gimbal-lock"), so :func:`analytical_jacobian` (and the controller) stop
-with that error rather than return huge numbers. Keep the task orientation
+Within 0.46 degrees of it Drake's RollPitchYaw refuses the angle rates
+("gimbal-lock"); there the orientation rows of J and Jdot qdot are NaN while
+the position rows stay valid, so the position-only task of the RELAXED mode
+and the joint-space laws carry on, and the controller refuses the full task
+with a clear error rather than use huge numbers. Keep the task orientation
 well away from it: |pitch| < 1 rad (E's x axis at least about 30 degrees
 from the vertical) is comfortable. The LWR with its
 flange pointing down (E's z axis along -z_W, the orientation of the default
@@ -141,21 +143,26 @@ def calc_task_kinematics(
     J_V_WE = plant.CalcJacobianSpatialVelocity(
         context, JacobianWrtVariable.kV, frame_E, _ORIGIN, frame_W, frame_W
     )
-    N = np.column_stack(
-        [rpy.CalcRpyDtFromAngularVelocityInParent(e) for e in np.eye(3)]
-    )
-    J = np.vstack([J_V_WE[3:], N @ J_V_WE[:3]])
-
     qdot = plant.GetVelocities(context)
-    w_WE_W = J_V_WE[:3] @ qdot
     # With qddot = 0 the spatial acceleration of E is the bias term.
     A_bias = plant.CalcBiasSpatialAcceleration(
         context, JacobianWrtVariable.kV, frame_E, _ORIGIN, frame_W, frame_W
     )
-    rpydot = N @ w_WE_W
-    rpyddot = rpy.CalcRpyDDtFromRpyDtAndAngularAccelInParent(
-        rpydot, A_bias.rotational()
-    )
+    try:
+        N = np.column_stack(
+            [rpy.CalcRpyDtFromAngularVelocityInParent(e) for e in np.eye(3)]
+        )
+        rpyddot = rpy.CalcRpyDDtFromRpyDtAndAngularAccelInParent(
+            N @ (J_V_WE[:3] @ qdot), A_bias.rotational()
+        )
+    except RuntimeError:
+        # At the representation singularity (pitch = +-pi/2) the angle rates
+        # do not exist: the orientation rows are NaN. The position rows stay
+        # valid, so a position-only task (or a joint-space law) carries on; a
+        # controller that needs the orientation rows must refuse them.
+        N = np.full((3, 3), np.nan)
+        rpyddot = np.full(3, np.nan)
+    J = np.vstack([J_V_WE[3:], N @ J_V_WE[:3]])
     Jdot_qdot = np.concatenate([A_bias.translational(), rpyddot])
     return TaskKinematics(x=x, J=J, Jdot_qdot=Jdot_qdot, xdot=J @ qdot)
 

@@ -484,3 +484,40 @@ def test_abort_law_brings_arm_to_rest_on_gravity(robot_changes):
     plant.SetPositions(context, out["state"][-1, :N])
     g = -plant.CalcGravityGeneralizedForces(context)
     np.testing.assert_allclose(out["tau"][-1], g, atol=0.05)
+
+
+@pytest.mark.parametrize("mode", [Mode.RELAXED, Mode.ABORTED, Mode.REFLEX])
+def test_orientation_singularity_does_not_stop_laws_that_ignore_orientation(mode):
+    """At pitch = -pi/2 the angle rates do not exist: the position-only task
+    and the joint-space laws still give the torque of their own equations."""
+    plant, controller, context = _controller()
+    # E's x axis vertical (-q2 + q4 - q6 = -pi/2) with a bent arm.
+    q = np.array([0.0, 0.5, 0.0, -1.0, 0.0, np.pi / 2 - 1.5, 0.0])
+    v = np.full(N, 0.1)
+    _fix(controller, context, q, v, mode)
+    tau = controller.GetOutputPort("actuation_unsaturated").Eval(context)
+    assert np.all(np.isfinite(tau))
+    if mode == Mode.RELAXED:
+        # The position task's acceleration is still the commanded one: with
+        # x_d = 0 and zero rates the law must still be finite and differ from
+        # pure gravity compensation.
+        plant_context = plant.CreateDefaultContext()
+        plant.SetPositions(plant_context, q)
+        g = -plant.CalcGravityGeneralizedForces(plant_context)
+        assert np.linalg.norm(tau - g) > 1.0
+
+
+def test_stretched_arm_position_singularity_is_finite():
+    """Fully stretched (a task row of J exactly zero): damped, never NaN."""
+    plant, controller, context = _controller()
+    q = np.array([0.0, 1.2, 0.0, 0.0, 0.0, 0.0, 0.0])
+    _fix(controller, context, q, np.zeros(N), Mode.RELAXED)
+    assert np.all(np.isfinite(controller.GetOutputPort("actuation").Eval(context)))
+
+
+def test_full_task_at_orientation_singularity_is_a_clear_error():
+    plant, controller, context = _controller()
+    q = np.array([0.0, 0.5, 0.0, -1.0, 0.0, np.pi / 2 - 1.5, 0.0])
+    _fix(controller, context, q, np.zeros(N), Mode.NOMINAL)
+    with pytest.raises(RuntimeError, match="roll-pitch-yaw singularity"):
+        controller.GetOutputPort("actuation").Eval(context)

@@ -84,7 +84,10 @@ def dynamically_consistent_terms(
     L = M_cholesky
     n = L.shape[0]
     B = np.linalg.solve(L, J.T)
-    d = 1.0 / np.maximum(np.linalg.norm(B, axis=0), 1e-300)
+    norms = np.linalg.norm(B, axis=0)
+    # A task row that is exactly lost (e.g. the stretched arm's radial
+    # direction) keeps scale 1: its singular value is then 0 and is damped.
+    d = np.where(norms > 1e-12 * np.max(norms), 1.0 / np.maximum(norms, 1e-300), 1.0)
     U, s, Vt = np.linalg.svd(B * d, full_matrices=False)
     s2 = s**2
     floor = max(float(singularity_damping), _EIGEN_FLOOR) * s2[0]
@@ -428,7 +431,6 @@ class TaskSpaceController(LeafSystem):
 
     def _calc_torque(self, context) -> np.ndarray:
         mode = self._read_mode(context)
-        kin = self._kinematics_cache.Eval(context)
         dyn = self._dynamics_cache.Eval(context)
         v = self._read(context, self._state_port)[self._n :]
         if mode == Mode.ABORTED:
@@ -441,6 +443,15 @@ class TaskSpaceController(LeafSystem):
             tau_0 = -self._K_V0 * v
             if mode in (Mode.REACTING, Mode.RELAXED):
                 tau_0 = tau_0 + self._K_R0 * self._read(context, self._residual_port)
+            kin = self._kinematics_cache.Eval(context)
+            if mode != Mode.RELAXED and not np.all(np.isfinite(kin.J)):
+                raise RuntimeError(
+                    "TaskSpaceController: the task orientation is at the "
+                    f"roll-pitch-yaw singularity (pitch = {kin.x[4]:.4f} rad) at "
+                    f"t = {context.get_time()} in mode {mode.name}: the full "
+                    "task is undefined there; choose an orientation with "
+                    "|pitch| < 1 rad"
+                )
             if mode == Mode.RELAXED:
                 rows, task = POSITION_TASK, self._relaxed_task_cache.Eval(context)
             else:
