@@ -1,0 +1,319 @@
+"""Speed of the closed loop on the paper scenarios, and what it costs.
+
+Prints, for each paper scenario, measured in one run on this machine:
+
+1. wall time of ``Simulator.AdvanceTo`` (``SimulationResult.stats``) and the
+   real-time factor (simulated s per wall s), the median of ``--repeats``
+   runs after one warm-up run, with the integrator's statistics;
+2. the Python overhead: that wall time divided by the wall time of the plant
+   alone (arm + sphere, the same integrator, accuracy and max step, one C++
+   state logger at the logging period) replaying the logged actuation through
+   a TrajectorySource (first-order hold), also a median;
+3. the cost of one evaluation of each LeafSystem, as a ratio to one
+   ``CalcMassMatrix`` of the arm plant (each includes setting a fresh input
+   state, so that no cache entry is reused): the observer's time
+   derivatives, the controller's ``actuation`` output in each mode, the
+   supervisor's periodic update as run by a Simulator, the contact monitor's
+   output at a state in contact;
+4. the accuracy: the metrics (peak contact force, final position and
+   orientation errors, largest peak residual) against a reference run of the
+   same scenario at 100x tighter integrator accuracy (``--no-reference`` to
+   skip; task_abort's reference with radau3 takes about a minute).
+
+The machine is shared and noisy: compare figures from the same run.
+
+    /work/venv/bin/python benchmarks/bench_closed_loop.py
+    /work/venv/bin/python benchmarks/bench_closed_loop.py --repeats 3 \\
+        --scenarios no_relaxation --no-reference
+"""
+
+import argparse
+import importlib.metadata
+import os
+import statistics
+import time
+import timeit
+
+import numpy as np
+from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput, TrajectorySource
+from pydrake.trajectories import PiecewisePolynomial
+
+from lwr_safety import load_scenario, simulate
+from lwr_safety.diagram import build_diagram
+from lwr_safety.modes import Mode
+from lwr_safety.plant import add_scene_plant
+from lwr_safety.scenario import apply_overrides
+from lwr_safety.simulation import set_initial_state
+from lwr_safety.systems.collision_supervisor import CollisionSupervisor
+
+PAPER_SCENARIOS = ("no_relaxation", "orientation_relaxation", "task_abort")
+
+METRICS = (
+    "peak_contact_force",
+    "final_position_error",
+    "final_orientation_error_deg",
+    "peak_residual_max",
+)
+
+
+def _metrics(result) -> dict:
+    m = result.metrics
+    return {
+        "peak_contact_force": m["peak_contact_force"],
+        "final_position_error": m["final_position_error"],
+        "final_orientation_error_deg": m["final_orientation_error_deg"],
+        "peak_residual_max": float(np.max(m["peak_residual"])),
+    }
+
+
+def closed_loop(scenario, repeats: int):
+    """Median stats of ``repeats`` runs after a warm-up, and the last result."""
+    result = simulate(scenario)  # warm-up
+    walls = []
+    for _ in range(repeats):
+        result = simulate(scenario)
+        walls.append(result.stats["wall_time"])
+    return statistics.median(walls), result
+
+
+def plant_alone(scenario, result, repeats: int) -> dict:
+    """Median wall time of the plant replaying the logged actuation."""
+    time_log = result.logs["time"]
+    tau = result.logs["tau"]
+    sim_config = scenario.simulator
+    walls = []
+    for _ in range(repeats + 1):
+        builder = DiagramBuilder()
+        plant, _, arm = add_scene_plant(builder, scenario)
+        source = builder.AddSystem(
+            TrajectorySource(PiecewisePolynomial.FirstOrderHold(time_log, tau.T))
+        )
+        builder.Connect(source.get_output_port(), plant.get_actuation_input_port(arm))
+        LogVectorOutput(
+            plant.get_state_output_port(arm), builder, sim_config.logging_period
+        )
+        diagram = builder.Build()
+        simulator = Simulator(diagram)
+        context = simulator.get_mutable_context()
+        plant_context = plant.GetMyMutableContextFromRoot(context)
+        plant.SetPositions(plant_context, arm, scenario.robot.q0)
+        plant.SetVelocities(plant_context, arm, scenario.robot.v0)
+        ResetIntegratorFromFlags(simulator, sim_config.integrator, sim_config.max_step)
+        simulator.get_mutable_integrator().set_target_accuracy(sim_config.accuracy)
+        start = time.perf_counter()
+        simulator.Initialize()
+        simulator.AdvanceTo(sim_config.duration)
+        walls.append(time.perf_counter() - start)
+    integrator = simulator.get_integrator()
+    return {
+        "wall": statistics.median(walls[1:]),
+        "steps": integrator.get_num_steps_taken(),
+        "derivative_evaluations": integrator.get_num_derivative_evaluations(),
+    }
+
+
+def _best(function, number=200, repeat=7) -> float:
+    function()
+    return min(timeit.repeat(function, number=number, repeat=repeat)) / number
+
+
+def _fixed_context(system, root_context, parts_system):
+    """A context of ``system`` alone, inputs fixed at their values in the loop."""
+    context = system.CreateDefaultContext()
+    sub = parts_system.GetMyContextFromRoot(root_context)
+    for i in range(system.num_input_ports()):
+        port = system.get_input_port(i)
+        port.FixValue(context, port.EvalAbstract(sub).Clone())
+    if context.num_continuous_states():
+        context.SetContinuousState(sub.get_continuous_state_vector().CopyToVector())
+    return context
+
+
+def leaf_costs(scenario_name: str = "no_relaxation", t_contact=None) -> dict:
+    """Cost of one evaluation of each LeafSystem / one CalcMassMatrix (s)."""
+    scenario = load_scenario(scenario_name)
+    diagram, parts = build_diagram(scenario)
+    simulator = Simulator(diagram)
+    root = simulator.get_mutable_context()
+    set_initial_state(diagram, parts, root, scenario)
+    sim_config = scenario.simulator
+    ResetIntegratorFromFlags(simulator, sim_config.integrator, sim_config.max_step)
+    simulator.get_mutable_integrator().set_target_accuracy(sim_config.accuracy)
+    simulator.Initialize()
+    simulator.AdvanceTo(t_contact)
+
+    n = parts.arm_plant.num_velocities()
+    x = parts.plant.get_state_output_port(parts.arm_instance).Eval(
+        parts.plant.GetMyContextFromRoot(root)
+    )
+    states = [x.copy(), x + 1e-9]
+    costs = {}
+
+    # CalcMassMatrix with a fresh state each call.
+    arm = parts.arm_plant
+    arm_context = arm.CreateDefaultContext()
+    k = [0]
+
+    def mass_matrix():
+        k[0] ^= 1
+        arm.SetPositionsAndVelocities(arm_context, states[k[0]])
+        arm.CalcMassMatrix(arm_context)
+
+    costs["CalcMassMatrix"] = _best(mass_matrix)
+
+    def with_state(system, context, port, evaluate):
+        def call():
+            k[0] ^= 1
+            port.FixValue(context, states[k[0]])
+            evaluate()
+
+        return _best(call)
+
+    observer = parts.observer
+    obs_context = _fixed_context(observer, root, observer)
+    costs["observer derivatives"] = with_state(
+        observer,
+        obs_context,
+        observer.get_state_input_port(),
+        lambda: observer.EvalTimeDerivatives(obs_context),
+    )
+    controller = parts.controller
+    ctrl_context = _fixed_context(controller, root, controller)
+    actuation = controller.get_actuation_output_port()
+    for mode in (Mode.NOMINAL, Mode.REACTING, Mode.RELAXED, Mode.ABORTED):
+        controller.get_mode_input_port().FixValue(ctrl_context, [float(mode)])
+        costs[f"controller actuation ({mode.name})"] = with_state(
+            controller,
+            ctrl_context,
+            controller.get_state_input_port(),
+            lambda: actuation.Eval(ctrl_context),
+        )
+    monitor = parts.monitor
+    mon_context = _fixed_context(monitor, root, monitor)
+    contact = monitor.GetOutputPort("contact")
+    costs["contact monitor (in contact)"] = with_state(
+        monitor,
+        mon_context,
+        monitor.GetInputPort("state"),
+        lambda: contact.Eval(mon_context),
+    )
+    # The supervisor's periodic update as a Simulator runs it (event
+    # dispatch and the abstract state's copies included).
+    supervisor = CollisionSupervisor(scenario.supervisor, num_joints=n)
+    sup_sim = Simulator(supervisor)
+    sup_context = sup_sim.get_mutable_context()
+    r = parts.observer.get_residual_output_port().Eval(
+        parts.observer.GetMyContextFromRoot(root)
+    )
+    supervisor.get_input_port(0).FixValue(sup_context, r)
+    sup_sim.Initialize()
+    period = scenario.supervisor.period
+    updates = 2000
+    start = time.perf_counter()
+    sup_sim.AdvanceTo(updates * period)
+    costs["supervisor update"] = (time.perf_counter() - start) / updates
+    return costs
+
+
+def _format_stats(stats: dict) -> str:
+    return (
+        f"steps {stats['steps']}, derivative evaluations "
+        f"{stats['derivative_evaluations']}, error-control shrinkages "
+        f"{stats['error_control_shrinkages']}, substep-failure shrinkages "
+        f"{stats['substep_failure_shrinkages']}, largest step "
+        f"{stats['largest_step']:.3g} s"
+    )
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--scenarios", nargs="+", default=list(PAPER_SCENARIOS))
+    parser.add_argument(
+        "--set",
+        nargs="*",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="scenario overrides for every run, e.g. simulator.integrator=radau3",
+    )
+    parser.add_argument("--no-reference", action="store_true")
+    parser.add_argument("--no-leaf-costs", action="store_true")
+    args = parser.parse_args(argv)
+
+    print(
+        f"lwr_safety closed-loop benchmark, {time.strftime('%Y-%m-%d %H:%M')}, "
+        f"nproc {os.cpu_count()}, Drake {importlib.metadata.version('drake')}"
+    )
+    rows = []
+    for name in args.scenarios:
+        scenario = apply_overrides(load_scenario(name), args.set)
+        sim_config = scenario.simulator
+        wall, result = closed_loop(scenario, args.repeats)
+        print(
+            f"\n== {name}: {sim_config.integrator}, accuracy {sim_config.accuracy:g}, "
+            f"max_step {sim_config.max_step:g} s, {sim_config.duration:g} s simulated"
+        )
+        print(
+            f"  closed loop: {wall:.3f} s wall (median of {args.repeats}), "
+            f"real-time factor {sim_config.duration / wall:.3f}"
+        )
+        print(f"    {_format_stats(result.stats)}")
+        alone = plant_alone(scenario, result, args.repeats)
+        print(
+            f"  plant alone replaying the torque: {alone['wall']:.3f} s wall, steps "
+            f"{alone['steps']}, derivative evaluations "
+            f"{alone['derivative_evaluations']}"
+        )
+        print(f"  Python overhead: {wall / alone['wall']:.2f}x the plant alone")
+        row = {"name": name, "wall": wall, "rtf": sim_config.duration / wall}
+        row["overhead"] = wall / alone["wall"]
+        if not args.no_reference:
+            tight = apply_overrides(
+                scenario, [f"simulator.accuracy={sim_config.accuracy / 100}"]
+            )
+            reference = simulate(tight)
+            ours, ref = _metrics(result), _metrics(reference)
+            print(
+                f"  reference at accuracy {tight.simulator.accuracy:g}: "
+                f"{reference.stats['wall_time']:.1f} s wall, "
+                f"{reference.stats['steps']} steps"
+            )
+            worst = 0.0
+            for key in METRICS:
+                diff = ours[key] - ref[key]
+                rel = abs(diff) / abs(ref[key]) if ref[key] else float("inf")
+                worst = max(worst, rel)
+                print(
+                    f"    {key:30s} {ours[key]:12.6g} vs {ref[key]:12.6g}  "
+                    f"diff {diff:+.3g} ({100 * rel:.3f} %)"
+                )
+            row["worst_metric_rel"] = worst
+        rows.append(row)
+
+    if not args.no_leaf_costs:
+        costs = leaf_costs(t_contact=0.42)
+        base = costs["CalcMassMatrix"]
+        print(
+            "\n== one evaluation of each LeafSystem (no_relaxation, t = 0.42 s, "
+            "in contact), fresh input state each call"
+        )
+        for key, value in costs.items():
+            print(f"  {key:38s} {1e6 * value:8.1f} us  {value / base:7.1f}x M(q)")
+
+    print("\n== summary")
+    for row in rows:
+        extra = (
+            f", worst metric diff {100 * row['worst_metric_rel']:.3f} %"
+            if "worst_metric_rel" in row
+            else ""
+        )
+        print(
+            f"  {row['name']:24s} {row['wall']:7.3f} s wall, RTF {row['rtf']:.3f}, "
+            f"overhead {row['overhead']:.2f}x{extra}"
+        )
+
+
+if __name__ == "__main__":
+    main()
