@@ -313,6 +313,22 @@ def _check_raw(schema, data, prefix: str) -> None:
         _check_value(hints[key], value, name)
 
 
+def _is_number(value) -> bool:
+    """A YAML number; YAML 1.1 reads ``1e-5`` (no dot) as text, Drake's
+    loader then converts it, so such text counts as a number too."""
+    if isinstance(value, bool):
+        return False
+    if isinstance(value, (int, float)):
+        return True
+    if isinstance(value, str):
+        try:
+            float(value)
+        except ValueError:
+            return False
+        return True
+    return False
+
+
 def _check_value(tp, value, name: str) -> None:
     optional = False
     if isinstance(tp, types.UnionType) or typing.get_origin(tp) is typing.Union:
@@ -328,15 +344,13 @@ def _check_value(tp, value, name: str) -> None:
     if dc.is_dataclass(tp):
         _check_raw(tp, value, name)
     elif typing.get_origin(tp) is list:
-        ok = isinstance(value, list) and all(
-            isinstance(v, (int, float)) and not isinstance(v, bool) for v in value
-        )
+        ok = isinstance(value, list) and all(_is_number(v) for v in value)
         if not ok:
             raise ScenarioError(
                 f"scenario field '{name}': expected a list of numbers, got {value!r}"
             )
     elif tp is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
+        if not _is_number(value):
             raise ScenarioError(
                 f"scenario field '{name}': expected a number, got {value!r}"
             )

@@ -48,7 +48,8 @@ def test_no_relaxation_detects_every_impact(paper_results):
         assert impact["detection_delay"] is not None, impact
         assert impact["detection_delay"] <= impact["end"] - impact["start"] + lag
     strongest = max(m["impacts"], key=lambda i: i["peak_force"])
-    assert strongest["detection_delay"] <= 5e-3, strongest
+    # Delays are measured on the 1 ms logging grid: 5 ms may read 5 ms + 1 ulp.
+    assert strongest["detection_delay"] <= 5e-3 + 1e-9, strongest
 
 
 def test_no_relaxation_only_nominal_and_reacting(paper_results):

@@ -133,6 +133,18 @@ def test_bad_override_is_refused(override, words):
         assert word in str(info.value)
 
 
+def test_exponent_without_dot_is_a_number(tmp_path):
+    # YAML 1.1 reads 1e-5 as text; it must still be accepted as a number.
+    s = apply_overrides(load_scenario("no_relaxation"), ["simulator.accuracy=1e-5"])
+    assert s.simulator.accuracy == 1e-5
+    path = _write(
+        tmp_path,
+        "simulator: {accuracy: 1e-6}\nobserver: {K_I: [1e2, 1e2, 1e2, 1e2, 1e2, 1e2, 1e2]}\n",
+    )
+    s = load_scenario(path)
+    assert s.simulator.accuracy == 1e-6 and s.observer.K_I == [100.0] * 7
+
+
 def test_override_applies_and_keeps_the_rest():
     base = load_scenario("orientation_relaxation")
     s = apply_overrides(
