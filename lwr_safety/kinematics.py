@@ -40,6 +40,7 @@ and Jdot qdot = (Jdot_v qdot, rpyddot evaluated with qddot = 0).
 from __future__ import annotations
 
 import dataclasses as dc
+import math
 
 import numpy as np
 from pydrake.math import RollPitchYaw
@@ -122,6 +123,35 @@ class TaskKinematics:
     xdot: np.ndarray
 
 
+_ANALYTIC_COS_PITCH = 0.02
+"""Above this |cos(pitch)| the angle rates use the closed forms of
+:func:`_rpy_rates`; below it (within about 1.1 degrees of the singularity),
+Drake's RollPitchYaw routines, which refuse |cos(pitch)| < 0.008."""
+
+
+def _rpy_rates(pitch, yaw, w, alpha):
+    """N(rpy) and rpyddot = N alpha + Ndot w, Drake's formulas in closed form.
+
+    The same as RollPitchYaw.CalcRpyDtFromAngularVelocityInParent (column by
+    column) and CalcRpyDDtFromRpyDtAndAngularAccelInParent, without their
+    Python call overhead; w and alpha are E's angular velocity and
+    acceleration in W.
+    """
+    sp, cp = math.sin(pitch), math.cos(pitch)
+    sy, cy = math.sin(yaw), math.cos(yaw)
+    cy_cp, sy_cp, tp = cy / cp, sy / cp, sp / cp
+    N = np.array([[cy_cp, sy_cp, 0.0], [-sy, cy, 0.0], [tp * cy, tp * sy, 1.0]])
+    wx, wy, wz = w
+    ax, ay, az = alpha
+    r_dt = cy_cp * wx + sy_cp * wy
+    p_dt = -sy * wx + cy * wy
+    y_dt = sp * r_dt + wz
+    r_ddt = cy_cp * ax + sy_cp * ay + (p_dt * y_dt + r_dt * sp * p_dt) / cp
+    p_ddt = -sy * ax + cy * ay - cp * r_dt * y_dt
+    y_ddt = sp * r_ddt + cp * p_dt * r_dt + az
+    return N, np.array([r_ddt, p_ddt, y_ddt])
+
+
 def calc_task_kinematics(
     plant: MultibodyPlant, context: Context, frame_E: Frame | None = None
 ) -> TaskKinematics:
@@ -137,7 +167,9 @@ def calc_task_kinematics(
     frame_W = plant.world_frame()
     X_WE = frame_E.CalcPoseInWorld(context)
     rpy = RollPitchYaw(X_WE.rotation())
-    x = np.concatenate([X_WE.translation(), rpy.vector()])
+    x = np.empty(6)
+    x[:3] = X_WE.translation()
+    x[3:] = rpy.vector()
 
     # Rows 0-2 angular, 3-5 translational.
     J_V_WE = plant.CalcJacobianSpatialVelocity(
@@ -148,22 +180,34 @@ def calc_task_kinematics(
     A_bias = plant.CalcBiasSpatialAcceleration(
         context, JacobianWrtVariable.kV, frame_E, _ORIGIN, frame_W, frame_W
     )
-    try:
-        N = np.column_stack(
-            [rpy.CalcRpyDtFromAngularVelocityInParent(e) for e in np.eye(3)]
-        )
-        rpyddot = rpy.CalcRpyDDtFromRpyDtAndAngularAccelInParent(
-            N @ (J_V_WE[:3] @ qdot), A_bias.rotational()
-        )
-    except RuntimeError:
-        # At the representation singularity (pitch = +-pi/2) the angle rates
-        # do not exist: the orientation rows are NaN. The position rows stay
-        # valid, so a position-only task (or a joint-space law) carries on; a
-        # controller that needs the orientation rows must refuse them.
-        N = np.full((3, 3), np.nan)
-        rpyddot = np.full(3, np.nan)
-    J = np.vstack([J_V_WE[3:], N @ J_V_WE[:3]])
-    Jdot_qdot = np.concatenate([A_bias.translational(), rpyddot])
+    Jw = J_V_WE[:3]
+    cos_pitch = math.cos(x[4])
+    if abs(cos_pitch) > _ANALYTIC_COS_PITCH:
+        N, rpyddot = _rpy_rates(x[4], x[5], Jw @ qdot, A_bias.rotational())
+    else:
+        # Near the representation singularity: Drake's own routines decide
+        # (they refuse within 0.46 degrees of it).
+        try:
+            N = np.column_stack(
+                [rpy.CalcRpyDtFromAngularVelocityInParent(e) for e in np.eye(3)]
+            )
+            rpyddot = rpy.CalcRpyDDtFromRpyDtAndAngularAccelInParent(
+                N @ (Jw @ qdot), A_bias.rotational()
+            )
+        except RuntimeError:
+            # At the representation singularity (pitch = +-pi/2) the angle
+            # rates do not exist: the orientation rows are NaN. The position
+            # rows stay valid, so a position-only task (or a joint-space law)
+            # carries on; a controller that needs the orientation rows must
+            # refuse them.
+            N = np.full((3, 3), np.nan)
+            rpyddot = np.full(3, np.nan)
+    J = np.empty((6, J_V_WE.shape[1]))
+    J[:3] = J_V_WE[3:]
+    J[3:] = N @ Jw
+    Jdot_qdot = np.empty(6)
+    Jdot_qdot[:3] = A_bias.translational()
+    Jdot_qdot[3:] = rpyddot
     return TaskKinematics(x=x, J=J, Jdot_qdot=Jdot_qdot, xdot=J @ qdot)
 
 

@@ -49,6 +49,12 @@ class _State:
     last_high: float = 0.0
     transitions: tuple = ()
 
+    def __deepcopy__(self, memo):
+        # Immutable all the way down: a copy may share it. (Drake copies the
+        # abstract state at every update; a deep copy of the growing record
+        # of transitions was most of the update's cost.)
+        return self
+
 
 def collision_index(residual: np.ndarray, r_low: np.ndarray) -> tuple[float, int]:
     """CD = max_i |r_i| / r_low,i of eq. (23), and the joint attaining it."""

@@ -27,6 +27,7 @@ class _Scratch:
         self.plant_context = plant.CreateDefaultContext()
         self.forces = MultibodyForces(plant)
         n = plant.num_velocities()
+        self.state = None  # The state the terms were computed at.
         self.p = np.zeros(n)
         self.terms = np.zeros(n)
 
@@ -36,6 +37,7 @@ class _Scratch:
         other.plant = self.plant
         other.plant_context = self.plant_context.Clone()
         other.forces = MultibodyForces(self.plant)
+        other.state = None if self.state is None else self.state.copy()
         other.p = self.p.copy()
         other.terms = self.terms.copy()
         return other
@@ -161,6 +163,12 @@ class MomentumObserver(LeafSystem):
         scratch = abstract_value.get_mutable_value()
         plant, plant_context = scratch.plant, scratch.plant_context
         x = self._state_port.Eval(context)
+        if scratch.state is not None and np.array_equal(x, scratch.state):
+            # The same state as last computed in this context (a Simulator
+            # invalidates the state at every step start, after the publish
+            # events evaluated the residual at that very state).
+            return
+        scratch.state = x.copy()
         plant.SetPositionsAndVelocities(plant_context, x)
         v = x[self._n :]
         scratch.p = plant.CalcMassMatrix(plant_context) @ v

@@ -6,7 +6,9 @@ on the arm-only plant (the controller does not know the obstacle).
 
 from __future__ import annotations
 
+import copy
 import dataclasses as dc
+import math
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -27,6 +29,23 @@ from lwr_safety.scenario import ControllerConfig
 
 _EIGEN_FLOOR = 1e-14
 """Relative floor of the damped eigenvalues, used even when the damping is 0."""
+
+_IDENTITIES = {}
+
+
+def _identity(n: int) -> np.ndarray:
+    """A shared read-only n x n identity (saves an allocation per call)."""
+    eye = _IDENTITIES.get(n)
+    if eye is None:
+        eye = np.eye(n)
+        eye.flags.writeable = False
+        _IDENTITIES[n] = eye
+    return eye
+
+
+def _all_finite(value: np.ndarray) -> bool:
+    """Whether every entry is finite (a sum first: one reduction when true)."""
+    return math.isfinite(value.sum()) or bool(np.isfinite(value).all())
 
 
 @dc.dataclass
@@ -49,7 +68,10 @@ class TaskDynamics:
 
 
 def dynamically_consistent_terms(
-    J: np.ndarray, M_cholesky: np.ndarray, singularity_damping: float
+    J: np.ndarray,
+    M_cholesky: np.ndarray,
+    singularity_damping: float,
+    M_cholesky_inverse: np.ndarray | None = None,
 ) -> TaskDynamics:
     """Lambda, H_M and I - J^T H_M (eq. 18), with a damped inverse.
 
@@ -77,26 +99,29 @@ def dynamically_consistent_terms(
         J: the task Jacobian, m x n, m <= n.
         M_cholesky: L, the lower Cholesky factor of M(q), n x n.
         singularity_damping: delta >= 0, dimensionless.
+        M_cholesky_inverse: L^-1, if the caller has it (saves its
+            computation); None to compute it here.
 
     Returns:
         The :class:`TaskDynamics`.
     """
     L = M_cholesky
     n = L.shape[0]
-    B = np.linalg.solve(L, J.T)
-    norms = np.linalg.norm(B, axis=0)
+    L_inv = np.linalg.inv(L) if M_cholesky_inverse is None else M_cholesky_inverse
+    B = L_inv @ J.T
+    norms = np.sqrt(np.einsum("ij,ij->j", B, B))
     # A task row that is exactly lost (e.g. the stretched arm's radial
     # direction) keeps scale 1: its singular value is then 0 and is damped.
-    d = np.where(norms > 1e-12 * np.max(norms), 1.0 / np.maximum(norms, 1e-300), 1.0)
+    d = np.where(norms > 1e-12 * norms.max(), 1.0 / np.maximum(norms, 1e-300), 1.0)
     U, s, Vt = np.linalg.svd(B * d, full_matrices=False)
-    s2 = s**2
+    s2 = s * s
     floor = max(float(singularity_damping), _EIGEN_FLOOR) * s2[0]
     s2_damped = np.maximum(s2, floor)
     DV = d[:, None] * Vt.T
     Lambda = (DV / s2_damped) @ DV.T
-    Linv_T_U = np.linalg.solve(L.T, U)  # L^-T U, so (L^-T U)^T = U^T L^-1.
+    Linv_T_U = L_inv.T @ U  # L^-T U, so (L^-T U)^T = U^T L^-1.
     H_M = (DV * (s / s2_damped)) @ Linv_T_U.T
-    null_projector = np.eye(n) - ((L @ U) * (s2 / s2_damped)) @ Linv_T_U.T
+    null_projector = _identity(n) - ((L @ U) * (s2 / s2_damped)) @ Linv_T_U.T
     return TaskDynamics(
         Lambda=0.5 * (Lambda + Lambda.T),
         H_M=H_M,
@@ -109,6 +134,7 @@ def dynamically_consistent_terms(
 class _Dynamics:
     M: np.ndarray
     L: np.ndarray
+    L_inv: np.ndarray
     g: np.ndarray
     Cv: np.ndarray
     Minv_Cv: np.ndarray
@@ -120,6 +146,35 @@ class _TaskTerms:
     J: np.ndarray
     # J M^-1 C qdot - Jdot qdot: F = Lambda (xdd_d + K_P e + K_D ed + bias).
     bias: np.ndarray
+
+
+class _StateTerms:
+    """Per-context scratch: everything the controller computes from the state.
+
+    The value of the controller's one state-dependent cache entry: the
+    internal plant context, the state it holds, the kinematics, the dynamics
+    and (filled when a mode first asks for them) the task terms of the full
+    and of the position-only task. The cache entry's calculation leaves it
+    as is when the state input has not changed value (a Simulator
+    invalidates the state at every step start, after the publish events
+    have evaluated the controller at that very state).
+    """
+
+    def __init__(self, plant: MultibodyPlant):
+        self.plant = plant
+        self.plant_context = plant.CreateDefaultContext()
+        self.state = None
+        self.v = None
+        self.kinematics = None
+        self.dynamics = None
+        self.full_task = None
+        self.relaxed_task = None
+
+    def __deepcopy__(self, memo):
+        # Every cache entry value gets its own plant context.
+        other = copy.copy(self)
+        other.plant_context = self.plant_context.Clone()
+        return other
 
 
 class TaskSpaceController(LeafSystem):
@@ -151,12 +206,15 @@ class TaskSpaceController(LeafSystem):
     limits, so with the default limits the plant applies exactly
     ``actuation`` either way.
 
-    Every heavy term is computed once per state in a cache entry that
-    depends on the ``state`` input only: the internal plant context, the
-    kinematics (x, J, Jdot qdot), the dynamics (M, its Cholesky factor, g,
-    C qdot) and the task terms (full and position-only, each computed only
-    when a mode needs it). The outputs ``x``, ``task_error`` and
-    ``task_error_rate`` use the kinematics only. Inputs are read only when
+    Every heavy term is computed once per state, in one cache entry that
+    depends on the ``state`` input only and holds the internal plant
+    context, the kinematics (x, J, Jdot qdot), and, when a torque first
+    needs them, the dynamics (M, its Cholesky factor, g, C qdot) and the
+    task terms (full and position-only, each only when a mode needs it);
+    when the state input is re-evaluated to the same value (a Simulator's
+    next step starts where its publish events evaluated the loop) nothing is
+    recomputed. The outputs ``x``, ``task_error`` and ``task_error_rate``
+    use the kinematics only. Inputs are read only when
     the mode needs them (``residual`` is not read in NOMINAL; the desired
     task is not read in ABORTED or REFLEX); a non-finite value read raises a
     RuntimeError naming the port.
@@ -246,60 +304,22 @@ class TaskSpaceController(LeafSystem):
         def ticket(port):
             return self.input_port_ticket(port.get_index())
 
-        self._plant_context_cache = self.DeclareCacheEntry(
-            "plant context at the input state",
+        self._terms_cache = self.DeclareCacheEntry(
+            "plant context, kinematics, dynamics and task terms at the input state",
             ValueProducer(
-                allocate=lambda: AbstractValue.Make(plant.CreateDefaultContext()),
-                calc=self._calc_plant_context,
+                allocate=lambda: AbstractValue.Make(_StateTerms(plant)),
+                calc=self._calc_state_terms,
             ),
             {ticket(self._state_port)},
         )
-        context_ticket = {self._plant_context_cache.ticket()}
-        self._kinematics_cache = self.DeclareCacheEntry(
-            "task kinematics x, J, Jdot qdot",
-            ValueProducer(
-                allocate=lambda: AbstractValue.Make(object()),
-                calc=self._calc_kinematics,
-            ),
-            context_ticket,
-        )
-        self._dynamics_cache = self.DeclareCacheEntry(
-            "M, chol(M), g, C qdot",
-            ValueProducer(
-                allocate=lambda: AbstractValue.Make(object()),
-                calc=self._calc_dynamics,
-            ),
-            context_ticket,
-        )
-        kin_dyn = {self._kinematics_cache.ticket(), self._dynamics_cache.ticket()}
-        self._full_task_cache = self.DeclareCacheEntry(
-            "Lambda, H_M of the full task",
-            ValueProducer(
-                allocate=lambda: AbstractValue.Make(object()),
-                calc=lambda context, value: value.set_value(
-                    self._calc_task_terms(context, slice(0, TASK_SIZE))
-                ),
-            ),
-            kin_dyn,
-        )
-        self._relaxed_task_cache = self.DeclareCacheEntry(
-            "Lambda, H_M of the position-only task",
-            ValueProducer(
-                allocate=lambda: AbstractValue.Make(object()),
-                calc=lambda context, value: value.set_value(
-                    self._calc_task_terms(context, POSITION_TASK)
-                ),
-            ),
-            kin_dyn,
-        )
+        terms_ticket = self._terms_cache.ticket()
         self._torque_cache = self.DeclareCacheEntry(
             "unsaturated torque",
             ValueProducer(
                 allocate=lambda: AbstractValue.Make(np.zeros(n)),
                 calc=lambda context, value: value.set_value(self._calc_torque(context)),
             ),
-            kin_dyn
-            | {self._full_task_cache.ticket(), self._relaxed_task_cache.ticket()}
+            {terms_ticket}
             | {
                 ticket(p)
                 for p in (
@@ -329,9 +349,9 @@ class TaskSpaceController(LeafSystem):
             "x",
             BasicVector(TASK_SIZE),
             lambda context, output: output.SetFromVector(
-                self._kinematics_cache.Eval(context).x
+                self._terms_cache.Eval(context).kinematics.x
             ),
-            {self._kinematics_cache.ticket()},
+            {terms_ticket},
         )
         self._task_error_port = self.DeclareVectorOutputPort(
             "task_error",
@@ -339,19 +359,19 @@ class TaskSpaceController(LeafSystem):
             lambda context, output: output.SetFromVector(
                 task_error(
                     self._read(context, self._x_desired_port),
-                    self._kinematics_cache.Eval(context).x,
+                    self._terms_cache.Eval(context).kinematics.x,
                 )
             ),
-            {self._kinematics_cache.ticket(), ticket(self._x_desired_port)},
+            {terms_ticket, ticket(self._x_desired_port)},
         )
         self._task_error_rate_port = self.DeclareVectorOutputPort(
             "task_error_rate",
             BasicVector(TASK_SIZE),
             lambda context, output: output.SetFromVector(
                 self._read(context, self._xdot_desired_port)
-                - self._kinematics_cache.Eval(context).xdot
+                - self._terms_cache.Eval(context).kinematics.xdot
             ),
-            {self._kinematics_cache.ticket(), ticket(self._xdot_desired_port)},
+            {terms_ticket, ticket(self._xdot_desired_port)},
         )
 
     # Port accessors.
@@ -379,7 +399,7 @@ class TaskSpaceController(LeafSystem):
     # Calculations.
     def _read(self, context, port) -> np.ndarray:
         value = port.Eval(context)
-        if not np.all(np.isfinite(value)):
+        if not _all_finite(value):
             raise RuntimeError(
                 f"TaskSpaceController: input port '{port.get_name()}' has a "
                 f"non-finite value at t = {context.get_time()}: {value}"
@@ -398,41 +418,68 @@ class TaskSpaceController(LeafSystem):
                 f"not a Mode code ({', '.join(f'{m.name}={m.value}' for m in Mode)})"
             ) from None
 
-    def _calc_plant_context(self, context, value):
+    def _calc_state_terms(self, context, value):
         state = self._read(context, self._state_port)
-        plant_context = value.get_mutable_value()
-        self._plant.SetPositionsAndVelocities(plant_context, state)
+        terms = value.get_mutable_value()
+        if terms.state is not None and np.array_equal(state, terms.state):
+            return  # The same state as last computed in this context.
+        plant, plant_context = self._plant, terms.plant_context
+        plant.SetPositionsAndVelocities(plant_context, state)
+        terms.state = state.copy()
+        terms.v = state[self._n :]
+        terms.kinematics = calc_task_kinematics(plant, plant_context, self._frame_E)
+        terms.dynamics = None
+        terms.full_task = None
+        terms.relaxed_task = None
 
-    def _calc_kinematics(self, context, value):
-        plant_context = self._plant_context_cache.Eval(context)
-        value.set_value(calc_task_kinematics(self._plant, plant_context, self._frame_E))
+    def _dynamics(self, terms: _StateTerms) -> _Dynamics:
+        """M, its Cholesky factor and inverse factor, g, C qdot, once per state.
 
-    def _calc_dynamics(self, context, value):
-        plant_context = self._plant_context_cache.Eval(context)
-        M = mass_matrix(self._plant, plant_context)
-        L = np.linalg.cholesky(M)
-        Cv = coriolis_times_v(self._plant, plant_context)
-        Minv_Cv = np.linalg.solve(L.T, np.linalg.solve(L, Cv))
-        value.set_value(
-            _Dynamics(
-                M=M, L=L, g=gravity(self._plant, plant_context), Cv=Cv, Minv_Cv=Minv_Cv
+        Computed when a torque first needs them (the kinematic outputs do
+        not).
+        """
+        dyn = terms.dynamics
+        if dyn is None:
+            plant, plant_context = self._plant, terms.plant_context
+            M = mass_matrix(plant, plant_context)
+            L = np.linalg.cholesky(M)
+            L_inv = np.linalg.inv(L)
+            Cv = coriolis_times_v(plant, plant_context)
+            dyn = terms.dynamics = _Dynamics(
+                M=M,
+                L=L,
+                L_inv=L_inv,
+                g=gravity(plant, plant_context),
+                Cv=Cv,
+                Minv_Cv=L_inv.T @ (L_inv @ Cv),
             )
-        )
+        return dyn
 
-    def _calc_task_terms(self, context, rows) -> _TaskTerms:
-        kin = self._kinematics_cache.Eval(context)
-        dyn = self._dynamics_cache.Eval(context)
-        J = kin.J[rows]
-        return _TaskTerms(
-            terms=dynamically_consistent_terms(J, dyn.L, self._damping),
-            J=J,
-            bias=J @ dyn.Minv_Cv - kin.Jdot_qdot[rows],
-        )
+    def _task_terms(self, terms: _StateTerms, relaxed: bool) -> _TaskTerms:
+        """The full or position-only task terms, computed once per state."""
+        task = terms.relaxed_task if relaxed else terms.full_task
+        if task is None:
+            rows = POSITION_TASK if relaxed else slice(0, TASK_SIZE)
+            kin, dyn = terms.kinematics, self._dynamics(terms)
+            J = kin.J[rows]
+            task = _TaskTerms(
+                terms=dynamically_consistent_terms(
+                    J, dyn.L, self._damping, M_cholesky_inverse=dyn.L_inv
+                ),
+                J=J,
+                bias=J @ dyn.Minv_Cv - kin.Jdot_qdot[rows],
+            )
+            if relaxed:
+                terms.relaxed_task = task
+            else:
+                terms.full_task = task
+        return task
 
     def _calc_torque(self, context) -> np.ndarray:
         mode = self._read_mode(context)
-        dyn = self._dynamics_cache.Eval(context)
-        v = self._read(context, self._state_port)[self._n :]
+        terms = self._terms_cache.Eval(context)
+        dyn = self._dynamics(terms)
+        v = terms.v
         if mode == Mode.ABORTED:
             r = self._read(context, self._residual_port)
             tau = self._K_R * r - self._K_V * v + dyn.g
@@ -443,8 +490,8 @@ class TaskSpaceController(LeafSystem):
             tau_0 = -self._K_V0 * v
             if mode in (Mode.REACTING, Mode.RELAXED):
                 tau_0 = tau_0 + self._K_R0 * self._read(context, self._residual_port)
-            kin = self._kinematics_cache.Eval(context)
-            if mode != Mode.RELAXED and not np.all(np.isfinite(kin.J)):
+            kin = terms.kinematics
+            if mode != Mode.RELAXED and not _all_finite(kin.J):
                 raise RuntimeError(
                     "TaskSpaceController: the task orientation is at the "
                     f"roll-pitch-yaw singularity (pitch = {kin.x[4]:.4f} rad) at "
@@ -452,10 +499,9 @@ class TaskSpaceController(LeafSystem):
                     "task is undefined there; choose an orientation with "
                     "|pitch| < 1 rad"
                 )
-            if mode == Mode.RELAXED:
-                rows, task = POSITION_TASK, self._relaxed_task_cache.Eval(context)
-            else:
-                rows, task = slice(0, TASK_SIZE), self._full_task_cache.Eval(context)
+            relaxed = mode == Mode.RELAXED
+            rows = POSITION_TASK if relaxed else slice(0, TASK_SIZE)
+            task = self._task_terms(terms, relaxed)
             x_d = self._read(context, self._x_desired_port)
             xdot_d = self._read(context, self._xdot_desired_port)
             xddot_d = self._read(context, self._xddot_desired_port)
@@ -465,7 +511,7 @@ class TaskSpaceController(LeafSystem):
                 xddot_d[rows] + self._K_P[rows] * e + self._K_D[rows] * edot + task.bias
             )
             tau = task.J.T @ F + dyn.g + task.terms.null_projector @ tau_0
-        if not np.all(np.isfinite(tau)):
+        if not _all_finite(tau):
             raise RuntimeError(
                 f"TaskSpaceController: non-finite torque {tau} in mode {mode.name} "
                 f"at t = {context.get_time()}"
