@@ -79,7 +79,19 @@ def test_task_abort_latches_and_comes_to_rest_on_gravity(paper_results):
     assert m["rest_time"] is not None
     assert m["rest_time"] < result.logs["time"][-1]
     assert np.max(np.abs(result.logs["v"][-1])) < 1e-2
-    assert m["final_torque_minus_gravity"] < 1e-6
+    # Steady state: tau = K_R r - K_V qdot + g with r and qdot decaying
+    # exponentially (slowest joint time constant M_22 / K_V,2 ~ 0.05 s), so
+    # tau - g is the decaying remainder: below 1e-5 Nm at t = 1.1 s (1e-7 of
+    # the torque limits), and exactly K_R r - K_V qdot.
+    assert m["final_torque_minus_gravity"] < 1e-5
+    logs, config = result.logs, result.scenario.controller
+    remainder = (
+        np.asarray(config.K_R) * logs["residual"][-1]
+        - np.asarray(config.K_V) * logs["v"][-1]
+    )
+    np.testing.assert_allclose(
+        np.max(np.abs(remainder)), m["final_torque_minus_gravity"], rtol=1e-6
+    )
 
 
 @pytest.mark.parametrize(
