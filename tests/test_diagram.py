@@ -1,0 +1,112 @@
+"""The whole diagram on short scenarios: wiring, logs, save/load, reflex."""
+
+import numpy as np
+import pytest
+
+from lwr_safety import (
+    SimulationResult,
+    apply_overrides,
+    build_diagram,
+    load_scenario,
+    simulate,
+)
+from lwr_safety.modes import Mode
+from lwr_safety.plant import make_arm_plant
+
+LOG_KEYS = {
+    "time",
+    "q",
+    "v",
+    "tau",
+    "residual",
+    "tau_contact",
+    "contact_force",
+    "x",
+    "x_desired",
+    "mode",
+}
+
+
+@pytest.fixture(scope="module")
+def short_run():
+    """Test 1 up to just past the first strike (t = 0.40 s)."""
+    scenario = apply_overrides(
+        load_scenario("no_relaxation"), ["simulator.duration=0.45"]
+    )
+    return simulate(scenario)
+
+
+def test_diagram_wires_the_named_blocks():
+    diagram, parts = build_diagram(load_scenario("no_relaxation"))
+    names = {s.get_name() for s in diagram.GetSystems()}
+    assert {"plant", "trajectory", "observer", "controller", "supervisor"} <= names
+    # The robot's own systems use an arm-only plant: no sphere in it.
+    assert parts.arm_plant.num_positions() == 7
+    assert parts.arm_plant.geometry_source_is_registered() is False
+    inspector = parts.scene_graph.model_inspector()
+    assert inspector.num_geometries() > parts.arm_plant.num_bodies()
+
+
+def test_logs_are_evenly_sampled_and_shaped(short_run):
+    logs = short_run.logs
+    assert LOG_KEYS <= set(logs)
+    n = len(logs["time"])
+    assert n == 451
+    np.testing.assert_allclose(np.diff(logs["time"]), 1e-3, atol=1e-12)
+    for key in ("q", "v", "tau", "residual", "tau_contact"):
+        assert logs[key].shape == (n, 7), key
+    for key in ("x", "x_desired"):
+        assert logs[key].shape == (n, 6), key
+    assert logs["contact_force"].shape == (n,)
+
+
+def test_logged_state_is_the_plants_and_x_its_kinematics(short_run):
+    logs = short_run.logs
+    np.testing.assert_allclose(logs["q"][0], short_run.scenario.robot.q0, atol=1e-12)
+    plant = make_arm_plant()
+    context = plant.CreateDefaultContext()
+    for k in (0, 200, 440):
+        plant.SetPositions(context, logs["q"][k])
+        X_WE = plant.GetBodyByName("lwr_link_7").EvalPoseInWorld(context)
+        np.testing.assert_allclose(logs["x"][k, :3], X_WE.translation(), atol=1e-12)
+
+
+def test_contact_is_seen_by_the_plant_and_by_the_residual(short_run):
+    logs = short_run.logs
+    hit = logs["contact_force"] > 0.1
+    assert hit.any() and not hit[:380].any()
+    # Before the strike the residual is numerically zero.
+    assert np.max(np.abs(logs["residual"][:380])) < 1e-3
+    assert np.max(logs["collision_index"]) > 1.0
+    assert Mode.REACTING in set(logs["mode"].tolist())
+
+
+def test_result_round_trips_through_save_and_load(short_run, tmp_path):
+    folder = short_run.save(tmp_path / "run")
+    loaded = SimulationResult.load(folder)
+    assert loaded.scenario == short_run.scenario
+    assert set(loaded.logs) == set(short_run.logs)
+    for key, value in short_run.logs.items():
+        np.testing.assert_array_equal(loaded.logs[key], value, err_msg=key)
+        assert loaded.logs[key].dtype == value.dtype, key
+    assert loaded.metrics == short_run.metrics
+    assert loaded.transitions == short_run.transitions
+    assert loaded.stats == short_run.stats
+
+
+def test_reflex_baseline_applies_eq_9_after_detection():
+    scenario = apply_overrides(load_scenario("reflex"), ["simulator.duration=0.43"])
+    result = simulate(scenario)
+    logs = result.logs
+    assert [t["to"] for t in result.transitions] == ["REFLEX"]
+    after = np.flatnonzero(logs["mode"] == Mode.REFLEX)
+    assert after.size and np.all(logs["mode"][after[0] :] == Mode.REFLEX)
+    plant = make_arm_plant()
+    context = plant.CreateDefaultContext()
+    K_R = np.asarray(scenario.controller.K_R)
+    for k in after[::7]:
+        plant.SetPositions(context, logs["q"][k])
+        g = -plant.CalcGravityGeneralizedForces(context)
+        np.testing.assert_allclose(
+            logs["tau_unsaturated"][k], g + K_R * logs["residual"][k], atol=1e-9
+        )
