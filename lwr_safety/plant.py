@@ -38,7 +38,7 @@ from pydrake.multibody.plant import (
 from pydrake.multibody.tree import ModelInstanceIndex
 from pydrake.systems.framework import DiagramBuilder
 
-from lwr_safety.scenario import RobotConfig, ObstacleConfig
+from lwr_safety.scenario import ObstacleConfig, RobotConfig
 
 ARM_MODEL_NAME = "lwr"
 BASE_LINK = "lwr_base_link"

@@ -314,8 +314,11 @@ def _check_raw(schema, data, prefix: str) -> None:
 
 
 def _is_number(value) -> bool:
-    """A YAML number; YAML 1.1 reads ``1e-5`` (no dot) as text, Drake's
-    loader then converts it, so such text counts as a number too."""
+    """Whether ``value`` is a YAML number.
+
+    YAML 1.1 reads ``1e-5`` (no dot) as text, which Drake's loader then
+    converts: such text counts as a number too.
+    """
     if isinstance(value, bool):
         return False
     if isinstance(value, (int, float)):

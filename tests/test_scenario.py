@@ -139,7 +139,8 @@ def test_exponent_without_dot_is_a_number(tmp_path):
     assert s.simulator.accuracy == 1e-5
     path = _write(
         tmp_path,
-        "simulator: {accuracy: 1e-6}\nobserver: {K_I: [1e2, 1e2, 1e2, 1e2, 1e2, 1e2, 1e2]}\n",
+        "simulator: {accuracy: 1e-6}\n"
+        "observer: {K_I: [1e2, 1e2, 1e2, 1e2, 1e2, 1e2, 1e2]}\n",
     )
     s = load_scenario(path)
     assert s.simulator.accuracy == 1e-6 and s.observer.K_I == [100.0] * 7

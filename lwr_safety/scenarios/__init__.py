@@ -1,0 +1,1 @@
+"""The named scenarios shipped with the package, as YAML files."""
