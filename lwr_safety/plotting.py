@@ -51,6 +51,28 @@ AXIS_COLORS = ("tab:blue", "tab:green", "k")
 TIME_LABEL = "t [s]"
 
 
+def _draw_relax_abort_thresholds(ax, sup) -> None:
+    """Draws r_relax and r_abort (where the scenario sets them) on ``ax``."""
+    if sup.r_relax is not None:
+        ax.axhline(
+            sup.r_relax,
+            color="tab:purple",
+            ls="--",
+            lw=0.9,
+            gid="r_relax",
+            label=rf"$r_{{relax}}$ = {sup.r_relax:g} Nm",
+        )
+    if sup.r_abort is not None:
+        ax.axhline(
+            sup.r_abort,
+            color="tab:red",
+            ls="-.",
+            lw=0.9,
+            gid="r_abort",
+            label=rf"$r_{{abort}}$ = {sup.r_abort:g} Nm",
+        )
+
+
 def _time(result) -> np.ndarray:
     return np.asarray(result.logs["time"])
 
@@ -328,24 +350,7 @@ def plot_residuals(
         lw=1.2,
         label=r"$r_{CD} = \max_i |r_i|$",
     )
-    if sup.r_relax is not None:
-        ax.axhline(
-            sup.r_relax,
-            color="tab:purple",
-            ls="--",
-            lw=0.9,
-            gid="r_relax",
-            label=rf"$r_{{relax}}$ = {sup.r_relax:g} Nm",
-        )
-    if sup.r_abort is not None:
-        ax.axhline(
-            sup.r_abort,
-            color="tab:red",
-            ls="-.",
-            lw=0.9,
-            gid="r_abort",
-            label=rf"$r_{{abort}}$ = {sup.r_abort:g} Nm",
-        )
+    _draw_relax_abort_thresholds(ax, sup)
     ax.set_ylabel(r"$r_{CD}$ [Nm]")
     ax.set_ylim(bottom=0.0)
     handles = [
@@ -614,24 +619,7 @@ def plot_modes(result, window=None) -> Figure:
         gid="r_low",
         label="$CD$ = 1 (detection)",
     )
-    if sup.r_relax is not None:
-        ax_r.axhline(
-            sup.r_relax,
-            color="tab:purple",
-            ls="--",
-            lw=0.9,
-            gid="r_relax",
-            label=rf"$r_{{relax}}$ = {sup.r_relax:g} Nm",
-        )
-    if sup.r_abort is not None:
-        ax_r.axhline(
-            sup.r_abort,
-            color="tab:red",
-            ls="-.",
-            lw=0.9,
-            gid="r_abort",
-            label=rf"$r_{{abort}}$ = {sup.r_abort:g} Nm",
-        )
+    _draw_relax_abort_thresholds(ax_r, sup)
     ax_r.set_ylabel(r"$r_{CD}$ [Nm], $CD$ [-]")
     ax_r.legend(fontsize=8)
     _decorate(ax_m, result, window)
