@@ -6,6 +6,9 @@
     lwr-safety simulate SCENARIO [--set FIELD=VALUE ...] [--out DIR]
                         [--meshcat] [--html FILE]
     lwr-safety reproduce [--out DIR] [--no-html] [--set FIELD=VALUE ...]
+    lwr-safety sweep SCENARIO FIELD VALUE [VALUE ...] [--set FIELD=VALUE ...]
+                     [--out DIR]
+    lwr-safety compare [--base SCENARIO] [--set FIELD=VALUE ...] [--out DIR]
 
 SCENARIO is a shipped scenario's name (``lwr-safety list``) or a path to a
 YAML file. An error in the input (unknown scenario, bad override, bad YAML,
@@ -181,6 +184,41 @@ def _cmd_reproduce(args) -> int:
     return 0
 
 
+def _write_study(rows, out: Path, stem: str) -> None:
+    from lwr_safety.study import format_table, plot_sweep, write_table
+
+    print(format_table(rows))
+    table = write_table(rows, out / f"{stem}.csv")
+    figure = out / f"{stem}.png"
+    plot_sweep(rows, "value").savefig(figure, dpi=110)
+    print(f"table in {table}, figure in {figure}")
+
+
+def _cmd_sweep(args) -> int:
+    from lwr_safety.reproduce import ensure_writable_dir
+    from lwr_safety.study import sweep, sweep_scenarios
+
+    scenario = apply_overrides(load_scenario(args.scenario), args.overrides)
+    sweep_scenarios(scenario, args.field, args.values)  # validates every value
+    default = Path("results") / f"sweep_{scenario.name}_{args.field}"
+    out = ensure_writable_dir(Path(args.out) if args.out else default)
+    rows = sweep(scenario, args.field, args.values, progress=not args.quiet)
+    _write_study(rows, out, "sweep")
+    return 0
+
+
+def _cmd_compare(args) -> int:
+    from lwr_safety.reproduce import ensure_writable_dir
+    from lwr_safety.study import compare_strategies, strategy_scenarios
+
+    base = apply_overrides(load_scenario(args.base), args.overrides)
+    strategy_scenarios(base)  # validates every strategy on this base
+    out = ensure_writable_dir(Path(args.out) if args.out else Path("results/compare"))
+    rows = compare_strategies(base, progress=not args.quiet)
+    _write_study(rows, out, "compare")
+    return 0
+
+
 def make_parser() -> argparse.ArgumentParser:
     """The argument parser of ``lwr-safety``."""
     parser = argparse.ArgumentParser(
@@ -257,6 +295,64 @@ def make_parser() -> argparse.ArgumentParser:
     )
     p_rep.add_argument("--quiet", action="store_true", help="no progress bars")
     p_rep.set_defaults(func=_cmd_reproduce)
+
+    p_sweep = sub.add_parser(
+        "sweep",
+        help="run a scenario once per value of one field; tabulate and plot",
+    )
+    p_sweep.add_argument(
+        "scenario", metavar="SCENARIO", help="a shipped name or a YAML path"
+    )
+    p_sweep.add_argument(
+        "field", metavar="FIELD", help="a dotted field, e.g. supervisor.r_relax"
+    )
+    p_sweep.add_argument(
+        "values",
+        metavar="VALUE",
+        nargs="+",
+        help="YAML values (a number for a vector field sets every element)",
+    )
+    p_sweep.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help=override_help,
+    )
+    p_sweep.add_argument(
+        "--out",
+        metavar="DIR",
+        help="where sweep.csv and sweep.png go (default results/sweep_<name>_<field>)",
+    )
+    p_sweep.add_argument("--quiet", action="store_true", help="no progress lines")
+    p_sweep.set_defaults(func=_cmd_sweep)
+
+    p_cmp = sub.add_parser(
+        "compare",
+        help="the paper's three reactions and the reflex baseline on one geometry",
+    )
+    p_cmp.add_argument(
+        "--base",
+        metavar="SCENARIO",
+        default="no_relaxation",
+        help="the scenario giving arm, sphere, task, gains (default no_relaxation)",
+    )
+    p_cmp.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help=override_help,
+    )
+    p_cmp.add_argument(
+        "--out",
+        metavar="DIR",
+        help="where compare.csv and compare.png go (default results/compare)",
+    )
+    p_cmp.add_argument("--quiet", action="store_true", help="no progress lines")
+    p_cmp.set_defaults(func=_cmd_compare)
     return parser
 
 
