@@ -1,0 +1,268 @@
+"""lwr_safety.study: sweeps, the comparison of strategies and the sweep verbs.
+
+The runs are short (0.45 s): through the first strike of link 4 on the sphere
+at t = 0.40 s, so that every reaction is exercised.
+"""
+
+import csv
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from matplotlib.figure import Figure
+
+from lwr_safety import apply_overrides, load_scenario, simulate
+from lwr_safety.cli import EXIT_USAGE
+from lwr_safety.metrics import position_error
+from lwr_safety.scenario import ScenarioError
+from lwr_safety.study import (
+    ISO_TS_15066_UPPER_ARM_ELBOW,
+    ROW_KEYS,
+    STRATEGIES,
+    compare_strategies,
+    format_table,
+    plot_sweep,
+    strategy_scenarios,
+    sweep,
+    sweep_scenarios,
+    write_table,
+)
+
+SHORT = "simulator.duration=0.45"
+UNTIMED = [k for k in ROW_KEYS if k != "wall_time"]
+
+
+def short(name):
+    return apply_overrides(load_scenario(name), [SHORT])
+
+
+def same_metrics(row, result):
+    """The row holds exactly the run's metrics."""
+    for key in UNTIMED:
+        if key in result.metrics:
+            assert row[key] == result.metrics[key], key
+
+
+@pytest.fixture(scope="module")
+def compare_rows():
+    return compare_strategies(short("no_relaxation"))
+
+
+@pytest.fixture(scope="module")
+def reflex_run():
+    return simulate(short("reflex"))
+
+
+@pytest.fixture(scope="module")
+def relax_sweep(compare_rows):
+    """orientation_relaxation with r_relax above the peak residual, then 3 Nm."""
+    no_relax = compare_rows[0]
+    above = 2.0 * no_relax["peak_residual_max"]
+    values = [above, 3.0]
+    return values, sweep(short("orientation_relaxation"), "supervisor.r_relax", values)
+
+
+def test_sweep_scenarios_override_one_field_in_order():
+    base = load_scenario("orientation_relaxation")
+    values = [2.5, "4", "null", 6]
+    copies = sweep_scenarios(base, "supervisor.r_relax", values)
+    assert [c.supervisor.r_relax for c in copies] == [2.5, 4.0, None, 6.0]
+    for c in copies:
+        assert c.obstacle == base.obstacle and c.controller == base.controller
+    assert base.supervisor.r_relax == 3.0  # the base is not changed
+
+
+def test_a_number_sets_every_element_of_a_vector_field():
+    copies = sweep_scenarios("no_relaxation", "observer.K_I", ["50", 20.0])
+    assert copies[0].observer.K_I == [50.0] * 7
+    assert copies[1].observer.K_I == [20.0] * 7
+    full = sweep_scenarios("no_relaxation", "observer.K_I", [[1, 2, 3, 4, 5, 6, 7]])
+    assert full[0].observer.K_I == [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0]
+
+
+@pytest.mark.parametrize(
+    "field, values",
+    [
+        ("supervisor.r_relx", [3.0]),
+        ("supervisor.r_abort", [5.0, 2.0]),  # must exceed r_relax = 3 Nm
+        ("supervisor.r_relax", ["abc"]),
+        ("observer.K_I", [-1.0]),
+        ("supervisor.r_relax", []),
+    ],
+)
+def test_bad_field_or_value_names_the_field(field, values):
+    with pytest.raises(ScenarioError, match=field.replace(".", r"\.")):
+        sweep("task_abort", field, values)
+
+
+def test_strategies_share_the_base_and_take_only_their_reaction():
+    base = apply_overrides(load_scenario("no_relaxation"), ["obstacle.radius=0.05"])
+    copies = strategy_scenarios(base)
+    assert [c.name for c in copies] == list(STRATEGIES)
+    for copy in copies:
+        shipped = load_scenario(copy.name)
+        assert copy.obstacle == base.obstacle
+        assert copy.trajectory == base.trajectory
+        assert copy.supervisor.strategy == shipped.supervisor.strategy
+        assert copy.supervisor.r_relax == shipped.supervisor.r_relax
+        assert copy.supervisor.r_abort == shipped.supervisor.r_abort
+
+
+def test_sweep_rows_are_the_direct_runs_in_order(relax_sweep, compare_rows):
+    values, rows = relax_sweep
+    assert [r["value"] for r in rows] == values
+    assert all(r["field"] == "supervisor.r_relax" for r in rows)
+    assert all(list(r) == list(ROW_KEYS) for r in rows)
+    direct = simulate(
+        apply_overrides(
+            short("orientation_relaxation"), [f"supervisor.r_relax={values[0]}"]
+        )
+    )
+    same_metrics(rows[0], direct)
+    # r_relax = 3 Nm is the shipped orientation_relaxation: the same run.
+    for key in UNTIMED[3:]:
+        assert rows[1][key] == compare_rows[1][key], key
+
+
+def test_relaxation_happens_only_below_the_peak_residual(relax_sweep, compare_rows):
+    (above, low), (row_above, row_low) = relax_sweep
+    no_relax = compare_rows[0]
+    assert above > no_relax["peak_residual_max"] > low
+    # Never crossed, the threshold changes nothing: test 1's run.
+    assert "RELAXED" not in row_above["modes_visited"]
+    for key in UNTIMED[3:]:
+        assert row_above[key] == no_relax[key], key
+    # Crossed, the orientation task is dropped: its error grows.
+    assert "RELAXED" in row_low["modes_visited"]
+    assert row_low["peak_residual_max"] > low
+    assert (
+        row_low["peak_orientation_error_deg"] > no_relax["peak_orientation_error_deg"]
+    )
+
+
+def test_compare_rows_follow_the_strategies(compare_rows, reflex_run):
+    assert [r["value"] for r in compare_rows] == list(STRATEGIES)
+    assert [r["scenario"] for r in compare_rows] == list(STRATEGIES)
+    # The reflex strategy on no_relaxation's geometry is the shipped reflex.
+    same_metrics(compare_rows[3], reflex_run)
+    by_name = {r["value"]: r for r in compare_rows}
+    assert "ABORTED" in by_name["task_abort"]["modes_visited"]
+    assert not by_name["no_relaxation"]["task_abandoned"]
+    assert not by_name["orientation_relaxation"]["task_abandoned"]
+    assert by_name["task_abort"]["task_abandoned"]
+
+
+def test_reflex_abandons_the_task_at_the_first_detection(compare_rows, reflex_run):
+    row = compare_rows[3]
+    assert "REFLEX" in row["modes_visited"] and "RELAXED" not in row["modes_visited"]
+    assert row["task_abandoned"]
+    assert row["abort_time"] == row["first_detection_time"]
+    logs = reflex_run.logs
+    e_p = np.linalg.norm(position_error(logs), axis=1)
+    k_abort = int(np.searchsorted(logs["time"], row["abort_time"]))
+    # The reference moves on, the arm does not follow: the error grows.
+    assert e_p[-1] > 3.0 * e_p[k_abort]
+    assert row["final_position_error"] > compare_rows[0]["final_position_error"]
+
+
+def test_iso_column_is_the_transient_limit(compare_rows, relax_sweep):
+    limits = ISO_TS_15066_UPPER_ARM_ELBOW
+    assert limits["transient_force"] == 2.0 * limits["quasi_static_force"]
+    for row in compare_rows + relax_sweep[1]:
+        assert row["within_iso_transient_elbow"] == (
+            row["peak_contact_force"] <= limits["transient_force"]
+        )
+
+
+def test_write_table_reads_back(compare_rows, tmp_path):
+    path = write_table(compare_rows, tmp_path / "t.csv")
+    with path.open(newline="") as f:
+        table = list(csv.DictReader(f))
+    assert len(table) == len(compare_rows)
+    assert [r["value"] for r in table] == list(STRATEGIES)
+    for line, row in zip(table, compare_rows, strict=True):
+        assert float(line["peak_contact_force [N]"]) == row["peak_contact_force"]
+        assert line["modes_visited"].split(";") == row["modes_visited"]
+    text = format_table(compare_rows)
+    assert len(text.splitlines()) == 1 + len(compare_rows)
+
+
+def test_plot_sweep_draws_the_iso_limits(relax_sweep, compare_rows):
+    values, rows = relax_sweep
+    fig = plot_sweep(rows, "value", ["peak_contact_force", "peak_position_error"])
+    assert isinstance(fig, Figure)
+    force_ax, error_ax = fig.axes[:2]
+    lines = {ln.get_gid(): ln for ln in force_ax.get_lines()}
+    assert lines["iso_transient"].get_ydata()[0] == 300.0
+    assert lines["iso_quasi_static"].get_ydata()[0] == 150.0
+    x, y = lines["metric"].get_data()
+    assert list(x) == values
+    assert list(y) == [r["peak_contact_force"] for r in rows]
+    assert not any(ln.get_gid() == "iso_transient" for ln in error_ax.get_lines())
+    fig = plot_sweep(compare_rows)  # categorical x: one tick per strategy
+    labels = [t.get_text() for t in fig.axes[-1].get_xticklabels()]
+    assert labels == list(STRATEGIES)
+
+
+def run_cli(*args, cwd=None):
+    return subprocess.run(
+        [sys.executable, "-m", "lwr_safety", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=300,
+    )
+
+
+@pytest.mark.parametrize(
+    "args, fragment",
+    [
+        (["orientation_relaxation", "supervisor.r_relx", "3"], "'supervisor.r_relx'"),
+        (["task_abort", "supervisor.r_abort", "5", "2"], "'supervisor.r_abort'"),
+        (["orientation_relaxation", "supervisor.r_relax", "abc"], "'abc'"),
+    ],
+)
+def test_cli_sweep_bad_input_is_one_line_exit_2(args, fragment, tmp_path):
+    proc = run_cli("sweep", *args, "--out", str(tmp_path / "out"))
+    assert proc.returncode == EXIT_USAGE, proc.stderr
+    assert "Traceback" not in proc.stderr
+    lines = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("lwr-safety: error: ")
+    assert fragment in lines[0]
+    assert proc.stdout == ""
+    assert not (tmp_path / "out").exists()  # refused before any run
+
+
+def test_cli_sweep_writes_table_and_figure(tmp_path):
+    out = tmp_path / "sweep"
+    proc = run_cli(
+        "sweep",
+        "no_relaxation",
+        "observer.K_I",
+        "50",
+        "100",
+        "--set",
+        "simulator.duration=0.03",
+        "--out",
+        str(out),
+        "--quiet",
+    )
+    assert proc.returncode == 0, proc.stderr
+    with (out / "sweep.csv").open(newline="") as f:
+        table = list(csv.DictReader(f))
+    assert [r["value"] for r in table] == ["50", "100"]
+    assert all(r["field"] == "observer.K_I" for r in table)
+    assert (out / "sweep.png").stat().st_size > 0
+    assert "observer.K_I" in proc.stdout.splitlines()[0]
+
+
+def test_cli_compare_writes_one_row_per_strategy(tmp_path):
+    proc = run_cli(
+        "compare", "--set", "simulator.duration=0.03", "--out", str(tmp_path), "--quiet"
+    )
+    assert proc.returncode == 0, proc.stderr
+    with (tmp_path / "compare.csv").open(newline="") as f:
+        table = list(csv.DictReader(f))
+    assert [r["value"] for r in table] == list(STRATEGIES)
+    assert (tmp_path / "compare.png").stat().st_size > 0
