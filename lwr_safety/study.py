@@ -99,6 +99,7 @@ ROW_KEYS = (
     "field",
     "value",
     *_METRIC_KEYS,
+    "first_impact_detection_delay",
     "peak_residual_max",
     "task_abandoned",
     "within_iso_transient_elbow",
@@ -106,7 +107,9 @@ ROW_KEYS = (
 )
 """The keys of a row, in order. The metrics are those of
 :func:`lwr_safety.metrics.compute_metrics`; besides them ``peak_residual_max``
-is the largest |r_i| over the joints and the run, ``task_abandoned`` whether
+is the largest |r_i| over the joints and the run,
+``first_impact_detection_delay`` the first impact's detection delay (from its
+first contact to CD > 1), ``task_abandoned`` whether
 the supervisor gave the task up (ABORTED or REFLEX), and
 ``within_iso_transient_elbow`` whether the peak contact force is at most the
 ISO/TS 15066 transient limit for the upper arm / elbow (see
@@ -117,6 +120,7 @@ ROW_UNITS = {
     "contact_speed_at_peak_impact": "m/s",
     "first_detection_time": "s",
     "max_detection_delay": "s",
+    "first_impact_detection_delay": "s",
     "peak_position_error": "m",
     "final_position_error": "m",
     "peak_orientation_error_deg": "deg",
@@ -236,6 +240,10 @@ def row_from_result(result, field: str, value) -> dict:
     }
     for key in _METRIC_KEYS:
         row[key] = metrics.get(key)
+    impacts = metrics.get("impacts") or []
+    row["first_impact_detection_delay"] = (
+        impacts[0].get("detection_delay") if impacts else None
+    )
     residual = metrics.get("peak_residual") or []
     row["peak_residual_max"] = max(residual) if residual else None
     row["task_abandoned"] = any(

@@ -31,6 +31,7 @@ def test_there_is_an_overview_and_one_notebook_per_test():
         "01_no_relaxation.ipynb",
         "02_orientation_relaxation.ipynb",
         "03_task_abort.ipynb",
+        "04_beyond_the_paper.ipynb",
     ]
 
 

@@ -42,6 +42,9 @@ def same_metrics(row, result):
     for key in UNTIMED:
         if key in result.metrics:
             assert row[key] == result.metrics[key], key
+    impacts = result.metrics["impacts"]
+    first = impacts[0]["detection_delay"] if impacts else None
+    assert row["first_impact_detection_delay"] == first
 
 
 @pytest.fixture(scope="module")
