@@ -17,8 +17,9 @@ Prints, for each paper scenario, measured in one run on this machine:
    output at a state in contact;
 4. the accuracy: the metrics (peak contact force, final position and
    orientation errors, largest peak residual) against a reference run of the
-   same scenario at 100x tighter integrator accuracy (``--no-reference`` to
-   skip; task_abort's reference with radau3 takes about a minute).
+   same scenario at 100x tighter integrator accuracy (``--reference-factor``;
+   ``--no-reference`` to skip: task_abort's radau3 reference at 1e-6 did not
+   finish within 15 minutes on the 2-core machine).
 
 The machine is shared and noisy: compare figures from the same run.
 
@@ -239,6 +240,12 @@ def main(argv=None):
         help="scenario overrides for every run, e.g. simulator.integrator=radau3",
     )
     parser.add_argument("--no-reference", action="store_true")
+    parser.add_argument(
+        "--reference-factor",
+        type=float,
+        default=100.0,
+        help="the reference runs at accuracy / this factor",
+    )
     parser.add_argument("--no-leaf-costs", action="store_true")
     args = parser.parse_args(argv)
 
@@ -271,7 +278,8 @@ def main(argv=None):
         row["overhead"] = wall / alone["wall"]
         if not args.no_reference:
             tight = apply_overrides(
-                scenario, [f"simulator.accuracy={sim_config.accuracy / 100}"]
+                scenario,
+                [f"simulator.accuracy={sim_config.accuracy / args.reference_factor}"],
             )
             reference = simulate(tight)
             ours, ref = _metrics(result), _metrics(reference)

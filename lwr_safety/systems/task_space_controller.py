@@ -19,6 +19,7 @@ from lwr_safety.dynamics import coriolis_times_v, gravity, mass_matrix
 from lwr_safety.kinematics import (
     POSITION_TASK,
     TASK_SIZE,
+    TaskKinematics,
     calc_task_kinematics,
     end_effector_frame,
     task_error,
@@ -29,6 +30,9 @@ from lwr_safety.scenario import ControllerConfig
 
 _EIGEN_FLOOR = 1e-14
 """Relative floor of the damped eigenvalues, used even when the damping is 0."""
+
+_MODE_OF_CODE = {float(m): m for m in Mode}
+"""The Mode of each exact float code of the ``mode`` input."""
 
 _IDENTITIES = {}
 
@@ -152,8 +156,8 @@ class _StateTerms:
     """Per-context scratch: everything the controller computes from the state.
 
     The value of the controller's one state-dependent cache entry: the
-    internal plant context, the state it holds, the kinematics, the dynamics
-    and (filled when a mode first asks for them) the task terms of the full
+    internal plant context, the state it holds and, each filled when first
+    asked for, the kinematics, the dynamics and the task terms of the full
     and of the position-only task. The cache entry's calculation leaves it
     as is when the state input has not changed value (a Simulator
     invalidates the state at every step start, after the publish events
@@ -208,9 +212,9 @@ class TaskSpaceController(LeafSystem):
 
     Every heavy term is computed once per state, in one cache entry that
     depends on the ``state`` input only and holds the internal plant
-    context, the kinematics (x, J, Jdot qdot), and, when a torque first
-    needs them, the dynamics (M, its Cholesky factor, g, C qdot) and the
-    task terms (full and position-only, each only when a mode needs it);
+    context and, each when first needed, the kinematics (x, J, Jdot qdot),
+    the dynamics (M, its Cholesky factor, g, C qdot) and the task terms
+    (full and position-only, each only when a mode needs it);
     when the state input is re-evaluated to the same value (a Simulator's
     next step starts where its publish events evaluated the loop) nothing is
     recomputed. The outputs ``x``, ``task_error`` and ``task_error_rate``
@@ -349,7 +353,7 @@ class TaskSpaceController(LeafSystem):
             "x",
             BasicVector(TASK_SIZE),
             lambda context, output: output.SetFromVector(
-                self._terms_cache.Eval(context).kinematics.x
+                self._kinematics(self._terms_cache.Eval(context)).x
             ),
             {terms_ticket},
         )
@@ -359,7 +363,7 @@ class TaskSpaceController(LeafSystem):
             lambda context, output: output.SetFromVector(
                 task_error(
                     self._read(context, self._x_desired_port),
-                    self._terms_cache.Eval(context).kinematics.x,
+                    self._kinematics(self._terms_cache.Eval(context)).x,
                 )
             ),
             {terms_ticket, ticket(self._x_desired_port)},
@@ -369,7 +373,7 @@ class TaskSpaceController(LeafSystem):
             BasicVector(TASK_SIZE),
             lambda context, output: output.SetFromVector(
                 self._read(context, self._xdot_desired_port)
-                - self._terms_cache.Eval(context).kinematics.xdot
+                - self._kinematics(self._terms_cache.Eval(context)).xdot
             ),
             {terms_ticket, ticket(self._xdot_desired_port)},
         )
@@ -408,15 +412,13 @@ class TaskSpaceController(LeafSystem):
 
     def _read_mode(self, context) -> Mode:
         code = self._read(context, self._mode_port)[0]
-        try:
-            if code != round(code):
-                raise ValueError
-            return Mode(int(round(code)))
-        except ValueError:
+        mode = _MODE_OF_CODE.get(float(code))
+        if mode is None:
             raise ValueError(
                 f"TaskSpaceController: input port 'mode' has {code}, which is "
                 f"not a Mode code ({', '.join(f'{m.name}={m.value}' for m in Mode)})"
-            ) from None
+            )
+        return mode
 
     def _calc_state_terms(self, context, value):
         state = self._read(context, self._state_port)
@@ -427,10 +429,19 @@ class TaskSpaceController(LeafSystem):
         plant.SetPositionsAndVelocities(plant_context, state)
         terms.state = state.copy()
         terms.v = state[self._n :]
-        terms.kinematics = calc_task_kinematics(plant, plant_context, self._frame_E)
+        terms.kinematics = None
         terms.dynamics = None
         terms.full_task = None
         terms.relaxed_task = None
+
+    def _kinematics(self, terms: _StateTerms) -> TaskKinematics:
+        """x, J, Jdot qdot, xdot at the state, once per state, when first asked."""
+        kin = terms.kinematics
+        if kin is None:
+            kin = terms.kinematics = calc_task_kinematics(
+                self._plant, terms.plant_context, self._frame_E
+            )
+        return kin
 
     def _dynamics(self, terms: _StateTerms) -> _Dynamics:
         """M, its Cholesky factor and inverse factor, g, C qdot, once per state.
@@ -460,7 +471,7 @@ class TaskSpaceController(LeafSystem):
         task = terms.relaxed_task if relaxed else terms.full_task
         if task is None:
             rows = POSITION_TASK if relaxed else slice(0, TASK_SIZE)
-            kin, dyn = terms.kinematics, self._dynamics(terms)
+            kin, dyn = self._kinematics(terms), self._dynamics(terms)
             J = kin.J[rows]
             task = _TaskTerms(
                 terms=dynamically_consistent_terms(
@@ -490,7 +501,7 @@ class TaskSpaceController(LeafSystem):
             tau_0 = -self._K_V0 * v
             if mode in (Mode.REACTING, Mode.RELAXED):
                 tau_0 = tau_0 + self._K_R0 * self._read(context, self._residual_port)
-            kin = terms.kinematics
+            kin = self._kinematics(terms)
             if mode != Mode.RELAXED and not _all_finite(kin.J):
                 raise RuntimeError(
                     "TaskSpaceController: the task orientation is at the "
