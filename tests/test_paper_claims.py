@@ -94,6 +94,34 @@ def test_task_abort_latches_and_comes_to_rest_on_gravity(paper_results):
     )
 
 
+def test_task_abort_stops_as_fast_as_the_abort_damping_allows(paper_results):
+    """After the abort the joint speeds decay no slower than the slowest mode
+    of qdd = -M^-1 K_V qd predicts (rate lambda_min of K_V x = lambda M x at
+    the final configuration), from the bounce's peak speed down to the rest
+    speed 1e-2 rad/s, with a 25 % margin for the configuration change and the
+    decaying reflex term K_R r."""
+    from lwr_safety.plant import make_arm_plant
+
+    result = paper_results["task_abort"]
+    m, logs = result.metrics, result.logs
+    plant = make_arm_plant(result.scenario.robot)
+    context = plant.CreateDefaultContext()
+    plant.SetPositions(context, logs["q"][-1])
+    L = np.linalg.cholesky(plant.CalcMassMatrix(context))
+    K_V = np.diag(result.scenario.controller.K_V)
+    rate = np.min(np.linalg.eigvalsh(np.linalg.solve(L, np.linalg.solve(L, K_V).T)))
+    speed = np.max(np.abs(logs["v"]), axis=1)
+    after = logs["time"] > m["abort_time"]
+    k_peak = np.flatnonzero(after)[np.argmax(speed[after])]
+    t_peak, v_peak = logs["time"][k_peak], speed[k_peak]
+    predicted = np.log(v_peak / 1e-2) / rate
+    assert m["rest_time"] - t_peak <= 1.25 * predicted, (
+        m["rest_time"],
+        t_peak,
+        predicted,
+    )
+
+
 @pytest.mark.parametrize(
     "name", ["no_relaxation", "orientation_relaxation", "task_abort"]
 )
