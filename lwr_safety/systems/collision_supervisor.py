@@ -8,6 +8,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 
 from lwr_safety.modes import Mode
 from lwr_safety.scenario import SupervisorConfig
+from lwr_safety.systems.momentum_observer import collision_index, residual_max
 
 
 @dc.dataclass(frozen=True)
@@ -54,20 +55,6 @@ class _State:
         # abstract state at every update; a deep copy of the growing record
         # of transitions was most of the update's cost.)
         return self
-
-
-def collision_index(residual: np.ndarray, r_low: np.ndarray) -> tuple[float, int]:
-    """CD = max_i |r_i| / r_low,i of eq. (23), and the joint attaining it."""
-    ratios = np.abs(residual) / r_low
-    joint = int(np.argmax(ratios))
-    return float(ratios[joint]), joint
-
-
-def residual_max(residual: np.ndarray) -> tuple[float, int]:
-    """r_CD = max_i |r_i| of eq. (25) (Nm), and the joint attaining it."""
-    magnitudes = np.abs(residual)
-    joint = int(np.argmax(magnitudes))
-    return float(magnitudes[joint]), joint
 
 
 class CollisionSupervisor(LeafSystem):

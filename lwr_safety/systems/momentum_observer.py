@@ -214,11 +214,11 @@ class MomentumObserver(LeafSystem):
         context.SetContinuousState(p0)
 
 
-def collision_detection_index(r, r_low) -> float:
-    """CD = max_i |r_i| / r_low,i of eq. (23) (dimensionless).
+def collision_index(r, r_low) -> tuple[float, int]:
+    """CD = max_i |r_i| / r_low,i of eq. (23), and the joint i (0-based) attaining it.
 
     A collision is detected when CD > 1, i.e. when any |r_i| exceeds its
-    threshold r_low,i.
+    threshold r_low,i. Ties go to the lowest joint index.
 
     Args:
         r: the residual (Nm), n values.
@@ -228,7 +228,14 @@ def collision_detection_index(r, r_low) -> float:
     r_low = np.broadcast_to(np.asarray(r_low, dtype=float), r.shape)
     if np.any(r_low <= 0):
         raise ValueError(f"r_low must be positive, got {r_low.tolist()}")
-    return float(np.max(np.abs(r) / r_low))
+    ratios = np.abs(r) / r_low
+    i = int(np.argmax(ratios))
+    return float(ratios[i]), i
+
+
+def collision_detection_index(r, r_low) -> float:
+    """CD = max_i |r_i| / r_low,i of eq. (23) (dimensionless); see collision_index."""
+    return collision_index(r, r_low)[0]
 
 
 def residual_max(r) -> tuple[float, int]:
@@ -241,4 +248,9 @@ def residual_max(r) -> tuple[float, int]:
     return float(a[i]), i
 
 
-__all__ = ["MomentumObserver", "collision_detection_index", "residual_max"]
+__all__ = [
+    "MomentumObserver",
+    "collision_detection_index",
+    "collision_index",
+    "residual_max",
+]
