@@ -219,6 +219,18 @@ def _cmd_compare(args) -> int:
     return 0
 
 
+def _add_set_option(parser: argparse.ArgumentParser, help_text: str) -> None:
+    """The repeatable ``--set FIELD=VALUE`` option of the running verbs."""
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help=help_text,
+    )
+
+
 def make_parser() -> argparse.ArgumentParser:
     """The argument parser of ``lwr-safety``."""
     parser = argparse.ArgumentParser(
@@ -246,14 +258,7 @@ def make_parser() -> argparse.ArgumentParser:
     p_sim.add_argument(
         "scenario", metavar="SCENARIO", help="a shipped name or a YAML path"
     )
-    p_sim.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="FIELD=VALUE",
-        help=override_help,
-    )
+    _add_set_option(p_sim, override_help)
     p_sim.add_argument(
         "--out", metavar="DIR", help="result folder (default results/<name>)"
     )
@@ -279,13 +284,8 @@ def make_parser() -> argparse.ArgumentParser:
     p_rep.add_argument(
         "--no-html", action="store_true", help="skip the HTML animations"
     )
-    p_rep.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="FIELD=VALUE",
-        help="override a field in every scenario (e.g. simulator.duration=0.5)",
+    _add_set_option(
+        p_rep, "override a field in every scenario (e.g. simulator.duration=0.5)"
     )
     p_rep.add_argument(
         "--only",
@@ -312,14 +312,7 @@ def make_parser() -> argparse.ArgumentParser:
         nargs="+",
         help="YAML values (a number for a vector field sets every element)",
     )
-    p_sweep.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="FIELD=VALUE",
-        help=override_help,
-    )
+    _add_set_option(p_sweep, override_help)
     p_sweep.add_argument(
         "--out",
         metavar="DIR",
@@ -338,14 +331,7 @@ def make_parser() -> argparse.ArgumentParser:
         default="no_relaxation",
         help="the scenario giving arm, sphere, task, gains (default no_relaxation)",
     )
-    p_cmp.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="FIELD=VALUE",
-        help=override_help,
-    )
+    _add_set_option(p_cmp, override_help)
     p_cmp.add_argument(
         "--out",
         metavar="DIR",
