@@ -68,7 +68,9 @@ def _stats(simulator: Simulator, wall: float, duration: float) -> dict:
         "real_time_factor": duration / wall if wall > 0 else None,
         "steps": integrator.get_num_steps_taken(),
         "derivative_evaluations": integrator.get_num_derivative_evaluations(),
-        "error_control_shrinkages": integrator.get_num_step_shrinkages_from_error_control(),
+        "error_control_shrinkages": (
+            integrator.get_num_step_shrinkages_from_error_control()
+        ),
         "substep_failure_shrinkages": (
             integrator.get_num_step_shrinkages_from_substep_failures()
         ),
@@ -83,6 +85,8 @@ def progress_printer(duration: float, stream=None, width: int = 30) -> Callable:
     state = {"last": -1.0, "start": wall_clock.perf_counter()}
 
     def report(t: float) -> None:
+        if state["last"] >= duration:
+            return  # the bar is complete: draw its last line once
         if t - state["last"] < duration / 50 and t < duration:
             return
         state["last"] = t

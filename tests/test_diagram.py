@@ -110,3 +110,19 @@ def test_reflex_baseline_applies_eq_9_after_detection():
         np.testing.assert_allclose(
             logs["tau_unsaturated"][k], g + K_R * logs["residual"][k], atol=1e-9
         )
+
+
+def test_progress_bar_draws_its_final_line_once():
+    import io
+
+    from lwr_safety.simulation import progress_printer
+
+    stream = io.StringIO()
+    report = progress_printer(1.0, stream=stream)
+    for t in np.linspace(0.0, 1.0, 201):
+        report(float(t))
+    report(1.0)  # simulate() reports the end once more
+    text = stream.getvalue()
+    assert text.count("\n") == 1 and text.endswith("\n")
+    assert text.count("\r") <= 52  # throttled: about every 2 % of the run
+    assert "t =  1.000 / 1.000 s" in text
