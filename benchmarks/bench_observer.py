@@ -61,6 +61,7 @@ def main():
     for other in (
         dynamics.coriolis_transpose_times_v_autodiff(plant, context),
         kinetic_energy_gradient(),
+        dynamics.coriolis_matrix_christoffel(plant, context).T @ v,
         reference,
     ):
         assert np.linalg.norm(fast - other) <= 1e-9 * np.linalg.norm(reference)
@@ -74,6 +75,9 @@ def main():
         ),
         "AutoDiff gradient of T (n directions)": best_time(
             kinetic_energy_gradient, 200
+        ),
+        "explicit C (Christoffel, AutoDiff dM/dq)": best_time(
+            lambda: dynamics.coriolis_matrix_christoffel(plant, context).T @ v, 200
         ),
         "Pinocchio computeCoriolisMatrix(...).T @ v": best_time(
             lambda: pin.computeCoriolisMatrix(model, data, q, v).T @ v, 2000

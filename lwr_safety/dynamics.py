@@ -337,3 +337,26 @@ def coriolis_transpose_times_v_autodiff(
     n = v.size
     Mdot = ExtractGradient(M.reshape(-1)).reshape(n, n)
     return Mdot @ v - plant.CalcBiasTerm(context)
+
+
+def coriolis_matrix_christoffel(plant: MultibodyPlant, context: Context) -> np.ndarray:
+    """C(q, qd) (Nm s/rad) from the Christoffel symbols of M(q), n x n.
+
+    The explicit route: dM/dq by AutoDiff (n derivative directions), then
+    C_ij = sum_k c_ijk qd_k with c_ijk = (dM_ij/dq_k + dM_ik/dq_j - dM_jk/dq_i) / 2.
+    It satisfies Mdot = C + C^T, eq. (2), so C^T qd is the term of eq. (7).
+    The "direct" evaluation that the paper's modified Newton-Euler beats; for
+    tests and benchmarks. Assumes qdot = v (revolute and prismatic joints).
+    """
+    baseline = _autodiff.get(plant)
+    if baseline is None:
+        baseline = _AutoDiffBaseline(plant)
+        _autodiff[plant] = baseline
+    q = plant.GetPositions(context)
+    v = plant.GetVelocities(context)
+    n = v.size
+    baseline.plant.SetPositions(baseline.context, InitializeAutoDiff(q))
+    M = baseline.plant.CalcMassMatrix(baseline.context)
+    dM = ExtractGradient(M.reshape(-1)).reshape(n, n, n)  # dM[i, j, k] = dM_ij/dq_k
+    christoffel = 0.5 * (dM + dM.transpose(0, 2, 1) - dM.transpose(2, 1, 0))
+    return christoffel @ v

@@ -149,3 +149,25 @@ def test_rejects_floating_body():
     plant.Finalize()
     with pytest.raises(ValueError, match="revolute and prismatic"):
         dynamics.CoriolisTransposeTimesV(plant)
+
+
+@pytest.mark.parametrize("path", [arm_model_path(), ACROBOT, TEST_ROBOT], ids=str)
+def test_christoffel_matrix_is_a_valid_factorization(path):
+    """The explicit C: C qd is Drake's bias term, Mdot = C + C^T (eq. 2), and
+    C^T qd equals Pinocchio's."""
+    plant = make_arm_plant() if path == arm_model_path() else _drake_plant(path)
+    context = plant.CreateDefaultContext()
+    model = _pinocchio_model(path)
+    data = model.createData()
+    qs, vs = _random_states(plant.num_velocities(), 10, seed=8)
+    for q, v in zip(qs, vs, strict=True):
+        plant.SetPositions(context, q)
+        plant.SetVelocities(context, v)
+        C = dynamics.coriolis_matrix_christoffel(plant, context)
+        assert _rel(C @ v, plant.CalcBiasTerm(context)) < 1e-9
+        pin.computeAllTerms(model, data, q, v)
+        Mdot = pin.computeCoriolisMatrix(model, data, q, v)
+        Mdot = Mdot + Mdot.T  # Pinocchio's C also satisfies Mdot = C + C^T
+        assert _rel(C + C.T, Mdot) < 1e-9
+        expected = pin.computeCoriolisMatrix(model, data, q, v).T @ v
+        assert _rel(C.T @ v, expected) < 1e-9
