@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 from lwr_safety.kinematics import TASK_SIZE
 from lwr_safety.scenario import TrajectoryConfig
@@ -130,14 +131,26 @@ class CartesianTrajectory(LeafSystem):
         # Validate once now, so a bad config fails at construction.
         self.profile(0.0)
         time_only = {self.time_ticket()}
+        # The three outputs share one evaluation of the profile per time.
+        self._desired_cache = self.DeclareCacheEntry(
+            description="desired",
+            value_producer=ValueProducer(
+                allocate=AbstractValue.Make(np.zeros((3, TASK_SIZE))).Clone,
+                calc=lambda context, value: value.set_value(
+                    np.array(self.desired(context.get_time()))
+                ),
+            ),
+            prerequisites_of_calc=time_only,
+        )
+        cache_only = {self._desired_cache.ticket()}
         self._x_port = self.DeclareVectorOutputPort(
-            "x_desired", BasicVector(TASK_SIZE), self._calc_x, time_only
+            "x_desired", BasicVector(TASK_SIZE), self._calc_x, cache_only
         )
         self._xdot_port = self.DeclareVectorOutputPort(
-            "xdot_desired", BasicVector(TASK_SIZE), self._calc_xdot, time_only
+            "xdot_desired", BasicVector(TASK_SIZE), self._calc_xdot, cache_only
         )
         self._xddot_port = self.DeclareVectorOutputPort(
-            "xddot_desired", BasicVector(TASK_SIZE), self._calc_xddot, time_only
+            "xddot_desired", BasicVector(TASK_SIZE), self._calc_xddot, cache_only
         )
 
     @property
@@ -181,13 +194,13 @@ class CartesianTrajectory(LeafSystem):
         return x, xd, xdd
 
     def _calc_x(self, context, output):
-        output.SetFromVector(self.desired(context.get_time())[0])
+        output.SetFromVector(self._desired_cache.Eval(context)[0])
 
     def _calc_xdot(self, context, output):
-        output.SetFromVector(self.desired(context.get_time())[1])
+        output.SetFromVector(self._desired_cache.Eval(context)[1])
 
     def _calc_xddot(self, context, output):
-        output.SetFromVector(self.desired(context.get_time())[2])
+        output.SetFromVector(self._desired_cache.Eval(context)[2])
 
 
 def profile_peaks(config: TrajectoryConfig) -> tuple[float, float]:
