@@ -7,22 +7,13 @@ import sys
 
 import numpy as np
 import pytest
+from helpers import run_cli
 
 from lwr_safety import cli
 from lwr_safety.results import SimulationResult
 from lwr_safety.scenario import scenario_dir
 
 SHORT = "simulator.duration=0.03"
-
-
-def run_cli(*args, cwd=None):
-    return subprocess.run(
-        [sys.executable, "-m", "lwr_safety", *args],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        timeout=300,
-    )
 
 
 def assert_one_line_error(proc, *fragments):

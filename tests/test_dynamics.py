@@ -1,42 +1,20 @@
 """Tests of lwr_safety.dynamics against Pinocchio, AutoDiff and the plant."""
 
-from pathlib import Path
-
 import numpy as np
 import pinocchio as pin
-import pydrake
 import pytest
+from helpers import (
+    ACROBOT,
+    TEST_ROBOT,
+    drake_plant,
+    pinocchio_model,
+)
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import RevoluteSpring, SpatialInertia
 
 from lwr_safety import dynamics
 from lwr_safety.plant import arm_model_path, make_arm_plant
-
-ACROBOT = Path(pydrake.__file__).parent / "share/drake/examples/acrobot/Acrobot.urdf"
-TEST_ROBOT = Path(__file__).parent / "models" / "three_link_prismatic.urdf"
-
-
-def _drake_plant(path):
-    plant = MultibodyPlant(0.0)
-    Parser(plant).AddModels(str(path))
-    plant.Finalize()
-    return plant
-
-
-def _pinocchio_model(path):
-    # Pinocchio (urdfdom) wants the "world" link that Drake's URDFs only name.
-    xml = Path(path).read_text()
-    if '"world"' in xml and 'link name="world"' not in xml:
-        head, tail = xml.split("<robot", 1)
-        tag, rest = tail.split(">", 1)
-        xml = f'{head}<robot{tag}>\n<link name="world"/>{rest}'
-    # Pinocchio's "continuous" joints take (cos, sin) positions: use revolute.
-    xml = xml.replace(
-        'type="continuous">',
-        'type="revolute"><limit lower="-9" upper="9" effort="1" velocity="1"/>',
-    )
-    return pin.buildModelFromXML(xml)
 
 
 def _random_states(n, count, seed):
@@ -50,9 +28,9 @@ def _rel(a, b):
 
 @pytest.mark.parametrize("path", [arm_model_path(), ACROBOT, TEST_ROBOT], ids=str)
 def test_coriolis_transpose_matches_pinocchio(path):
-    plant = make_arm_plant() if path == arm_model_path() else _drake_plant(path)
+    plant = make_arm_plant() if path == arm_model_path() else drake_plant(path)
     context = plant.CreateDefaultContext()
-    model = _pinocchio_model(path)
+    model = pinocchio_model(path, continuous_as_revolute=True)
     data = model.createData()
     assert model.nv == plant.num_velocities()
     qs, vs = _random_states(model.nv, 50, seed=3)
@@ -73,7 +51,7 @@ def test_coriolis_transpose_matches_pinocchio(path):
 
 @pytest.mark.parametrize("path", [arm_model_path(), ACROBOT, TEST_ROBOT], ids=str)
 def test_fast_equals_autodiff_baseline(path):
-    plant = make_arm_plant() if path == arm_model_path() else _drake_plant(path)
+    plant = make_arm_plant() if path == arm_model_path() else drake_plant(path)
     context = plant.CreateDefaultContext()
     qs, vs = _random_states(plant.num_velocities(), 50, seed=4)
     for q, v in zip(qs, vs, strict=True):
@@ -90,7 +68,7 @@ def test_first_joint_is_cyclic_and_factorization_matches():
     # Drake's C v: the two use the same factorization.
     plant = make_arm_plant()
     context = plant.CreateDefaultContext()
-    model = _pinocchio_model(arm_model_path())
+    model = pinocchio_model(arm_model_path())
     data = model.createData()
     q, v = _random_states(7, 1, seed=5)
     plant.SetPositions(context, q[0])
@@ -102,7 +80,7 @@ def test_first_joint_is_cyclic_and_factorization_matches():
 
 
 def test_dissipative_forces_acrobot_damping():
-    plant = _drake_plant(ACROBOT)
+    plant = drake_plant(ACROBOT)
     context = plant.CreateDefaultContext()
     plant.SetPositions(context, [0.3, -0.7])
     plant.SetVelocities(context, [1.5, -2.0])
@@ -155,9 +133,9 @@ def test_rejects_floating_body():
 def test_christoffel_matrix_is_a_valid_factorization(path):
     """The explicit C: C qd is Drake's bias term, Mdot = C + C^T (eq. 2), and
     C^T qd equals Pinocchio's."""
-    plant = make_arm_plant() if path == arm_model_path() else _drake_plant(path)
+    plant = make_arm_plant() if path == arm_model_path() else drake_plant(path)
     context = plant.CreateDefaultContext()
-    model = _pinocchio_model(path)
+    model = pinocchio_model(path, continuous_as_revolute=True)
     data = model.createData()
     qs, vs = _random_states(plant.num_velocities(), 10, seed=8)
     for q, v in zip(qs, vs, strict=True):

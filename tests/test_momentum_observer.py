@@ -5,14 +5,10 @@ own generalized contact forces through Drake's FirstOrderLowPassFilter, and
 the analytic response of eq. (8) to known applied generalized forces.
 """
 
-from pathlib import Path
-
 import numpy as np
 import pinocchio as pin
-import pydrake
 import pytest
-from pydrake.multibody.parsing import Parser
-from pydrake.multibody.plant import MultibodyPlant
+from helpers import ACROBOT, TEST_ROBOT, drake_plant, pinocchio_model
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.controllers import InverseDynamicsController
 from pydrake.systems.framework import DiagramBuilder
@@ -33,27 +29,9 @@ from lwr_safety.systems.momentum_observer import (
     residual_max,
 )
 
-ACROBOT = Path(pydrake.__file__).parent / "share/drake/examples/acrobot/Acrobot.urdf"
-TEST_ROBOT = Path(__file__).parent / "models" / "three_link_prismatic.urdf"
 TEST_ROBOT_DAMPING = np.array([0.5, 2.0, 0.3])  # From the URDF.
 Q0 = np.array([0.0, 0.6, 0.0, -1.6, 0.0, 0.9, 0.0])
 K_I = 100.0
-
-
-def _plant(path):
-    plant = MultibodyPlant(0.0)
-    Parser(plant).AddModels(str(path))
-    plant.Finalize()
-    return plant
-
-
-def _pinocchio_model(path):
-    xml = Path(path).read_text()
-    if '"world"' in xml and 'link name="world"' not in xml:
-        head, tail = xml.split("<robot", 1)
-        tag, rest = tail.split(">", 1)
-        xml = f'{head}<robot{tag}>\n<link name="world"/>{rest}'
-    return pin.buildModelFromXML(xml)
 
 
 def _spline(rng, rows, amplitude, duration=1.0, knots=11, offset=None):
@@ -110,8 +88,8 @@ def test_ports_and_feedthrough():
 def test_output_and_derivatives_with_fixed_inputs():
     # The 3-dof robot with a prismatic joint and joint damping, against
     # Pinocchio's M, C and g and the URDF's damping.
-    plant = _plant(TEST_ROBOT)
-    model = _pinocchio_model(TEST_ROBOT)
+    plant = drake_plant(TEST_ROBOT)
+    model = pinocchio_model(TEST_ROBOT)
     data = model.createData()
     gains = np.array([10.0, 20.0, 30.0])
     observer = MomentumObserver(plant, gains)
@@ -175,7 +153,7 @@ def test_eq8_holds_instantaneously_whatever_the_torque():
     # With the plant's own dynamics, dr/dt = K_I (tau_ext - r) exactly, for
     # two very different commanded torques and the same external torque.
     plant_for_model = make_arm_plant()
-    model = _pinocchio_model(arm_model_path())
+    model = pinocchio_model(arm_model_path())
     data = model.createData()
     rng = np.random.default_rng(11)
     q, v = Q0 + rng.uniform(-0.3, 0.3, 7), rng.uniform(-1, 1, 7)
@@ -311,9 +289,9 @@ def test_lwr_applied_force_follows_eq8():
 
 def _acrobot_diagram(rng, external=None):
     n = 2
-    model = _plant(ACROBOT)
+    model = drake_plant(ACROBOT)
     builder = DiagramBuilder()
-    plant = builder.AddSystem(_plant(ACROBOT))
+    plant = builder.AddSystem(drake_plant(ACROBOT))
     observer = builder.AddSystem(MomentumObserver(model, [K_I, 2 * K_I]))
     u = builder.AddSystem(TrajectorySource(_spline(rng, 1, [3.0])))
     B = builder.AddSystem(MatrixGain(plant.MakeActuationMatrix()))
@@ -334,7 +312,7 @@ def _acrobot_diagram(rng, external=None):
 @pytest.mark.parametrize("speed", [0.0, 2.0])
 def test_acrobot_free_motion(speed):
     rng = np.random.default_rng(3)
-    plant_check = _plant(ACROBOT)
+    plant_check = drake_plant(ACROBOT)
     damping = [
         plant_check.GetJointByName(j).default_damping() for j in ("shoulder", "elbow")
     ]
@@ -372,9 +350,9 @@ def test_prismatic_robot_free_motion():
     # Three joints, one prismatic, all damped; torques through the applied
     # generalized force port (the model has no actuators).
     rng = np.random.default_rng(9)
-    model = _plant(TEST_ROBOT)
+    model = drake_plant(TEST_ROBOT)
     builder = DiagramBuilder()
-    plant = builder.AddSystem(_plant(TEST_ROBOT))
+    plant = builder.AddSystem(drake_plant(TEST_ROBOT))
     observer = builder.AddSystem(MomentumObserver(model, K_I))
     g0 = [0.0, 20.0, 0.0]
     tau = builder.AddSystem(

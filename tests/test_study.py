@@ -5,11 +5,10 @@ at t = 0.40 s, so that every reaction is exercised.
 """
 
 import csv
-import subprocess
-import sys
 
 import numpy as np
 import pytest
+from helpers import run_cli
 from matplotlib.figure import Figure
 
 from lwr_safety import apply_overrides, load_scenario, simulate
@@ -206,16 +205,6 @@ def test_plot_sweep_draws_the_iso_limits(relax_sweep, compare_rows):
     fig = plot_sweep(compare_rows)  # categorical x: one tick per strategy
     labels = [t.get_text() for t in fig.axes[-1].get_xticklabels()]
     assert labels == list(STRATEGIES)
-
-
-def run_cli(*args, cwd=None):
-    return subprocess.run(
-        [sys.executable, "-m", "lwr_safety", *args],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        timeout=300,
-    )
 
 
 @pytest.mark.parametrize(
