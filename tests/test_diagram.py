@@ -126,3 +126,26 @@ def test_progress_bar_draws_its_final_line_once():
     assert text.count("\n") == 1 and text.endswith("\n")
     assert text.count("\r") <= 52  # throttled: about every 2 % of the run
     assert "t =  1.000 / 1.000 s" in text
+
+
+def test_hydroelastic_sphere_runs_the_same_loop():
+    """The compliant hydroelastic sphere (the design card's contact model):
+    the monitor reads its pressure patches, the strike is on link 4, and the
+    residual follows the plant's own contact torque through eq. (8)."""
+    from lwr_safety.metrics import filtered_contact_torque
+
+    scenario = apply_overrides(
+        load_scenario("no_relaxation"),
+        ["obstacle.contact_model=hydroelastic", "simulator.duration=0.45"],
+    )
+    result = simulate(scenario)
+    logs = result.logs
+    assert result.metrics["links_hit"] == ["link 4"]
+    assert result.metrics["peak_contact_force"] > 10.0
+    # Contact force and contact torque appear together, from the same patches.
+    touching = logs["contact_force"] > 0.1
+    torque = np.max(np.abs(logs["tau_contact"]), axis=1) > 1e-6
+    assert np.array_equal(touching, touching & torque)
+    expected = filtered_contact_torque(logs["time"], logs["tau_contact"], 100.0)
+    peak = np.max(np.abs(logs["tau_contact"]))
+    assert np.max(np.abs(logs["residual"] - expected)) < 0.05 * peak
