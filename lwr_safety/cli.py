@@ -40,6 +40,8 @@ METRIC_UNITS = {
     "approach_speed_at_peak_impact": "m/s",
     "first_detection_time": "s",
     "max_detection_delay": "s",
+    "max_detection_delay_from_threshold": "s",
+    "peak_orientation_angle_deg": "deg",
     "peak_position_error": "m",
     "final_position_error": "m",
     "peak_orientation_error_deg": "deg",
@@ -128,8 +130,10 @@ def _cmd_simulate(args) -> int:
 
     scenario = apply_overrides(load_scenario(args.scenario), args.overrides)
     out = Path(args.out) if args.out else Path("results") / scenario.name
-    ensure_writable_dir(out)
     html = Path(args.html) if args.html else None
+    if html is not None and html.is_dir():
+        raise ScenarioError(f"--html {html}: is a folder; give a file name")
+    ensure_writable_dir(out)
     if html is not None:
         ensure_writable_dir(html.parent if str(html.parent) else Path("."))
     # Imported only now: a bad input is reported before Drake's diagram loads.

@@ -142,7 +142,11 @@ def compute_metrics(logs: dict, transitions: list[dict], r_low=None) -> dict:
             None if t_true is None or t_det is None else t_det - t_true
         )
     peak = max(impacts, key=lambda i: i["peak_force"]) if impacts else None
-    modes = [Mode(int(m)).name for m in np.unique(logs["mode"])]
+    # The logged mode shows a change one sample late (the loggers publish at
+    # t before the supervisor's update at t): add the record's modes too.
+    codes = set(np.unique(logs["mode"]).tolist())
+    codes |= {int(Mode[t["to"]]) for t in transitions}
+    modes = [Mode(c).name for c in sorted(codes)]
     abort_time = next(
         (t["time"] for t in transitions if t["to"] in ("ABORTED", "REFLEX")), None
     )
@@ -179,6 +183,11 @@ def compute_metrics(logs: dict, transitions: list[dict], r_low=None) -> dict:
         "peak_position_error": float(np.max(e_p)),
         "final_position_error": float(e_p[-1]),
         "peak_orientation_error_deg": float(np.max(e_o)),
+        # The largest single roll, pitch or yaw error: what the paper's
+        # orientation-error figures plot.
+        "peak_orientation_angle_deg": float(
+            np.degrees(np.max(np.abs(orientation_error(logs))))
+        ),
         "final_orientation_error_deg": float(e_o[-1]),
         "peak_residual": np.max(np.abs(logs["residual"]), axis=0).tolist(),
         "peak_contact_torque": np.max(np.abs(logs["tau_contact"]), axis=0).tolist(),

@@ -88,6 +88,7 @@ def add_arm(
     )
     if robot is not None:
         reflected = np.asarray(robot.reflected_inertia, dtype=float)
+        limits = np.asarray(robot.effort_limits, dtype=float)
         # GetJointActuatorIndices(instance) is empty before Finalize().
         indices = [
             i
@@ -99,6 +100,9 @@ def add_arm(
             # Drake adds rotor_inertia * gear_ratio^2 to M(q)'s diagonal.
             actuator.set_default_gear_ratio(1.0)
             actuator.set_default_rotor_inertia(float(reflected[k]))
+            # The plant clamps its actuation at these (the controller saturates
+            # at the same values), so the logged torque is the applied one.
+            actuator.set_effort_limit(float(limits[k]))
     return instance
 
 

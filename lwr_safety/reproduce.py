@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from lwr_safety import paper
-from lwr_safety.metrics import orientation_error, position_error
+from lwr_safety.metrics import position_error
 from lwr_safety.scenario import apply_overrides, load_scenario
 
 PAPER_SCENARIOS = tuple(paper.TEST_SCENARIOS.values())
@@ -233,12 +233,7 @@ def _test1(r) -> dict:
             m["peak_contact_force"],
             f"at t = {m['peak_contact_force_time']:.3f} s",
         ),
-        "contact_speed": (
-            m["contact_speed_at_peak_impact"],
-            "speed of the arm's contact point at the start of the peak impact; "
-            "approach (normal) speed "
-            f"{_fmt(m['approach_speed_at_peak_impact'], 'm/s')}",
-        ),
+        "contact_speed": _contact_speed_row(m),
         "link5_impact": (
             ", ".join(f"{i['start']:.3f} s" for i in on5) if on5 else "none",
             "start of each contact involving link 5",
@@ -259,9 +254,12 @@ def _test1(r) -> dict:
     return out
 
 
-def _peak_angle_deg(r) -> float:
-    """The largest |roll|, |pitch| or |yaw| error of a run (deg)."""
-    return float(np.degrees(np.max(np.abs(orientation_error(r.logs)))))
+def _contact_speed_row(m) -> tuple:
+    return (
+        m["contact_speed_at_peak_impact"],
+        "speed of the arm's contact point at the start of the peak impact; "
+        f"approach (normal) speed {_fmt(m['approach_speed_at_peak_impact'], 'm/s')}",
+    )
 
 
 def _test2(r) -> dict:
@@ -278,19 +276,15 @@ def _test2(r) -> dict:
             m["peak_contact_force"],
             f"at t = {m['peak_contact_force_time']:.3f} s",
         ),
-        "contact_speed": (
-            m["contact_speed_at_peak_impact"],
-            "approach (normal) speed "
-            f"{_fmt(m['approach_speed_at_peak_impact'], 'm/s')}",
-        ),
+        "contact_speed": _contact_speed_row(m),
         "no_link5": (
             "none" if not on5 else ", ".join(f"at {i['start']:.3f} s" for i in on5),
             "",
         ),
         "peak_orientation_error": (
-            m["peak_orientation_error_deg"],
-            "norm of the roll-pitch-yaw error; largest single angle "
-            f"{_peak_angle_deg(r):.1f} deg",
+            m["peak_orientation_angle_deg"],
+            "largest single roll, pitch or yaw error (as the paper's Fig. 7 "
+            f"plots); norm of the three {m['peak_orientation_error_deg']:.1f} deg",
         ),
         "orientation_recovered": (
             f"{m['final_orientation_error_deg']:.2f} deg",
@@ -373,9 +367,17 @@ def comparison_rows(results: dict) -> list[dict]:
             ),
             "orientation_ratio": (
                 _ratio(
-                    m2["peak_orientation_error_deg"], m1["peak_orientation_error_deg"]
+                    m2["peak_orientation_angle_deg"], m1["peak_orientation_angle_deg"]
                 ),
-                "peak orientation error of test 2 / test 1",
+                "largest single-angle orientation error of test 2 / test 1 "
+                "(norms: "
+                + str(
+                    _ratio(
+                        m2["peak_orientation_error_deg"],
+                        m1["peak_orientation_error_deg"],
+                    )
+                )
+                + ")",
             ),
             "position_ratio": (
                 _ratio(m1["peak_position_error"], m2["peak_position_error"]),

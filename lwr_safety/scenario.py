@@ -19,6 +19,7 @@ import typing
 from importlib import resources
 from pathlib import Path
 
+import numpy as np
 from pydrake.common.yaml import yaml_load_data, yaml_load_typed
 
 NUM_JOINTS = 7
@@ -176,8 +177,9 @@ class SimulatorConfig:
 
     # Simulated time (s). The paper: 0.1 + 0.9 + 0.1 s.
     duration: float = 1.1
-    # Drake integrator scheme (error-controlled), e.g. "runge_kutta3",
-    # "runge_kutta5", "radau3", "implicit_euler".
+    # Drake integrator scheme, error-controlled: "runge_kutta3",
+    # "runge_kutta5", "bogacki_shampine3", "radau1", "radau3",
+    # "implicit_euler" or "velocity_implicit_euler".
     integrator: str = "runge_kutta3"
     # Target accuracy of the error-controlled integrator (dimensionless).
     accuracy: float = 1.0e-4
@@ -266,7 +268,6 @@ _CHOICES = {
     "obstacle.contact_model": ("hydroelastic", "point"),
     "supervisor.strategy": ("redundancy", "reflex"),
     "simulator.integrator": (
-        "runge_kutta2",
         "runge_kutta3",
         "runge_kutta5",
         "bogacki_shampine3",
@@ -380,6 +381,62 @@ def _finite_list(value) -> bool:
     return all(math.isfinite(v) for v in value)
 
 
+def _is_real(value) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
+        value, (bool, np.bool_)
+    )
+
+
+def _check_python_types(obj, schema, prefix: str) -> None:
+    """Checks (and normalises) the types of a scenario built in Python.
+
+    YAML input is checked before it is parsed (:func:`_check_raw`); a
+    scenario edited in Python may hold a numpy array, a tuple, a bare number
+    or a string where the schema says otherwise. Vectors given as tuples or
+    numpy arrays are turned into lists of floats in place.
+    """
+    hints = typing.get_type_hints(schema)
+    for field in dc.fields(schema):
+        name = f"{prefix}.{field.name}" if prefix else field.name
+        value = getattr(obj, field.name)
+        tp = hints[field.name]
+        optional = False
+        if isinstance(tp, types.UnionType) or typing.get_origin(tp) is typing.Union:
+            args = [a for a in typing.get_args(tp) if a is not type(None)]
+            optional, tp = True, args[0]
+        if value is None and optional:
+            continue
+        if dc.is_dataclass(tp):
+            if not isinstance(value, tp):
+                raise ScenarioError(
+                    f"scenario field '{name}': expected a {tp.__name__}, got {value!r}"
+                )
+            _check_python_types(value, tp, name)
+        elif typing.get_origin(tp) is list:
+            if isinstance(value, (tuple, np.ndarray)):
+                value = list(np.asarray(value).reshape(-1))
+            if not isinstance(value, list) or not all(_is_real(v) for v in value):
+                raise ScenarioError(
+                    f"scenario field '{name}': expected a list of numbers, got "
+                    f"{value!r}"
+                )
+            setattr(obj, field.name, [float(v) for v in value])
+        elif tp is float:
+            if not _is_real(value):
+                raise ScenarioError(
+                    f"scenario field '{name}': expected a number, got {value!r}"
+                )
+        elif tp is bool:
+            if not isinstance(value, (bool, np.bool_)):
+                raise ScenarioError(
+                    f"scenario field '{name}': expected true or false, got {value!r}"
+                )
+        elif tp is str and not isinstance(value, str):
+            raise ScenarioError(
+                f"scenario field '{name}': expected a string, got {value!r}"
+            )
+
+
 def validate_scenario(scenario: Scenario) -> Scenario:
     """Checks a scenario's lengths, signs, choices and threshold order.
 
@@ -393,6 +450,7 @@ def validate_scenario(scenario: Scenario) -> Scenario:
         ScenarioError: naming the first bad field, its value and what is
             allowed.
     """
+    _check_python_types(scenario, Scenario, "")
     for name, length in _LENGTHS.items():
         value = _get(scenario, name)
         allowed = length if isinstance(length, tuple) else (length,)
@@ -453,6 +511,11 @@ def validate_scenario(scenario: Scenario) -> Scenario:
                 f"({floor} Nm), got {sup.r_abort}"
             )
     sim = scenario.simulator
+    if sup.period > sim.duration:
+        raise ScenarioError(
+            "scenario field 'supervisor.period': must not exceed "
+            f"simulator.duration ({sim.duration} s), got {sup.period}"
+        )
     if sim.logging_period > sim.duration:
         raise ScenarioError(
             "scenario field 'simulator.logging_period': must not exceed "

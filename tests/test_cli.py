@@ -229,3 +229,16 @@ def test_simulate_with_live_meshcat_does_not_wait_without_a_terminal(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert re.search(r"^Meshcat: http://\S+", proc.stderr, re.M)
     assert (tmp_path / "logs.npz").is_file()
+
+
+def test_html_path_that_is_a_folder_is_refused_before_the_run(tmp_path):
+    proc = run_cli(
+        "simulate",
+        "no_relaxation",
+        "--html",
+        str(tmp_path),
+        "--out",
+        str(tmp_path / "r"),
+    )
+    assert_one_line_error(proc, "--html", "folder")
+    assert not (tmp_path / "r").exists()

@@ -149,3 +149,26 @@ def test_hydroelastic_sphere_runs_the_same_loop():
     expected = filtered_contact_torque(logs["time"], logs["tau_contact"], 100.0)
     peak = np.max(np.abs(logs["tau_contact"]))
     assert np.max(np.abs(logs["residual"] - expected)) < 0.05 * peak
+
+
+def test_scenario_effort_limits_are_the_plants():
+    """The plant clamps at the scenario's limits, as the controller does, so
+    the logged (saturated) torque is the torque the plant applies."""
+    limits = [150.0, 150.0, 80.0, 80.0, 80.0, 30.0, 30.0]
+    scenario = apply_overrides(
+        load_scenario("no_relaxation"), [f"robot.effort_limits={limits}"]
+    )
+    diagram, parts = build_diagram(scenario)
+    plant = parts.plant
+    got = [
+        plant.get_joint_actuator(i).effort_limit()
+        for i in plant.GetJointActuatorIndices()
+    ]
+    assert got == limits
+    context = diagram.CreateDefaultContext()
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    plant.get_actuation_input_port(parts.arm_instance).FixValue(
+        plant_context, np.full(7, 1e3)
+    )
+    net = plant.get_net_actuation_output_port(parts.arm_instance).Eval(plant_context)
+    np.testing.assert_array_equal(net, limits)

@@ -181,3 +181,38 @@ def test_installed_package_finds_models_and_scenarios(tmp_path):
         [sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True
     )
     assert out.returncode == 0, out.stderr
+
+
+def test_python_api_values_of_the_wrong_type_are_refused():
+    import numpy as np
+
+    from lwr_safety.scenario import validate_scenario
+
+    s = load_scenario("no_relaxation")
+    s.observer.K_I = np.full(7, 50.0)  # a numpy array is fine: made a list
+    validate_scenario(s)
+    assert s.observer.K_I == [50.0] * 7
+    for path, value, words in [
+        (("observer", "K_I"), 50.0, ["observer.K_I", "list of numbers"]),
+        (("simulator", "duration"), "1.0", ["simulator.duration", "a number"]),
+        (("obstacle", "enabled"), "no", ["obstacle.enabled", "true or false"]),
+        (("supervisor", "r_low"), [2, 2, "x", 1, 1, 1, 1], ["supervisor.r_low"]),
+    ]:
+        s = load_scenario("no_relaxation")
+        setattr(getattr(s, path[0]), path[1], value)
+        with pytest.raises(ScenarioError) as info:
+            validate_scenario(s)
+        for word in words:
+            assert word in str(info.value)
+
+
+def test_integrator_without_error_control_is_refused():
+    with pytest.raises(ScenarioError, match="runge_kutta2"):
+        apply_overrides(
+            load_scenario("no_relaxation"), ["simulator.integrator=runge_kutta2"]
+        )
+
+
+def test_supervisor_period_longer_than_the_run_is_refused():
+    with pytest.raises(ScenarioError, match="supervisor.period"):
+        apply_overrides(load_scenario("no_relaxation"), ["supervisor.period=2"])
