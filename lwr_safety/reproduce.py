@@ -370,12 +370,10 @@ def comparison_rows(results: dict) -> list[dict]:
                     m2["peak_orientation_angle_deg"], m1["peak_orientation_angle_deg"]
                 ),
                 "largest single-angle orientation error of test 2 / test 1 "
-                "(norms: "
-                + str(
-                    _ratio(
-                        m2["peak_orientation_error_deg"],
-                        m1["peak_orientation_error_deg"],
-                    )
+                "(ratio of the norms: "
+                + _fmt(
+                    m2["peak_orientation_error_deg"] / m1["peak_orientation_error_deg"],
+                    "",
                 )
                 + ")",
             ),
