@@ -169,7 +169,10 @@ def _cmd_simulate(args) -> int:
             meshcat.StopRecording()
             meshcat.PublishRecording()
         if sys.stdin.isatty():
-            input(f"Meshcat at {meshcat.web_url()}: press Enter to quit. ")
+            try:
+                input(f"Meshcat at {meshcat.web_url()}: press Enter to quit. ")
+            except (EOFError, KeyboardInterrupt):
+                print()
     return 0
 
 
