@@ -316,6 +316,15 @@ _autodiff: "weakref.WeakKeyDictionary[MultibodyPlant, _AutoDiffBaseline]" = (
 )
 
 
+def _autodiff_baseline(plant: MultibodyPlant) -> _AutoDiffBaseline:
+    """The AutoDiff copy of ``plant``, made once per plant."""
+    baseline = _autodiff.get(plant)
+    if baseline is None:
+        baseline = _AutoDiffBaseline(plant)
+        _autodiff[plant] = baseline
+    return baseline
+
+
 def coriolis_transpose_times_v_autodiff(
     plant: MultibodyPlant, context: Context
 ) -> np.ndarray:
@@ -326,10 +335,7 @@ def coriolis_transpose_times_v_autodiff(
     Exact to rounding; slow (an AutoDiff mass matrix). For tests and
     benchmarks. Assumes qdot = v (revolute and prismatic joints).
     """
-    baseline = _autodiff.get(plant)
-    if baseline is None:
-        baseline = _AutoDiffBaseline(plant)
-        _autodiff[plant] = baseline
+    baseline = _autodiff_baseline(plant)
     q = plant.GetPositions(context)
     v = plant.GetVelocities(context)
     baseline.plant.SetPositions(baseline.context, InitializeAutoDiff(q, v[:, None]))
@@ -348,10 +354,7 @@ def coriolis_matrix_christoffel(plant: MultibodyPlant, context: Context) -> np.n
     The "direct" evaluation that the paper's modified Newton-Euler beats; for
     tests and benchmarks. Assumes qdot = v (revolute and prismatic joints).
     """
-    baseline = _autodiff.get(plant)
-    if baseline is None:
-        baseline = _AutoDiffBaseline(plant)
-        _autodiff[plant] = baseline
+    baseline = _autodiff_baseline(plant)
     q = plant.GetPositions(context)
     v = plant.GetVelocities(context)
     n = v.size
