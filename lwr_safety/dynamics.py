@@ -285,13 +285,18 @@ _evaluators: "weakref.WeakKeyDictionary[MultibodyPlant, CoriolisTransposeTimesV]
 )
 
 
+def _once_per_plant(cache: weakref.WeakKeyDictionary, plant: MultibodyPlant, make):
+    """``cache[plant]``, made by ``make(plant)`` the first time it is asked for."""
+    value = cache.get(plant)
+    if value is None:
+        value = make(plant)
+        cache[plant] = value
+    return value
+
+
 def coriolis_transpose_evaluator(plant: MultibodyPlant) -> CoriolisTransposeTimesV:
     """The :class:`CoriolisTransposeTimesV` of ``plant``, built once and cached."""
-    evaluator = _evaluators.get(plant)
-    if evaluator is None:
-        evaluator = CoriolisTransposeTimesV(plant)
-        _evaluators[plant] = evaluator
-    return evaluator
+    return _once_per_plant(_evaluators, plant, CoriolisTransposeTimesV)
 
 
 def coriolis_transpose_times_v(plant: MultibodyPlant, context: Context) -> np.ndarray:
@@ -318,11 +323,7 @@ _autodiff: "weakref.WeakKeyDictionary[MultibodyPlant, _AutoDiffBaseline]" = (
 
 def _autodiff_baseline(plant: MultibodyPlant) -> _AutoDiffBaseline:
     """The AutoDiff copy of ``plant``, made once per plant."""
-    baseline = _autodiff.get(plant)
-    if baseline is None:
-        baseline = _AutoDiffBaseline(plant)
-        _autodiff[plant] = baseline
-    return baseline
+    return _once_per_plant(_autodiff, plant, _AutoDiffBaseline)
 
 
 def coriolis_transpose_times_v_autodiff(
