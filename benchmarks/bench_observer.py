@@ -4,7 +4,8 @@ Prints, measured in one run on the LWR model (n = 7), the time of one
 evaluation of
 
 - C^T qd: the fast exact route (lwr_safety.dynamics.coriolis_transpose_times_v,
-  a vectorised kinetic-energy-gradient / modified Newton-Euler pass), the
+  the kinetic-energy-gradient / modified Newton-Euler pass on Drake's poses)
+  with its two backends (the compiled kernel, the default, and numpy), the
   direct baseline (AutoDiff of M(q) along qd, the issue's reference), the
   AutoDiff gradient of the kinetic energy (n derivative directions), and
   Pinocchio's computeCoriolisMatrix(...).T @ v (C++, an external reference);
@@ -57,8 +58,11 @@ def main():
 
     # Same numbers, all routes.
     fast = dynamics.coriolis_transpose_times_v(plant, context)
+    assert dynamics.coriolis_transpose_evaluator(plant).backend == "compiled"
+    numpy_route = dynamics.CoriolisTransposeTimesV(plant, backend="numpy")
     reference = pin.computeCoriolisMatrix(model, data, q, v).T @ v
     for other in (
+        numpy_route(context),
         dynamics.coriolis_transpose_times_v_autodiff(plant, context),
         kinetic_energy_gradient(),
         dynamics.coriolis_matrix_christoffel(plant, context).T @ v,
@@ -70,6 +74,7 @@ def main():
         "fast (dynamics.coriolis_transpose_times_v)": best_time(
             lambda: dynamics.coriolis_transpose_times_v(plant, context), 2000
         ),
+        "fast, numpy backend": best_time(lambda: numpy_route(context), 2000),
         "AutoDiff of M(q) along qd (direct baseline)": best_time(
             lambda: dynamics.coriolis_transpose_times_v_autodiff(plant, context), 200
         ),

@@ -7,8 +7,8 @@ M(q) qdd + C(q, qd) qd + g(q) + f(q, qd) = tau.
 Drake has no Coriolis matrix. The observer of eq. (7) needs C^T(q, qd) qd,
 which for the Christoffel factorization of C is the gradient of the kinetic
 energy, C^T qd = dT/dq = Mdot qd - C qd. :class:`CoriolisTransposeTimesV`
-computes it exactly, in closed form, from the bodies' poses (one O(n) pass;
-see its docstring for the derivation); :func:`coriolis_transpose_times_v`
+computes it exactly, in closed form, from the bodies' poses (one O(n) pass,
+compiled; see its docstring for the derivation); :func:`coriolis_transpose_times_v`
 is the (plant, context) form with the evaluator cached per plant, and
 :func:`coriolis_transpose_times_v_autodiff` the direct baseline (AutoDiff of
 M(q) along qd) used by tests and benchmarks.
@@ -27,6 +27,17 @@ from pydrake.multibody.tree import (
     RevoluteJoint,
 )
 from pydrake.systems.framework import Context
+
+try:
+    from lwr_safety import _dynamics_kernels as _kernels
+
+    _KERNELS_IMPORT_ERROR = None
+except ImportError as error:  # A source tree that was not built.
+    _kernels = None
+    _KERNELS_IMPORT_ERROR = str(error)
+
+BACKENDS = ("auto", "compiled", "numpy")
+"""The backends of :class:`CoriolisTransposeTimesV`."""
 
 
 def mass_matrix(plant: MultibodyPlant, context: Context) -> np.ndarray:
@@ -145,10 +156,22 @@ class CoriolisTransposeTimesV:
     i.e. the time derivative of the joint twist (V_k x S_k = V_parent x S_k)
     dotted with the spatial momentum of the subtree. This is the "modified
     Newton-Euler" evaluation: a forward pass for the V_b, a backward sum for
-    H_k. Here both passes are dense products with constant ancestor
-    matrices, vectorised over the bodies, so a call costs one Drake pose
-    query per body plus a fixed number (about twenty) of numpy operations,
-    whatever n.
+    H_k.
+
+    The kinematics are Drake's: a call reads the bodies' poses X_WB from the
+    plant (its body-poses output port, cached in the context), and only the
+    two passes above are done here. Two backends do them, with the same
+    constants and the same formula:
+
+    - ``"compiled"`` (the default): the C++ kernel
+      ``lwr_safety._dynamics_kernels``, built when the package is installed;
+      plain loops over the bodies, about 1 us for the LWR, so that a call
+      costs mostly the pose query.
+    - ``"numpy"``: the passes as dense products with constant ancestor
+      matrices, vectorised over the bodies (about twenty numpy operations,
+      whatever n). Used when the compiled kernel is missing (a source tree
+      that was not built), and kept as a second, independent implementation
+      for the tests.
 
     Rotor (reflected) inertias add a constant to M(q) and nothing to dT/dq.
     The bodies' mass properties are read from the plant's default context
@@ -158,13 +181,29 @@ class CoriolisTransposeTimesV:
     Args:
         plant: a finalized MultibodyPlant whose joints with degrees of freedom
             are all revolute or prismatic (any tree, welds allowed).
+        backend: ``"compiled"``, ``"numpy"``, or ``"auto"`` (compiled if the
+            kernel was built, numpy otherwise).
 
     Raises:
         ValueError: for a plant with another kind of mobile joint (floating
-            bases, ball joints, ...) or a free body.
+            bases, ball joints, ...) or a free body, or an unknown backend.
+        ImportError: ``backend="compiled"`` and the kernel was not built.
     """
 
-    def __init__(self, plant: MultibodyPlant):
+    def __init__(self, plant: MultibodyPlant, backend: str = "auto"):
+        if backend not in BACKENDS:
+            raise ValueError(
+                f"backend must be one of {', '.join(map(repr, BACKENDS))}, "
+                f"not {backend!r}"
+            )
+        if backend == "auto":
+            backend = "compiled" if _kernels is not None else "numpy"
+        if backend == "compiled" and _kernels is None:
+            raise ImportError(
+                "the compiled kernel lwr_safety._dynamics_kernels was not built "
+                f"({_KERNELS_IMPORT_ERROR}); reinstall the package with a C++ "
+                "compiler (pip install .), or use backend='numpy'"
+            )
         if not plant.is_finalized():
             raise ValueError("CoriolisTransposeTimesV needs a finalized plant")
         self._plant = weakref.proxy(plant)
@@ -236,8 +275,13 @@ class CoriolisTransposeTimesV:
         ).reshape(len(bodies), 6, 6)
         self._I_B_swapped = self._I_B[:, _SWAP][:, :, _SWAP]
         self._bodies = bodies
+        self._body_indices = [int(b.index()) for b in bodies]
         self._nv = nv
         self._nb = len(bodies)
+        self.backend = backend
+        self._kernel = None
+        if backend == "compiled" and nv > 0:
+            self._kernel = _kernels.KineticEnergyGradient(self._anc, S_C, self._I_B)
 
     def __call__(self, context: Context, v: np.ndarray | None = None) -> np.ndarray:
         """C^T(q, qd) qd (Nm) at the state stored in ``context``.
@@ -253,12 +297,10 @@ class CoriolisTransposeTimesV:
         plant = self._plant
         if v is None:
             v = plant.GetVelocities(context)
-        A = np.array(
-            [
-                plant.EvalBodyPoseInWorld(context, b).GetAsMatrix34()
-                for b in self._bodies
-            ]
-        )
+        X_WB = plant.get_body_poses_output_port().Eval(context)
+        A = np.array([X_WB[i].GetAsMatrix34() for i in self._body_indices])
+        if self._kernel is not None:
+            return self._kernel(A, v)
         R_WB = A[:, :, :3]
         P = (A[:, :, 3] @ _SKEW).reshape(nb, 3, 3)
         # X_b maps a motion [w; v] of body b, in B about Bo, to W about Wo.

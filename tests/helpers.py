@@ -15,6 +15,9 @@ ACROBOT = Path(pydrake.__file__).parent / "share/drake/examples/acrobot/Acrobot.
 TEST_ROBOT = Path(__file__).parent / "models" / "three_link_prismatic.urdf"
 """A 3-dof revolute/prismatic/revolute robot with joint damping."""
 
+BRANCHED_TREE = Path(__file__).parent / "models" / "branched_tree.urdf"
+"""A 4-dof tree: a trunk with a revolute-revolute and a prismatic branch."""
+
 
 def drake_plant(path) -> MultibodyPlant:
     """A finalized continuous plant of the model file at ``path``."""
@@ -44,12 +47,22 @@ def pinocchio_model(path, continuous_as_revolute: bool = False):
     return pin.buildModelFromXML(xml)
 
 
+TESTS_DIR = Path(__file__).parent
+"""A folder with no lwr_safety package in it: ``python -m`` from here imports
+the installed package (from the checkout's root it would import the sources)."""
+
+
 def run_cli(*args, cwd=None):
-    """Runs ``python -m lwr_safety ARGS`` and returns the completed process."""
+    """Runs ``python -m lwr_safety ARGS`` and returns the completed process.
+
+    Args:
+        args: the command line's arguments.
+        cwd: the working folder; by default the tests' folder (see TESTS_DIR).
+    """
     return subprocess.run(
         [sys.executable, "-m", "lwr_safety", *args],
         capture_output=True,
         text=True,
-        cwd=cwd,
+        cwd=TESTS_DIR if cwd is None else cwd,
         timeout=300,
     )

@@ -224,6 +224,7 @@ def test_simulate_with_live_meshcat_does_not_wait_without_a_terminal(tmp_path):
         capture_output=True,
         text=True,
         stdin=subprocess.DEVNULL,
+        cwd=tmp_path,
         timeout=300,
     )
     assert proc.returncode == 0, proc.stderr

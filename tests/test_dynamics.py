@@ -5,6 +5,7 @@ import pinocchio as pin
 import pytest
 from helpers import (
     ACROBOT,
+    BRANCHED_TREE,
     TEST_ROBOT,
     drake_plant,
     pinocchio_model,
@@ -26,27 +27,67 @@ def _rel(a, b):
     return np.linalg.norm(a - b) / max(np.linalg.norm(b), 1e-300)
 
 
-@pytest.mark.parametrize("path", [arm_model_path(), ACROBOT, TEST_ROBOT], ids=str)
-def test_coriolis_transpose_matches_pinocchio(path):
+def _velocity_permutation(plant, model):
+    """perm with v_drake = v_pinocchio[perm], matched by joint name."""
+    perm = np.empty(model.nv, dtype=int)
+    for joint_id in range(1, model.njoints):
+        name = model.names[joint_id]
+        perm[plant.GetJointByName(name).velocity_start()] = model.idx_vs[joint_id]
+    return perm
+
+
+@pytest.mark.parametrize("backend", ["compiled", "numpy"])
+@pytest.mark.parametrize(
+    "path", [arm_model_path(), ACROBOT, TEST_ROBOT, BRANCHED_TREE], ids=str
+)
+def test_coriolis_transpose_matches_pinocchio(path, backend):
     plant = make_arm_plant() if path == arm_model_path() else drake_plant(path)
     context = plant.CreateDefaultContext()
     model = pinocchio_model(path, continuous_as_revolute=True)
     data = model.createData()
     assert model.nv == plant.num_velocities()
+    perm = _velocity_permutation(plant, model)
+    evaluator = dynamics.CoriolisTransposeTimesV(plant, backend=backend)
+    assert evaluator.backend == backend
     qs, vs = _random_states(model.nv, 50, seed=3)
     worst = 0.0
     for q, v in zip(qs, vs, strict=True):
-        plant.SetPositions(context, q)
-        plant.SetVelocities(context, v)
-        expected = pin.computeCoriolisMatrix(model, data, q, v).T @ v
+        plant.SetPositions(context, q[perm])
+        plant.SetVelocities(context, v[perm])
+        expected = (pin.computeCoriolisMatrix(model, data, q, v).T @ v)[perm]
         # The Pinocchio and Drake models agree (same file): check M too.
         np.testing.assert_allclose(
-            pin.crba(model, data, q), plant.CalcMassMatrix(context), atol=1e-10
+            pin.crba(model, data, q)[np.ix_(perm, perm)],
+            plant.CalcMassMatrix(context),
+            atol=1e-10,
         )
-        worst = max(
-            worst, _rel(dynamics.coriolis_transpose_times_v(plant, context), expected)
-        )
+        worst = max(worst, _rel(evaluator(context), expected))
     assert worst < 1e-9
+
+
+def test_compiled_kernel_is_built_and_used_by_default():
+    # The package's install builds the C++ kernel; the default route uses it
+    # (a failed build would otherwise pass silently on the numpy route).
+    evaluator = dynamics.coriolis_transpose_evaluator(make_arm_plant())
+    assert evaluator.backend == "compiled", (
+        f"{dynamics.__file__} has no compiled kernel "
+        f"({dynamics._KERNELS_IMPORT_ERROR}): run the tests with `pytest` on an "
+        f"installed package, or install it editable (pip install -e .)"
+    )
+
+
+def test_backend_errors_name_the_choices():
+    with pytest.raises(ValueError, match="'auto', 'compiled', 'numpy'.*'fortran'"):
+        dynamics.CoriolisTransposeTimesV(make_arm_plant(), backend="fortran")
+
+
+def test_kernel_refuses_misshaped_input():
+    plant = make_arm_plant()
+    evaluator = dynamics.CoriolisTransposeTimesV(plant, backend="compiled")
+    with pytest.raises(ValueError, match=r"v must have shape \(7\), not \(6\)"):
+        evaluator._kernel(np.zeros((7, 3, 4)), np.zeros(6))
+    with pytest.raises(ValueError, match=r"poses must have shape \(7, 3, 4\)"):
+        evaluator._kernel(np.zeros((7, 4, 4)), np.zeros(7))
 
 
 @pytest.mark.parametrize("path", [arm_model_path(), ACROBOT, TEST_ROBOT], ids=str)

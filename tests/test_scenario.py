@@ -174,6 +174,8 @@ def test_installed_package_finds_models_and_scenarios(tmp_path):
         assert {"no_relaxation", "task_abort"} <= set(scenario_names())
         load_scenario("task_abort")
         assert make_arm_plant().num_positions() == 7
+        from lwr_safety.dynamics import coriolis_transpose_evaluator
+        assert coriolis_transpose_evaluator(make_arm_plant()).backend == "compiled"
         print(lwr_safety.__file__)
         """
     )
