@@ -22,6 +22,10 @@
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 
+#ifndef LWR_SOURCE_SHA256
+#define LWR_SOURCE_SHA256 "unknown"
+#endif
+
 namespace py = pybind11;
 
 namespace {
@@ -39,6 +43,17 @@ inline double Dot3(const double* a, const double* b) {
   return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
 }
 
+// A shape as Python writes it: (7,) or (7, 3, 4).
+std::string ShapeText(const std::vector<py::ssize_t>& shape) {
+  std::string text = "(";
+  for (size_t i = 0; i < shape.size(); ++i) {
+    text += std::to_string(shape[i]);
+    if (i + 1 < shape.size() || shape.size() == 1) text += ",";
+    if (i + 1 < shape.size()) text += " ";
+  }
+  return text + ")";
+}
+
 // The shape of `array`, checked against `shape`; `what` names it in errors.
 void CheckShape(const Array& array, const std::vector<py::ssize_t>& shape,
                 const char* what) {
@@ -47,16 +62,9 @@ void CheckShape(const Array& array, const std::vector<py::ssize_t>& shape,
     ok = array.shape(i) == shape[i];
   }
   if (!ok) {
-    std::string expected = "(";
-    for (size_t i = 0; i < shape.size(); ++i) {
-      expected += std::to_string(shape[i]) + (i + 1 < shape.size() ? ", " : "");
-    }
-    std::string actual = "(";
-    for (py::ssize_t i = 0; i < array.ndim(); ++i) {
-      actual += std::to_string(array.shape(i)) + (i + 1 < array.ndim() ? ", " : "");
-    }
+    std::vector<py::ssize_t> actual(array.shape(), array.shape() + array.ndim());
     throw std::invalid_argument(std::string(what) + " must have shape " +
-                                expected + "), not " + actual + ")");
+                                ShapeText(shape) + ", not " + ShapeText(actual));
   }
 }
 
@@ -174,6 +182,7 @@ class KineticEnergyGradient {
 PYBIND11_MODULE(_dynamics_kernels, m) {
   m.doc() =
       "Compiled kernels of lwr_safety.dynamics (use that module, not this).";
+  m.attr("source_sha256") = LWR_SOURCE_SHA256;
   py::class_<KineticEnergyGradient>(m, "KineticEnergyGradient")
       .def(py::init<const Array&, const Array&, const Array&>(),
            py::arg("ancestors"), py::arg("twists_C"), py::arg("inertias_B"),

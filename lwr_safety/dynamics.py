@@ -14,6 +14,7 @@ is the (plant, context) form with the evaluator cached per plant, and
 M(q) along qd) used by tests and benchmarks.
 """
 
+import warnings
 import weakref
 
 import numpy as np
@@ -29,7 +30,7 @@ from pydrake.multibody.tree import (
 from pydrake.systems.framework import Context
 
 try:
-    from lwr_safety import _dynamics_kernels as _kernels
+    import lwr_safety._dynamics_kernels as _kernels
 
     _KERNELS_IMPORT_ERROR = None
 except ImportError as error:  # A source tree that was not built.
@@ -198,6 +199,16 @@ class CoriolisTransposeTimesV:
             )
         if backend == "auto":
             backend = "compiled" if _kernels is not None else "numpy"
+            if _kernels is None:
+                warnings.warn(
+                    f"lwr_safety's compiled kernel is missing "
+                    f"({_KERNELS_IMPORT_ERROR}): C^T qd uses the numpy route, "
+                    f"2-3x slower, same values. Importing a checkout that was "
+                    f"not built? Install it (pip install -e .) or run from "
+                    f"another folder.",
+                    RuntimeWarning,
+                    stacklevel=2,
+                )
         if backend == "compiled" and _kernels is None:
             raise ImportError(
                 "the compiled kernel lwr_safety._dynamics_kernels was not built "
@@ -297,6 +308,8 @@ class CoriolisTransposeTimesV:
         plant = self._plant
         if v is None:
             v = plant.GetVelocities(context)
+        elif np.shape(v) != (nv,):
+            raise ValueError(f"v must have shape ({nv},), not {np.shape(v)}")
         X_WB = plant.get_body_poses_output_port().Eval(context)
         A = np.array([X_WB[i].GetAsMatrix34() for i in self._body_indices])
         if self._kernel is not None:

@@ -1,5 +1,8 @@
 """Tests of lwr_safety.dynamics against Pinocchio, AutoDiff and the plant."""
 
+import hashlib
+from pathlib import Path
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -84,13 +87,36 @@ def test_backend_errors_name_the_choices():
 def test_kernel_refuses_misshaped_input():
     plant = make_arm_plant()
     evaluator = dynamics.CoriolisTransposeTimesV(plant, backend="compiled")
-    with pytest.raises(ValueError, match=r"v must have shape \(7\), not \(6\)"):
+    with pytest.raises(ValueError, match=r"v must have shape \(7,\), not \(6,\)"):
         evaluator._kernel(np.zeros((7, 3, 4)), np.zeros(6))
     with pytest.raises(ValueError, match=r"poses must have shape \(7, 3, 4\)"):
         evaluator._kernel(np.zeros((7, 4, 4)), np.zeros(7))
 
 
-@pytest.mark.parametrize("path", [arm_model_path(), ACROBOT, TEST_ROBOT], ids=str)
+@pytest.mark.parametrize("backend", ["compiled", "numpy"])
+def test_both_backends_refuse_a_misshaped_velocity(backend):
+    plant = make_arm_plant()
+    context = plant.CreateDefaultContext()
+    evaluator = dynamics.CoriolisTransposeTimesV(plant, backend=backend)
+    with pytest.raises(ValueError, match=r"v must have shape \(7,\), not \(7, 1\)"):
+        evaluator(context, np.ones((7, 1)))
+
+
+def test_compiled_kernel_is_built_from_the_checkout_source():
+    # An editable install does not rebuild the kernel when its source changes:
+    # the build records the hash of the source it compiled.
+    from lwr_safety import _dynamics_kernels
+
+    source = Path(__file__).parents[1] / "lwr_safety" / "_dynamics_kernels.cpp"
+    expected = hashlib.sha256(source.read_bytes()).hexdigest()
+    assert _dynamics_kernels.source_sha256 == expected, (
+        "the compiled kernel is stale: rebuild it (pip install -e . or pip install .)"
+    )
+
+
+@pytest.mark.parametrize(
+    "path", [arm_model_path(), ACROBOT, TEST_ROBOT, BRANCHED_TREE], ids=str
+)
 def test_fast_equals_autodiff_baseline(path):
     plant = make_arm_plant() if path == arm_model_path() else drake_plant(path)
     context = plant.CreateDefaultContext()
@@ -190,3 +216,14 @@ def test_christoffel_matrix_is_a_valid_factorization(path):
         assert _rel(C + C.T, Mdot) < 1e-9
         expected = pin.computeCoriolisMatrix(model, data, q, v).T @ v
         assert _rel(C.T @ v, expected) < 1e-9
+
+
+def test_missing_kernel_falls_back_to_numpy_with_a_warning(monkeypatch):
+    monkeypatch.setattr(dynamics, "_kernels", None)
+    monkeypatch.setattr(dynamics, "_KERNELS_IMPORT_ERROR", "No module named x")
+    plant = make_arm_plant()
+    with pytest.warns(RuntimeWarning, match="compiled kernel is missing.*numpy"):
+        evaluator = dynamics.CoriolisTransposeTimesV(plant)
+    assert evaluator.backend == "numpy"
+    with pytest.raises(ImportError, match="No module named x.*backend='numpy'"):
+        dynamics.CoriolisTransposeTimesV(plant, backend="compiled")
