@@ -1,0 +1,207 @@
+"""The floor of the Python overhead: what Python LeafSystems cost doing nothing.
+
+Issue 7 asks for the closed loop at most 3x the plant alone. This script
+measures how much of that budget Python systems use before any arithmetic,
+on the same replay as bench_closed_loop's "plant alone" (the logged torque
+of a closed-loop run through a TrajectorySource, same integrator, accuracy,
+max step and a C++ logger at the logging period), so that every variant
+takes the same steps:
+
+1. plant alone: TrajectorySource -> plant;
+2. empty Python systems, wired as the controller and the observer are: a
+   Python pass-through between the source and the plant that reads the
+   plant's state (direct feedthrough, as the controller), and a Python
+   system with n continuous states and zero derivatives that reads the state
+   and the actuation (as the observer);
+3. the same two systems making the Drake queries that our controller and
+   observer make per evaluation, and nothing else: set the arm plant's
+   state, end-effector pose, Jacobian, bias acceleration, M(q), C qd, g(q)
+   (controller); set the state, M(q), force elements, the bodies' poses
+   (observer). Their outputs are still the replayed torque and zero.
+
+The supervisor, the trajectory and the contact monitor are left out, so (3)
+is a lower bound of any Python implementation of the controller and the
+observer that uses Drake for its dynamics.
+
+    /work/venv/bin/python benchmarks/bench_python_floor.py --repeats 5
+"""
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+from pydrake.math import RollPitchYaw
+from pydrake.multibody.tree import JacobianWrtVariable, MultibodyForces
+from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
+from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import LogVectorOutput, TrajectorySource
+from pydrake.trajectories import PiecewisePolynomial
+
+from lwr_safety import load_scenario, simulate
+from lwr_safety.kinematics import end_effector_frame
+from lwr_safety.plant import add_scene_plant, make_arm_plant
+
+
+class PassThroughController(LeafSystem):
+    """tau = the replayed torque; reads the state, optionally queries Drake."""
+
+    def __init__(self, n, queries):
+        super().__init__()
+        self._state = self.DeclareVectorInputPort("state", 2 * n)
+        self._tau = self.DeclareVectorInputPort("tau", n)
+        self.DeclareVectorOutputPort("actuation", BasicVector(n), self._calc)
+        self._queries = queries
+        if queries:
+            self._plant = make_arm_plant()
+            self._context = self._plant.CreateDefaultContext()
+            self._frame_E = end_effector_frame(self._plant)
+
+    def _calc(self, context, output):
+        x = self._state.Eval(context)
+        if self._queries:
+            plant, plant_context = self._plant, self._context
+            frame_W = plant.world_frame()
+            plant.SetPositionsAndVelocities(plant_context, x)
+            X_WE = self._frame_E.CalcPoseInWorld(plant_context)
+            RollPitchYaw(X_WE.rotation()).vector()
+            plant.CalcJacobianSpatialVelocity(
+                plant_context,
+                JacobianWrtVariable.kV,
+                self._frame_E,
+                np.zeros(3),
+                frame_W,
+                frame_W,
+            )
+            plant.CalcBiasSpatialAcceleration(
+                plant_context,
+                JacobianWrtVariable.kV,
+                self._frame_E,
+                np.zeros(3),
+                frame_W,
+                frame_W,
+            )
+            plant.CalcMassMatrix(plant_context)
+            plant.CalcBiasTerm(plant_context)
+            plant.CalcGravityGeneralizedForces(plant_context)
+        output.SetFromVector(self._tau.Eval(context))
+
+
+class IdleObserver(LeafSystem):
+    """n continuous states with zero derivatives; optionally queries Drake."""
+
+    def __init__(self, n, queries):
+        super().__init__()
+        self._state = self.DeclareVectorInputPort("state", 2 * n)
+        self._actuation = self.DeclareVectorInputPort("actuation", n)
+        self.DeclareContinuousState(n)
+        self._zero = np.zeros(n)
+        self._queries = queries
+        if queries:
+            self._plant = make_arm_plant()
+            self._context = self._plant.CreateDefaultContext()
+            self._forces = MultibodyForces(self._plant)
+            self._poses = self._plant.get_body_poses_output_port()
+
+    def DoCalcTimeDerivatives(self, context, derivatives):
+        x = self._state.Eval(context)
+        self._actuation.Eval(context)
+        if self._queries:
+            plant, plant_context = self._plant, self._context
+            plant.SetPositionsAndVelocities(plant_context, x)
+            plant.CalcMassMatrix(plant_context)
+            plant.CalcForceElementsContribution(plant_context, self._forces)
+            plant.CalcGeneralizedForces(plant_context, self._forces)
+            np.array([X.GetAsMatrix34() for X in self._poses.Eval(plant_context)])
+        derivatives.get_mutable_vector().SetFromVector(self._zero)
+
+
+def replay(scenario, result, variant):
+    """Wall time (s) and integrator statistics of one replay."""
+    sim_config = scenario.simulator
+    builder = DiagramBuilder()
+    plant, _, arm = add_scene_plant(builder, scenario)
+    n = plant.num_velocities(arm)
+    source = builder.AddSystem(
+        TrajectorySource(
+            PiecewisePolynomial.FirstOrderHold(
+                result.logs["time"], result.logs["tau"].T
+            )
+        )
+    )
+    if variant == "plant alone":
+        builder.Connect(source.get_output_port(), plant.get_actuation_input_port(arm))
+    else:
+        queries = variant == "Drake queries"
+        controller = builder.AddSystem(PassThroughController(n, queries))
+        observer = builder.AddSystem(IdleObserver(n, queries))
+        state = plant.get_state_output_port(arm)
+        builder.Connect(source.get_output_port(), controller.GetInputPort("tau"))
+        builder.Connect(state, controller.GetInputPort("state"))
+        builder.Connect(
+            controller.get_output_port(), plant.get_actuation_input_port(arm)
+        )
+        builder.Connect(state, observer.GetInputPort("state"))
+        builder.Connect(
+            controller.get_output_port(), observer.GetInputPort("actuation")
+        )
+    LogVectorOutput(
+        plant.get_state_output_port(arm), builder, sim_config.logging_period
+    )
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    plant_context = plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
+    plant.SetPositions(plant_context, arm, scenario.robot.q0)
+    plant.SetVelocities(plant_context, arm, scenario.robot.v0)
+    ResetIntegratorFromFlags(simulator, sim_config.integrator, sim_config.max_step)
+    simulator.get_mutable_integrator().set_target_accuracy(sim_config.accuracy)
+    start = time.perf_counter()
+    simulator.Initialize()
+    simulator.AdvanceTo(sim_config.duration)
+    wall = time.perf_counter() - start
+    integrator = simulator.get_integrator()
+    return wall, (
+        integrator.get_num_steps_taken(),
+        integrator.get_num_derivative_evaluations(),
+    )
+
+
+VARIANTS = ("plant alone", "empty Python systems", "Drake queries")
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--scenarios",
+        nargs="+",
+        default=["no_relaxation", "orientation_relaxation", "task_abort"],
+    )
+    parser.add_argument("--repeats", type=int, default=5)
+    args = parser.parse_args()
+    for name in args.scenarios:
+        scenario = load_scenario(name)
+        result = simulate(scenario)
+        walls = {variant: [] for variant in VARIANTS}
+        stats = {}
+        # Alternate the variants so that all see the same machine load.
+        for _ in range(args.repeats + 1):
+            for variant in VARIANTS:
+                wall, stats[variant] = replay(scenario, result, variant)
+                walls[variant].append(wall)
+        base = statistics.median(walls["plant alone"][1:])
+        print(
+            f"{name} ({scenario.simulator.integrator}, closed loop "
+            f"{result.stats['wall_time']:.2f} s = "
+            f"{result.stats['wall_time'] / base:.1f}x the plant alone):"
+        )
+        for variant in VARIANTS:
+            median = statistics.median(walls[variant][1:])
+            steps, evaluations = stats[variant]
+            print(
+                f"  {variant:22s} {median:7.3f} s  {median / base:5.1f}x  "
+                f"({steps} steps, {evaluations} derivative evaluations)"
+            )
+
+
+if __name__ == "__main__":
+    main()
