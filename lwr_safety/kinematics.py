@@ -87,7 +87,7 @@ def task_error(x_d, x) -> np.ndarray:
         e: x_d - x, with the Euler-angle rows (3..5) wrapped, so that two
         angles that differ by 2 pi give a zero error.
     """
-    e = np.asarray(x_d, dtype=float) - np.asarray(x, dtype=float)
+    e = np.subtract(x_d, x, dtype=float)
     if e.shape[0] > 3:
         e[ORIENTATION_TASK] = wrap_angle(e[ORIENTATION_TASK])
     return e
@@ -135,7 +135,10 @@ def _rpy_rates(pitch, yaw, w, alpha):
     The same as RollPitchYaw.CalcRpyDtFromAngularVelocityInParent (column by
     column) and CalcRpyDDtFromRpyDtAndAngularAccelInParent, without their
     Python call overhead; w and alpha are E's angular velocity and
-    acceleration in W.
+    acceleration in W, as sequences of 3 floats.
+
+    Returns:
+        N as a 3 x 3 array, rpyddot as a list of 3 floats.
     """
     sp, cp = math.sin(pitch), math.cos(pitch)
     sy, cy = math.sin(yaw), math.cos(yaw)
@@ -149,7 +152,7 @@ def _rpy_rates(pitch, yaw, w, alpha):
     r_ddt = cy_cp * ax + sy_cp * ay + (p_dt * y_dt + r_dt * sp * p_dt) / cp
     p_ddt = -sy * ax + cy * ay - cp * r_dt * y_dt
     y_ddt = sp * r_ddt + cp * p_dt * r_dt + az
-    return N, np.array([r_ddt, p_ddt, y_ddt])
+    return N, [r_ddt, p_ddt, y_ddt]
 
 
 def calc_task_kinematics(
@@ -167,9 +170,9 @@ def calc_task_kinematics(
     frame_W = plant.world_frame()
     X_WE = frame_E.CalcPoseInWorld(context)
     rpy = RollPitchYaw(X_WE.rotation())
-    x = np.empty(6)
-    x[:3] = X_WE.translation()
-    x[3:] = rpy.vector()
+    rpy_vector = rpy.vector()
+    x = np.concatenate((X_WE.translation(), rpy_vector))
+    _, pitch, yaw = rpy_vector.tolist()
 
     # Rows 0-2 angular, 3-5 translational.
     J_V_WE = plant.CalcJacobianSpatialVelocity(
@@ -181,9 +184,9 @@ def calc_task_kinematics(
         context, JacobianWrtVariable.kV, frame_E, _ORIGIN, frame_W, frame_W
     )
     Jw = J_V_WE[:3]
-    cos_pitch = math.cos(x[4])
-    if abs(cos_pitch) > _ANALYTIC_COS_PITCH:
-        N, rpyddot = _rpy_rates(x[4], x[5], Jw @ qdot, A_bias.rotational())
+    w = Jw @ qdot
+    if abs(math.cos(pitch)) > _ANALYTIC_COS_PITCH:
+        N, rpyddot = _rpy_rates(pitch, yaw, w.tolist(), A_bias.rotational().tolist())
     else:
         # Near the representation singularity: Drake's own routines decide
         # (they refuse within 0.46 degrees of it).
@@ -192,7 +195,7 @@ def calc_task_kinematics(
                 [rpy.CalcRpyDtFromAngularVelocityInParent(e) for e in np.eye(3)]
             )
             rpyddot = rpy.CalcRpyDDtFromRpyDtAndAngularAccelInParent(
-                N @ (Jw @ qdot), A_bias.rotational()
+                N @ w, A_bias.rotational()
             )
         except RuntimeError:
             # At the representation singularity (pitch = +-pi/2) the angle
@@ -202,12 +205,8 @@ def calc_task_kinematics(
             # refuse them.
             N = np.full((3, 3), np.nan)
             rpyddot = np.full(3, np.nan)
-    J = np.empty((6, J_V_WE.shape[1]))
-    J[:3] = J_V_WE[3:]
-    J[3:] = N @ Jw
-    Jdot_qdot = np.empty(6)
-    Jdot_qdot[:3] = A_bias.translational()
-    Jdot_qdot[3:] = rpyddot
+    J = np.concatenate((J_V_WE[3:], N @ Jw))
+    Jdot_qdot = np.concatenate((A_bias.translational(), rpyddot))
     return TaskKinematics(x=x, J=J, Jdot_qdot=Jdot_qdot, xdot=J @ qdot)
 
 

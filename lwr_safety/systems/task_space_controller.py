@@ -110,28 +110,59 @@ def dynamically_consistent_terms(
         The :class:`TaskDynamics`.
     """
     L = M_cholesky
-    n = L.shape[0]
     L_inv = np.linalg.inv(L) if M_cholesky_inverse is None else M_cholesky_inverse
-    B = L_inv @ J.T
-    norms = np.sqrt(np.einsum("ij,ij->j", B, B))
-    # A task row that is exactly lost (e.g. the stretched arm's radial
-    # direction) keeps scale 1: its singular value is then 0 and is damped.
-    d = np.where(norms > 1e-12 * norms.max(), 1.0 / np.maximum(norms, 1e-300), 1.0)
-    U, s, Vt = np.linalg.svd(B * d, full_matrices=False)
-    s2 = s * s
-    floor = max(float(singularity_damping), _EIGEN_FLOOR) * s2[0]
-    s2_damped = np.maximum(s2, floor)
-    DV = d[:, None] * Vt.T
-    Lambda = (DV / s2_damped) @ DV.T
-    Linv_T_U = L_inv.T @ U  # L^-T U, so (L^-T U)^T = U^T L^-1.
-    H_M = (DV * (s / s2_damped)) @ Linv_T_U.T
-    null_projector = _identity(n) - ((L @ U) * (s2 / s2_damped)) @ Linv_T_U.T
+    svd = _DampedSvd(J, L, L_inv, singularity_damping)
+    DV = svd.d[:, None] * svd.Vt.T
+    Lambda = (DV / svd.s2_damped) @ DV.T
     return TaskDynamics(
         Lambda=0.5 * (Lambda + Lambda.T),
-        H_M=H_M,
-        null_projector=null_projector,
-        damped=bool(np.any(s2 < floor)),
+        H_M=(DV * (svd.s / svd.s2_damped)) @ svd.U_T_L_inv,
+        null_projector=svd.null_projector,
+        damped=svd.damped,
     )
+
+
+class _DampedSvd:
+    """The damped, Jacobi-scaled thin SVD of :func:`dynamically_consistent_terms`.
+
+    B_s = L^-1 J^T D = U S V^T, the squared singular values floored at
+    max(delta, 1e-14) s_1^2, and the two products every use needs.
+
+    Attributes:
+        d: the Jacobi scales (the diagonal of D), m values.
+        s: the singular values, m values, descending.
+        Vt: V^T, m x m.
+        s2_damped: max(s_i^2, floor), m values.
+        damped: whether the floor changed any s_i^2.
+        L_U: L U, n x m (J^T D V = L U S).
+        U_T_L_inv: U^T L^-1, m x n.
+        null_projector: I - J^T H_M = I - L U diag(s^2 / s2_damped) U^T L^-1.
+    """
+
+    def __init__(self, J, L, L_inv, singularity_damping: float):
+        # The m-vectors are worked out on Python floats (fewer numpy calls).
+        B = L_inv @ J.T
+        norms2 = np.einsum("ij,ij->j", B, B).tolist()
+        # A task row that is exactly lost (e.g. the stretched arm's radial
+        # direction) keeps scale 1: its singular value is then 0 and is damped.
+        # (|b_j| > 1e-12 max |b|, squared.)
+        lost = 1e-24 * max(norms2)
+        self.d = np.array([1.0 / math.sqrt(x) if x > lost else 1.0 for x in norms2])
+        U, self.s, self.Vt = np.linalg.svd(B * self.d, full_matrices=False)
+        s = self.s.tolist()  # Descending.
+        floor = max(float(singularity_damping), _EIGEN_FLOOR) * (s[0] * s[0])
+        s2_damped = [max(x * x, floor) for x in s]
+        self.s2_damped = np.array(s2_damped)
+        self.damped = s[-1] * s[-1] < floor
+        self.L_U = L @ U
+        self.U_T_L_inv = U.T @ L_inv
+        # s^2 / s2_damped is exactly 1 unless damped.
+        L_U_kept = (
+            self.L_U * np.array([x * x / y for x, y in zip(s, s2_damped, strict=True)])
+            if self.damped
+            else self.L_U
+        )
+        self.null_projector = _identity(L.shape[0]) - L_U_kept @ self.U_T_L_inv
 
 
 @dc.dataclass
@@ -139,29 +170,40 @@ class _Dynamics:
     M: np.ndarray
     L: np.ndarray
     L_inv: np.ndarray
-    g: np.ndarray
     Cv: np.ndarray
-    Minv_Cv: np.ndarray
 
 
 @dc.dataclass
 class _TaskTerms:
-    terms: TaskDynamics
-    J: np.ndarray
-    # J M^-1 C qdot - Jdot qdot: F = Lambda (xdd_d + K_P e + K_D ed + bias).
-    bias: np.ndarray
+    """One task's torque at one state: tau = offset + force_map a + P tau_0.
+
+    a = xddot_d + K_P e + K_D edot on the task's rows. With Lambda and H_M
+    of :func:`dynamically_consistent_terms` (in the factored form of
+    :class:`_DampedSvd`), this is eq. (20)'s J^T Lambda (a + J M^-1 C qdot -
+    Jdot qdot) + g + (I - J^T H_M) tau_0, since J^T Lambda J M^-1 = J^T H_M.
+
+    Attributes:
+        force_map: J^T Lambda = L U diag(s / s2_damped) V^T D, n x m.
+        null_projector: P = I - J^T H_M, n x n.
+        offset: g + J^T H_M C qdot - J^T Lambda Jdot qdot, n values.
+    """
+
+    force_map: np.ndarray
+    null_projector: np.ndarray
+    offset: np.ndarray
 
 
 class _StateTerms:
     """Per-context scratch: everything the controller computes from the state.
 
     The value of the controller's one state-dependent cache entry: the
-    internal plant context, the state it holds and, each filled when first
-    asked for, the kinematics, the dynamics and the task terms of the full
-    and of the position-only task. The cache entry's calculation leaves it
-    as is when the state input has not changed value (a Simulator
-    invalidates the state at every step start, after the publish events
-    have evaluated the controller at that very state).
+    internal plant context, the state it holds, the null-space damping
+    torque -K_V0 qdot and, each filled when first asked for, the
+    kinematics, g, the other dynamics and the task terms of the full and of
+    the position-only task. The cache entry's calculation leaves it as is
+    when the state input has not changed value (a Simulator invalidates the
+    state at every step start, after the publish events have evaluated the
+    controller at that very state).
     """
 
     def __init__(self, plant: MultibodyPlant):
@@ -169,7 +211,9 @@ class _StateTerms:
         self.plant_context = plant.CreateDefaultContext()
         self.state = None
         self.v = None
+        self.damping_torque = None
         self.kinematics = None
+        self.gravity = None
         self.dynamics = None
         self.full_task = None
         self.relaxed_task = None
@@ -295,6 +339,7 @@ class TaskSpaceController(LeafSystem):
             raise ValueError(
                 f"effort_limits: expected {n} positive values, got {effort_limits}"
             )
+        self._lower_limits = -self._effort_limits
 
         self._state_port = self.DeclareVectorInputPort("state", 2 * n)
         self._x_desired_port = self.DeclareVectorInputPort("x_desired", TASK_SIZE)
@@ -304,6 +349,11 @@ class TaskSpaceController(LeafSystem):
         )
         self._residual_port = self.DeclareVectorInputPort("residual", n)
         self._mode_port = self.DeclareVectorInputPort("mode", 1)
+        self._desired_ports = (
+            self._x_desired_port,
+            self._xdot_desired_port,
+            self._xddot_desired_port,
+        )
 
         def ticket(port):
             return self.input_port_ticket(port.get_index())
@@ -326,13 +376,7 @@ class TaskSpaceController(LeafSystem):
             {terms_ticket}
             | {
                 ticket(p)
-                for p in (
-                    self._x_desired_port,
-                    self._xdot_desired_port,
-                    self._xddot_desired_port,
-                    self._residual_port,
-                    self._mode_port,
-                )
+                for p in (*self._desired_ports, self._residual_port, self._mode_port)
             },
         )
         self._actuation_port = self.DeclareVectorOutputPort(
@@ -411,9 +455,10 @@ class TaskSpaceController(LeafSystem):
         return value
 
     def _read_mode(self, context) -> Mode:
-        code = self._read(context, self._mode_port)[0]
+        code = self._mode_port.Eval(context)[0]
         mode = _MODE_OF_CODE.get(float(code))
         if mode is None:
+            self._read(context, self._mode_port)  # Raises if not finite.
             raise ValueError(
                 f"TaskSpaceController: input port 'mode' has {code}, which is "
                 f"not a Mode code ({', '.join(f'{m.name}={m.value}' for m in Mode)})"
@@ -423,13 +468,16 @@ class TaskSpaceController(LeafSystem):
     def _calc_state_terms(self, context, value):
         state = self._read(context, self._state_port)
         terms = value.get_mutable_value()
-        if terms.state is not None and np.array_equal(state, terms.state):
+        # A list compares faster than an array, with the same value semantics.
+        state_list = state.tolist()
+        if state_list == terms.state:
             return  # The same state as last computed in this context.
-        plant, plant_context = self._plant, terms.plant_context
-        plant.SetPositionsAndVelocities(plant_context, state)
-        terms.state = state.copy()
+        self._plant.SetPositionsAndVelocities(terms.plant_context, state)
+        terms.state = state_list
         terms.v = state[self._n :]
+        terms.damping_torque = -self._K_V0 * terms.v
         terms.kinematics = None
+        terms.gravity = None
         terms.dynamics = None
         terms.full_task = None
         terms.relaxed_task = None
@@ -443,42 +491,56 @@ class TaskSpaceController(LeafSystem):
             )
         return kin
 
-    def _dynamics(self, terms: _StateTerms) -> _Dynamics:
-        """M, its Cholesky factor and inverse factor, g, C qdot, once per state.
+    def _gravity(self, terms: _StateTerms) -> np.ndarray:
+        """g(q), once per state, when first asked (every law needs it)."""
+        g = terms.gravity
+        if g is None:
+            g = terms.gravity = gravity(self._plant, terms.plant_context)
+        return g
 
-        Computed when a torque first needs them (the kinematic outputs do
-        not).
+    def _dynamics(self, terms: _StateTerms) -> _Dynamics:
+        """M, its Cholesky factor and inverse factor, C qdot, once per state.
+
+        Computed when a task torque first needs them (the joint-space laws
+        and the kinematic outputs do not).
         """
         dyn = terms.dynamics
         if dyn is None:
             plant, plant_context = self._plant, terms.plant_context
             M = mass_matrix(plant, plant_context)
             L = np.linalg.cholesky(M)
-            L_inv = np.linalg.inv(L)
-            Cv = coriolis_times_v(plant, plant_context)
             dyn = terms.dynamics = _Dynamics(
                 M=M,
                 L=L,
-                L_inv=L_inv,
-                g=gravity(plant, plant_context),
-                Cv=Cv,
-                Minv_Cv=L_inv.T @ (L_inv @ Cv),
+                L_inv=np.linalg.inv(L),
+                Cv=coriolis_times_v(plant, plant_context),
             )
         return dyn
 
-    def _task_terms(self, terms: _StateTerms, relaxed: bool) -> _TaskTerms:
-        """The full or position-only task terms, computed once per state."""
+    def _task_terms(self, context, terms: _StateTerms, mode: Mode) -> _TaskTerms:
+        """The mode's (full or position-only) task terms, once per state."""
+        relaxed = mode == Mode.RELAXED
         task = terms.relaxed_task if relaxed else terms.full_task
         if task is None:
-            rows = POSITION_TASK if relaxed else slice(0, TASK_SIZE)
             kin, dyn = self._kinematics(terms), self._dynamics(terms)
-            J = kin.J[rows]
+            if not relaxed and not _all_finite(kin.J):
+                raise RuntimeError(
+                    "TaskSpaceController: the task orientation is at the "
+                    f"roll-pitch-yaw singularity (pitch = {kin.x[4]:.4f} rad) at "
+                    f"t = {context.get_time()} in mode {mode.name}: the full "
+                    "task is undefined there; choose an orientation with "
+                    "|pitch| < 1 rad"
+                )
+            rows = POSITION_TASK if relaxed else slice(0, TASK_SIZE)
+            svd = _DampedSvd(kin.J[rows], dyn.L, dyn.L_inv, self._damping)
+            force_map = (svd.L_U * (svd.s / svd.s2_damped)) @ (svd.Vt * svd.d)
+            P = svd.null_projector
             task = _TaskTerms(
-                terms=dynamically_consistent_terms(
-                    J, dyn.L, self._damping, M_cholesky_inverse=dyn.L_inv
-                ),
-                J=J,
-                bias=J @ dyn.Minv_Cv - kin.Jdot_qdot[rows],
+                force_map=force_map,
+                null_projector=P,
+                offset=self._gravity(terms)
+                + (dyn.Cv - P @ dyn.Cv)
+                - force_map @ kin.Jdot_qdot[rows],
             )
             if relaxed:
                 terms.relaxed_task = task
@@ -489,39 +551,30 @@ class TaskSpaceController(LeafSystem):
     def _calc_torque(self, context) -> np.ndarray:
         mode = self._read_mode(context)
         terms = self._terms_cache.Eval(context)
-        dyn = self._dynamics(terms)
-        v = terms.v
         if mode == Mode.ABORTED:
             r = self._read(context, self._residual_port)
-            tau = self._K_R * r - self._K_V * v + dyn.g
+            tau = self._K_R * r - self._K_V * terms.v + self._gravity(terms)
         elif mode == Mode.REFLEX:
             r = self._read(context, self._residual_port)
-            tau = dyn.g + self._K_R * r
+            tau = self._gravity(terms) + self._K_R * r
         else:
-            tau_0 = -self._K_V0 * v
-            if mode in (Mode.REACTING, Mode.RELAXED):
+            tau_0 = terms.damping_torque
+            if mode != Mode.NOMINAL:
                 tau_0 = tau_0 + self._K_R0 * self._read(context, self._residual_port)
-            kin = self._kinematics(terms)
-            if mode != Mode.RELAXED and not _all_finite(kin.J):
-                raise RuntimeError(
-                    "TaskSpaceController: the task orientation is at the "
-                    f"roll-pitch-yaw singularity (pitch = {kin.x[4]:.4f} rad) at "
-                    f"t = {context.get_time()} in mode {mode.name}: the full "
-                    "task is undefined there; choose an orientation with "
-                    "|pitch| < 1 rad"
-                )
-            relaxed = mode == Mode.RELAXED
-            rows = POSITION_TASK if relaxed else slice(0, TASK_SIZE)
-            task = self._task_terms(terms, relaxed)
-            x_d = self._read(context, self._x_desired_port)
-            xdot_d = self._read(context, self._xdot_desired_port)
-            xddot_d = self._read(context, self._xddot_desired_port)
-            e = task_error(x_d, kin.x)[rows]
-            edot = (xdot_d - kin.xdot)[rows]
-            F = task.terms.Lambda @ (
-                xddot_d[rows] + self._K_P[rows] * e + self._K_D[rows] * edot + task.bias
+            task = self._task_terms(context, terms, mode)
+            kin = terms.kinematics
+            x_d, xdot_d, xddot_d = (
+                self._read(context, port) for port in self._desired_ports
             )
-            tau = task.J.T @ F + dyn.g + task.terms.null_projector @ tau_0
+            accel = (
+                xddot_d
+                + self._K_P * task_error(x_d, kin.x)
+                + self._K_D * (xdot_d - kin.xdot)
+            )
+            rows = POSITION_TASK if mode == Mode.RELAXED else slice(0, TASK_SIZE)
+            tau = (
+                task.offset + task.force_map @ accel[rows] + task.null_projector @ tau_0
+            )
         if not _all_finite(tau):
             raise RuntimeError(
                 f"TaskSpaceController: non-finite torque {tau} in mode {mode.name} "
@@ -532,7 +585,8 @@ class TaskSpaceController(LeafSystem):
     def _calc_actuation(self, context, output):
         tau = self._torque_cache.Eval(context)
         if self._config.saturate:
-            tau = np.clip(tau, -self._effort_limits, self._effort_limits)
+            # np.clip's values, with less call overhead.
+            tau = np.minimum(np.maximum(tau, self._lower_limits), self._effort_limits)
         output.SetFromVector(tau)
 
 
