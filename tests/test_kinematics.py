@@ -3,11 +3,15 @@
 import numpy as np
 import pinocchio as pin
 import pytest
+from pydrake.math import RollPitchYaw
+from pydrake.multibody.tree import JacobianWrtVariable
 
 from lwr_safety.kinematics import (
     analytical_jacobian,
     calc_task_kinematics,
+    end_effector_frame,
     jdot_qdot,
+    rpy_rate_matrix,
     solve_task_pose,
     task_error,
     task_pose,
@@ -118,6 +122,38 @@ def test_jdot_qdot_matches_finite_difference_along_motion(arm, pin_model):
         pin.updateFramePlacements(model, data)
         a = pin.getFrameClassicalAcceleration(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
         np.testing.assert_allclose(Jdqd[:3], a.linear, atol=1e-10)
+
+
+def test_angle_rows_are_drakes_rpy_rates(arm):
+    """The closed-form angle rows equal Drake's RollPitchYaw routines.
+
+    rpydot = N(rpy) w and rpyddot (at qddot = 0) from E's angular velocity
+    and bias acceleration, by RollPitchYaw's own methods.
+    """
+    plant, context = arm
+    frame_E, frame_W = end_effector_frame(plant), plant.world_frame()
+    origin = np.zeros(3)
+    for q, v in _random_states(20, seed=13):
+        _set(plant, context, q, v)
+        kin = calc_task_kinematics(plant, context)
+        Jw = plant.CalcJacobianSpatialVelocity(
+            context, JacobianWrtVariable.kV, frame_E, origin, frame_W, frame_W
+        )[:3]
+        alpha = plant.CalcBiasSpatialAcceleration(
+            context, JacobianWrtVariable.kV, frame_E, origin, frame_W, frame_W
+        ).rotational()
+        rpy = RollPitchYaw(kin.x[3:])
+        rpydot = rpy.CalcRpyDtFromAngularVelocityInParent(Jw @ v)
+        np.testing.assert_allclose(
+            kin.J[3:], rpy_rate_matrix(kin.x[3:]) @ Jw, rtol=1e-13, atol=1e-14
+        )
+        np.testing.assert_allclose(kin.xdot[3:], rpydot, rtol=1e-13, atol=1e-14)
+        np.testing.assert_allclose(
+            kin.Jdot_qdot[3:],
+            rpy.CalcRpyDDtFromRpyDtAndAngularAccelInParent(rpydot, alpha),
+            rtol=1e-12,
+            atol=1e-13,
+        )
 
 
 def test_calc_task_kinematics_is_consistent(arm):

@@ -232,6 +232,61 @@ def test_task_acceleration_is_the_commanded_one(mode):
         np.testing.assert_allclose(controller.GetOutputPort("x").Eval(context), kin.x)
 
 
+@pytest.mark.parametrize("mode", [Mode.NOMINAL, Mode.REACTING, Mode.RELAXED])
+def test_torque_is_eq_20_from_the_task_terms(mode):
+    """The torque is eq. (20) assembled from dynamically_consistent_terms.
+
+    tau = J^T Lambda (a + J M^-1 C qdot - Jdot qdot) + g + (I - J^T H_M) tau_0
+    with a = xddot_d + K_P e + K_D edot, at regular states and at states
+    where the inverse is damped (elbow straight, arm stretched).
+    """
+    plant, controller, context = _controller(saturate=False)
+    plant_context = plant.CreateDefaultContext()
+    config = ControllerConfig()
+    rows = slice(0, 3) if mode == Mode.RELAXED else slice(0, 6)
+    rng = np.random.default_rng(8)
+    states = list(_random_states(10, seed=9))
+    states += [
+        (np.array([0.1, 0.3, 0.2, q4, 0.4, 0.8, 0.1]), rng.uniform(-1, 1, N))
+        for q4 in (0.0, 1e-4)
+    ]
+    if mode == Mode.RELAXED:
+        states.append((np.array([0.0, 1.2, 0.0, 0.0, 0.0, 0.0, 0.0]), np.zeros(N)))
+    damped = 0
+    for q, v in states:
+        plant.SetPositions(plant_context, q)
+        plant.SetVelocities(plant_context, v)
+        kin = calc_task_kinematics(plant, plant_context)
+        x_d = kin.x + rng.uniform(-0.05, 0.05, 6)
+        xdot_d, xddot_d = rng.uniform(-1, 1, 6), rng.uniform(-5, 5, 6)
+        r = rng.normal(size=N)
+        _fix(controller, context, q, v, mode, x_d, xdot_d, xddot_d, r)
+        tau = controller.GetOutputPort("actuation").Eval(context)
+
+        M = mass_matrix(plant, plant_context)
+        J = kin.J[rows]
+        terms = dynamically_consistent_terms(
+            J, np.linalg.cholesky(M), config.singularity_damping
+        )
+        damped += terms.damped
+        a = (
+            xddot_d
+            + np.array(config.K_P) * task_error(x_d, kin.x)
+            + np.array(config.K_D) * (xdot_d - kin.xdot)
+        )[rows]
+        Cv = plant.CalcBiasTerm(plant_context)
+        F = terms.Lambda @ (a + J @ np.linalg.solve(M, Cv) - kin.Jdot_qdot[rows])
+        tau_0 = -np.array(config.K_V0) * v
+        if mode != Mode.NOMINAL:
+            tau_0 += np.array(config.K_R0) * r
+        g = -plant.CalcGravityGeneralizedForces(plant_context)
+        expected = J.T @ F + g + terms.null_projector @ tau_0
+        np.testing.assert_allclose(
+            tau, expected, rtol=0, atol=1e-9 * np.abs(expected).max()
+        )
+    assert damped >= 1
+
+
 @pytest.mark.parametrize("mode", [Mode.ABORTED, Mode.REFLEX])
 def test_abort_and_reflex_laws(mode):
     plant, controller, context = _controller()

@@ -142,12 +142,11 @@ class _DampedSvd:
     def __init__(self, J, L, L_inv, singularity_damping: float):
         # The m-vectors are worked out on Python floats (fewer numpy calls).
         B = L_inv @ J.T
-        norms2 = np.einsum("ij,ij->j", B, B).tolist()
+        norms = [math.sqrt(x) for x in (B * B).sum(axis=0).tolist()]
         # A task row that is exactly lost (e.g. the stretched arm's radial
         # direction) keeps scale 1: its singular value is then 0 and is damped.
-        # (|b_j| > 1e-12 max |b|, squared.)
-        lost = 1e-24 * max(norms2)
-        self.d = np.array([1.0 / math.sqrt(x) if x > lost else 1.0 for x in norms2])
+        lost = 1e-12 * max(norms)
+        self.d = np.array([1.0 / x if x > lost else 1.0 for x in norms])
         U, self.s, self.Vt = np.linalg.svd(B * self.d, full_matrices=False)
         s = self.s.tolist()  # Descending.
         floor = max(float(singularity_damping), _EIGEN_FLOOR) * (s[0] * s[0])
@@ -167,7 +166,6 @@ class _DampedSvd:
 
 @dc.dataclass
 class _Dynamics:
-    M: np.ndarray
     L: np.ndarray
     L_inv: np.ndarray
     Cv: np.ndarray
@@ -499,7 +497,7 @@ class TaskSpaceController(LeafSystem):
         return g
 
     def _dynamics(self, terms: _StateTerms) -> _Dynamics:
-        """M, its Cholesky factor and inverse factor, C qdot, once per state.
+        """M's Cholesky factor L, L^-1 and C qdot, once per state.
 
         Computed when a task torque first needs them (the joint-space laws
         and the kinematic outputs do not).
@@ -507,10 +505,8 @@ class TaskSpaceController(LeafSystem):
         dyn = terms.dynamics
         if dyn is None:
             plant, plant_context = self._plant, terms.plant_context
-            M = mass_matrix(plant, plant_context)
-            L = np.linalg.cholesky(M)
+            L = np.linalg.cholesky(mass_matrix(plant, plant_context))
             dyn = terms.dynamics = _Dynamics(
-                M=M,
                 L=L,
                 L_inv=np.linalg.inv(L),
                 Cv=coriolis_times_v(plant, plant_context),
