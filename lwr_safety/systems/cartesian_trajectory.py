@@ -130,6 +130,10 @@ class CartesianTrajectory(LeafSystem):
         )
         # Validate once now, so a bad config fails at construction.
         self.profile(0.0)
+        # desired(t) = _at_rest + (s, sdot, sddot)^T (direction, 0, 0, 0).
+        self._at_rest = np.zeros((3, TASK_SIZE))
+        self._at_rest[0] = np.concatenate([self._p_start, self._rpy])
+        self._task_direction = np.concatenate([self._direction, np.zeros(3)])
         time_only = {self.time_ticket()}
         # The three outputs share one evaluation of the profile per time.
         self._desired_cache = self.DeclareCacheEntry(
@@ -137,7 +141,7 @@ class CartesianTrajectory(LeafSystem):
             value_producer=ValueProducer(
                 allocate=AbstractValue.Make(np.zeros((3, TASK_SIZE))).Clone,
                 calc=lambda context, value: value.set_value(
-                    np.array(self.desired(context.get_time()))
+                    self._desired_rows(context.get_time())
                 ),
             ),
             prerequisites_of_calc=time_only,
@@ -187,11 +191,12 @@ class CartesianTrajectory(LeafSystem):
 
     def desired(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(x_d, xdot_d, xddot_d) at simulation time t, 6 values each."""
-        s, sd, sdd = self.profile(t)
-        x = np.concatenate([self._p_start + s * self._direction, self._rpy])
-        xd = np.concatenate([sd * self._direction, np.zeros(3)])
-        xdd = np.concatenate([sdd * self._direction, np.zeros(3)])
+        x, xd, xdd = self._desired_rows(t)
         return x, xd, xdd
+
+    def _desired_rows(self, t: float) -> np.ndarray:
+        """x_d, xdot_d, xddot_d as the rows of one 3 x 6 array (3 numpy calls)."""
+        return self._at_rest + np.array([self.profile(t)]).T * self._task_direction
 
     def _calc_x(self, context, output):
         output.SetFromVector(self._desired_cache.Eval(context)[0])
