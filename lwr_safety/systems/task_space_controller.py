@@ -195,13 +195,13 @@ class _StateTerms:
     """Per-context scratch: everything the controller computes from the state.
 
     The value of the controller's one state-dependent cache entry: the
-    internal plant context, the state it holds, the null-space damping
-    torque -K_V0 qdot and, each filled when first asked for, the
-    kinematics, g, the other dynamics and the task terms of the full and of
-    the position-only task. The cache entry's calculation leaves it as is
-    when the state input has not changed value (a Simulator invalidates the
-    state at every step start, after the publish events have evaluated the
-    controller at that very state).
+    internal plant context, the state it holds (as a list) and, each
+    filled when first asked for, the kinematics, g, the other dynamics and
+    the task terms of the full and of the position-only task. The cache
+    entry's calculation leaves it as is when the state input has not
+    changed value (a Simulator invalidates the state at every step start,
+    after the publish events have evaluated the controller at that very
+    state).
     """
 
     def __init__(self, plant: MultibodyPlant):
@@ -209,7 +209,6 @@ class _StateTerms:
         self.plant_context = plant.CreateDefaultContext()
         self.state = None
         self.v = None
-        self.damping_torque = None
         self.kinematics = None
         self.gravity = None
         self.dynamics = None
@@ -255,8 +254,10 @@ class TaskSpaceController(LeafSystem):
     Every heavy term is computed once per state, in one cache entry that
     depends on the ``state`` input only and holds the internal plant
     context and, each when first needed, the kinematics (x, J, Jdot qdot),
-    the dynamics (M, its Cholesky factor, g, C qdot) and the task terms
-    (full and position-only, each only when a mode needs it);
+    g, the other dynamics (the Cholesky factor of M, C qdot; not for the
+    joint-space laws) and the task terms (full and position-only, each only
+    when a mode needs it: J^T Lambda, I - J^T H_M and the torque at zero
+    commanded acceleration, so that a torque costs three products);
     when the state input is re-evaluated to the same value (a Simulator's
     next step starts where its publish events evaluated the loop) nothing is
     recomputed. The outputs ``x``, ``task_error`` and ``task_error_rate``
@@ -473,7 +474,6 @@ class TaskSpaceController(LeafSystem):
         self._plant.SetPositionsAndVelocities(terms.plant_context, state)
         terms.state = state_list
         terms.v = state[self._n :]
-        terms.damping_torque = -self._K_V0 * terms.v
         terms.kinematics = None
         terms.gravity = None
         terms.dynamics = None
@@ -554,7 +554,7 @@ class TaskSpaceController(LeafSystem):
             r = self._read(context, self._residual_port)
             tau = self._gravity(terms) + self._K_R * r
         else:
-            tau_0 = terms.damping_torque
+            tau_0 = -self._K_V0 * terms.v
             if mode != Mode.NOMINAL:
                 tau_0 = tau_0 + self._K_R0 * self._read(context, self._residual_port)
             task = self._task_terms(context, terms, mode)
