@@ -112,11 +112,9 @@ def dynamically_consistent_terms(
     L = M_cholesky
     L_inv = np.linalg.inv(L) if M_cholesky_inverse is None else M_cholesky_inverse
     svd = _DampedSvd(J, L, L_inv, singularity_damping)
-    DV = svd.d[:, None] * svd.Vt.T
-    Lambda = (DV / svd.s2_damped) @ DV.T
     return TaskDynamics(
-        Lambda=0.5 * (Lambda + Lambda.T),
-        H_M=(DV * (svd.s / svd.s2_damped)) @ svd.U_T_L_inv,
+        Lambda=svd.Lambda,
+        H_M=(svd.DV * (svd.s / svd.s2_damped)) @ svd.Linv_T_U.T,
         null_projector=svd.null_projector,
         damped=svd.damped,
     )
@@ -126,16 +124,16 @@ class _DampedSvd:
     """The damped, Jacobi-scaled thin SVD of :func:`dynamically_consistent_terms`.
 
     B_s = L^-1 J^T D = U S V^T, the squared singular values floored at
-    max(delta, 1e-14) s_1^2, and the two products every use needs.
+    max(delta, 1e-14) s_1^2, and what both that function and the controller
+    (which needs no H_M) use.
 
     Attributes:
-        d: the Jacobi scales (the diagonal of D), m values.
         s: the singular values, m values, descending.
-        Vt: V^T, m x m.
         s2_damped: max(s_i^2, floor), m values.
         damped: whether the floor changed any s_i^2.
-        L_U: L U, n x m (J^T D V = L U S).
-        U_T_L_inv: U^T L^-1, m x n.
+        DV: D V, m x m.
+        Linv_T_U: L^-T U, n x m.
+        Lambda: D V diag(1 / s2_damped) V^T D, symmetrized, m x m.
         null_projector: I - J^T H_M = I - L U diag(s^2 / s2_damped) U^T L^-1.
     """
 
@@ -146,49 +144,47 @@ class _DampedSvd:
         # A task row that is exactly lost (e.g. the stretched arm's radial
         # direction) keeps scale 1: its singular value is then 0 and is damped.
         lost = 1e-12 * max(norms)
-        self.d = np.array([1.0 / x if x > lost else 1.0 for x in norms])
-        U, self.s, self.Vt = np.linalg.svd(B * self.d, full_matrices=False)
+        d = np.array([1.0 / x if x > lost else 1.0 for x in norms])
+        U, self.s, Vt = np.linalg.svd(B * d, full_matrices=False)
         s = self.s.tolist()  # Descending.
         floor = max(float(singularity_damping), _EIGEN_FLOOR) * (s[0] * s[0])
         s2_damped = [max(x * x, floor) for x in s]
         self.s2_damped = np.array(s2_damped)
         self.damped = s[-1] * s[-1] < floor
-        self.L_U = L @ U
-        self.U_T_L_inv = U.T @ L_inv
+        self.DV = d[:, None] * Vt.T
+        Lambda = (self.DV / self.s2_damped) @ self.DV.T
+        self.Lambda = 0.5 * (Lambda + Lambda.T)
+        self.Linv_T_U = L_inv.T @ U  # (L^-T U)^T = U^T L^-1.
+        L_U = L @ U
         # s^2 / s2_damped is exactly 1 unless damped.
-        L_U_kept = (
-            self.L_U * np.array([x * x / y for x, y in zip(s, s2_damped, strict=True)])
-            if self.damped
-            else self.L_U
-        )
-        self.null_projector = _identity(L.shape[0]) - L_U_kept @ self.U_T_L_inv
+        if self.damped:
+            L_U = L_U * np.array([x * x / y for x, y in zip(s, s2_damped, strict=True)])
+        self.null_projector = _identity(L.shape[0]) - L_U @ self.Linv_T_U.T
 
 
 @dc.dataclass
 class _Dynamics:
     L: np.ndarray
     L_inv: np.ndarray
-    Cv: np.ndarray
+    Minv_Cv: np.ndarray
 
 
 @dc.dataclass
 class _TaskTerms:
-    """One task's torque at one state: tau = offset + force_map a + P tau_0.
-
-    a = xddot_d + K_P e + K_D edot on the task's rows. With Lambda and H_M
-    of :func:`dynamically_consistent_terms` (in the factored form of
-    :class:`_DampedSvd`), this is eq. (20)'s J^T Lambda (a + J M^-1 C qdot -
-    Jdot qdot) + g + (I - J^T H_M) tau_0, since J^T Lambda J M^-1 = J^T H_M.
+    """One task's terms at one state (see :func:`dynamically_consistent_terms`).
 
     Attributes:
-        force_map: J^T Lambda = L U diag(s / s2_damped) V^T D, n x m.
-        null_projector: P = I - J^T H_M, n x n.
-        offset: g + J^T H_M C qdot - J^T Lambda Jdot qdot, n values.
+        J: the task's rows of the analytical Jacobian, m x n.
+        Lambda: the (damped) task-space inertia, m x m.
+        null_projector: I - J^T H_M, n x n.
+        bias: J M^-1 C qdot - Jdot qdot, m values, so that
+            F = Lambda (xddot_d + K_P e + K_D edot + bias).
     """
 
-    force_map: np.ndarray
+    J: np.ndarray
+    Lambda: np.ndarray
     null_projector: np.ndarray
-    offset: np.ndarray
+    bias: np.ndarray
 
 
 class _StateTerms:
@@ -254,10 +250,9 @@ class TaskSpaceController(LeafSystem):
     Every heavy term is computed once per state, in one cache entry that
     depends on the ``state`` input only and holds the internal plant
     context and, each when first needed, the kinematics (x, J, Jdot qdot),
-    g, the other dynamics (the Cholesky factor of M, C qdot; not for the
+    g, the other dynamics (the Cholesky factor of M, M^-1 C qdot; not for the
     joint-space laws) and the task terms (full and position-only, each only
-    when a mode needs it: J^T Lambda, I - J^T H_M and the torque at zero
-    commanded acceleration, so that a torque costs three products);
+    when a mode needs it: Lambda, I - J^T H_M, J M^-1 C qdot - Jdot qdot);
     when the state input is re-evaluated to the same value (a Simulator's
     next step starts where its publish events evaluated the loop) nothing is
     recomputed. The outputs ``x``, ``task_error`` and ``task_error_rate``
@@ -497,7 +492,7 @@ class TaskSpaceController(LeafSystem):
         return g
 
     def _dynamics(self, terms: _StateTerms) -> _Dynamics:
-        """M's Cholesky factor L, L^-1 and C qdot, once per state.
+        """M's Cholesky factor L, L^-1 and M^-1 C qdot, once per state.
 
         Computed when a task torque first needs them (the joint-space laws
         and the kinematic outputs do not).
@@ -506,10 +501,11 @@ class TaskSpaceController(LeafSystem):
         if dyn is None:
             plant, plant_context = self._plant, terms.plant_context
             L = np.linalg.cholesky(mass_matrix(plant, plant_context))
+            L_inv = np.linalg.inv(L)
             dyn = terms.dynamics = _Dynamics(
                 L=L,
-                L_inv=np.linalg.inv(L),
-                Cv=coriolis_times_v(plant, plant_context),
+                L_inv=L_inv,
+                Minv_Cv=L_inv.T @ (L_inv @ coriolis_times_v(plant, plant_context)),
             )
         return dyn
 
@@ -528,15 +524,13 @@ class TaskSpaceController(LeafSystem):
                     "|pitch| < 1 rad"
                 )
             rows = POSITION_TASK if relaxed else slice(0, TASK_SIZE)
-            svd = _DampedSvd(kin.J[rows], dyn.L, dyn.L_inv, self._damping)
-            force_map = (svd.L_U * (svd.s / svd.s2_damped)) @ (svd.Vt * svd.d)
-            P = svd.null_projector
+            J = kin.J[rows]
+            svd = _DampedSvd(J, dyn.L, dyn.L_inv, self._damping)
             task = _TaskTerms(
-                force_map=force_map,
-                null_projector=P,
-                offset=self._gravity(terms)
-                + (dyn.Cv - P @ dyn.Cv)
-                - force_map @ kin.Jdot_qdot[rows],
+                J=J,
+                Lambda=svd.Lambda,
+                null_projector=svd.null_projector,
+                bias=J @ dyn.Minv_Cv - kin.Jdot_qdot[rows],
             )
             if relaxed:
                 terms.relaxed_task = task
@@ -562,15 +556,15 @@ class TaskSpaceController(LeafSystem):
             x_d, xdot_d, xddot_d = (
                 self._read(context, port) for port in self._desired_ports
             )
+            # On all six rows (the same values row by row), then the task's.
             accel = (
                 xddot_d
                 + self._K_P * task_error(x_d, kin.x)
                 + self._K_D * (xdot_d - kin.xdot)
             )
             rows = POSITION_TASK if mode == Mode.RELAXED else slice(0, TASK_SIZE)
-            tau = (
-                task.offset + task.force_map @ accel[rows] + task.null_projector @ tau_0
-            )
+            F = task.Lambda @ (accel[rows] + task.bias)
+            tau = task.J.T @ F + self._gravity(terms) + task.null_projector @ tau_0
         if not _all_finite(tau):
             raise RuntimeError(
                 f"TaskSpaceController: non-finite torque {tau} in mode {mode.name} "
