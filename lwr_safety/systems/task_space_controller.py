@@ -110,45 +110,80 @@ def dynamically_consistent_terms(
         The :class:`TaskDynamics`.
     """
     L = M_cholesky
-    n = L.shape[0]
     L_inv = np.linalg.inv(L) if M_cholesky_inverse is None else M_cholesky_inverse
-    B = L_inv @ J.T
-    norms = np.sqrt(np.einsum("ij,ij->j", B, B))
-    # A task row that is exactly lost (e.g. the stretched arm's radial
-    # direction) keeps scale 1: its singular value is then 0 and is damped.
-    d = np.where(norms > 1e-12 * norms.max(), 1.0 / np.maximum(norms, 1e-300), 1.0)
-    U, s, Vt = np.linalg.svd(B * d, full_matrices=False)
-    s2 = s * s
-    floor = max(float(singularity_damping), _EIGEN_FLOOR) * s2[0]
-    s2_damped = np.maximum(s2, floor)
-    DV = d[:, None] * Vt.T
-    Lambda = (DV / s2_damped) @ DV.T
-    Linv_T_U = L_inv.T @ U  # L^-T U, so (L^-T U)^T = U^T L^-1.
-    H_M = (DV * (s / s2_damped)) @ Linv_T_U.T
-    null_projector = _identity(n) - ((L @ U) * (s2 / s2_damped)) @ Linv_T_U.T
+    svd = _DampedSvd(J, L, L_inv, singularity_damping)
     return TaskDynamics(
-        Lambda=0.5 * (Lambda + Lambda.T),
-        H_M=H_M,
-        null_projector=null_projector,
-        damped=bool(np.any(s2 < floor)),
+        Lambda=svd.Lambda,
+        H_M=(svd.DV * (svd.s / svd.s2_damped)) @ svd.Linv_T_U.T,
+        null_projector=svd.null_projector,
+        damped=svd.damped,
     )
+
+
+class _DampedSvd:
+    """The damped, Jacobi-scaled thin SVD of :func:`dynamically_consistent_terms`.
+
+    B_s = L^-1 J^T D = U S V^T, the squared singular values floored at
+    max(delta, 1e-14) s_1^2, and what both that function and the controller
+    (which needs no H_M) use.
+
+    Attributes:
+        s: the singular values, m values, descending.
+        s2_damped: max(s_i^2, floor), m values.
+        damped: whether the floor changed any s_i^2.
+        DV: D V, m x m.
+        Linv_T_U: L^-T U, n x m.
+        Lambda: D V diag(1 / s2_damped) V^T D, symmetrized, m x m.
+        null_projector: I - J^T H_M = I - L U diag(s^2 / s2_damped) U^T L^-1.
+    """
+
+    def __init__(self, J, L, L_inv, singularity_damping: float):
+        # The m-vectors are worked out on Python floats (fewer numpy calls).
+        B = L_inv @ J.T
+        norms = [math.sqrt(x) for x in (B * B).sum(axis=0).tolist()]
+        # A task row that is exactly lost (e.g. the stretched arm's radial
+        # direction) keeps scale 1: its singular value is then 0 and is damped.
+        lost = 1e-12 * max(norms)
+        d = np.array([1.0 / x if x > lost else 1.0 for x in norms])
+        U, self.s, Vt = np.linalg.svd(B * d, full_matrices=False)
+        s = self.s.tolist()  # Descending.
+        floor = max(float(singularity_damping), _EIGEN_FLOOR) * (s[0] * s[0])
+        s2_damped = [max(x * x, floor) for x in s]
+        self.s2_damped = np.array(s2_damped)
+        self.damped = s[-1] * s[-1] < floor
+        self.DV = d[:, None] * Vt.T
+        Lambda = (self.DV / self.s2_damped) @ self.DV.T
+        self.Lambda = 0.5 * (Lambda + Lambda.T)
+        self.Linv_T_U = L_inv.T @ U  # (L^-T U)^T = U^T L^-1.
+        L_U = L @ U
+        # s^2 / s2_damped is exactly 1 unless damped.
+        if self.damped:
+            L_U = L_U * np.array([x * x / y for x, y in zip(s, s2_damped, strict=True)])
+        self.null_projector = _identity(L.shape[0]) - L_U @ self.Linv_T_U.T
 
 
 @dc.dataclass
 class _Dynamics:
-    M: np.ndarray
     L: np.ndarray
     L_inv: np.ndarray
-    g: np.ndarray
-    Cv: np.ndarray
     Minv_Cv: np.ndarray
 
 
 @dc.dataclass
 class _TaskTerms:
-    terms: TaskDynamics
+    """One task's terms at one state (see :func:`dynamically_consistent_terms`).
+
+    Attributes:
+        J: the task's rows of the analytical Jacobian, m x n.
+        Lambda: the (damped) task-space inertia, m x m.
+        null_projector: I - J^T H_M, n x n.
+        bias: J M^-1 C qdot - Jdot qdot, m values, so that
+            F = Lambda (xddot_d + K_P e + K_D edot + bias).
+    """
+
     J: np.ndarray
-    # J M^-1 C qdot - Jdot qdot: F = Lambda (xdd_d + K_P e + K_D ed + bias).
+    Lambda: np.ndarray
+    null_projector: np.ndarray
     bias: np.ndarray
 
 
@@ -156,12 +191,13 @@ class _StateTerms:
     """Per-context scratch: everything the controller computes from the state.
 
     The value of the controller's one state-dependent cache entry: the
-    internal plant context, the state it holds and, each filled when first
-    asked for, the kinematics, the dynamics and the task terms of the full
-    and of the position-only task. The cache entry's calculation leaves it
-    as is when the state input has not changed value (a Simulator
-    invalidates the state at every step start, after the publish events
-    have evaluated the controller at that very state).
+    internal plant context, the state it holds (as a list) and, each
+    filled when first asked for, the kinematics, g, the other dynamics and
+    the task terms of the full and of the position-only task. The cache
+    entry's calculation leaves it as is when the state input has not
+    changed value (a Simulator invalidates the state at every step start,
+    after the publish events have evaluated the controller at that very
+    state).
     """
 
     def __init__(self, plant: MultibodyPlant):
@@ -170,6 +206,7 @@ class _StateTerms:
         self.state = None
         self.v = None
         self.kinematics = None
+        self.gravity = None
         self.dynamics = None
         self.full_task = None
         self.relaxed_task = None
@@ -213,8 +250,9 @@ class TaskSpaceController(LeafSystem):
     Every heavy term is computed once per state, in one cache entry that
     depends on the ``state`` input only and holds the internal plant
     context and, each when first needed, the kinematics (x, J, Jdot qdot),
-    the dynamics (M, its Cholesky factor, g, C qdot) and the task terms
-    (full and position-only, each only when a mode needs it);
+    g, the other dynamics (the Cholesky factor of M, M^-1 C qdot; not for the
+    joint-space laws) and the task terms (full and position-only, each only
+    when a mode needs it: Lambda, I - J^T H_M, J M^-1 C qdot - Jdot qdot);
     when the state input is re-evaluated to the same value (a Simulator's
     next step starts where its publish events evaluated the loop) nothing is
     recomputed. The outputs ``x``, ``task_error`` and ``task_error_rate``
@@ -295,6 +333,7 @@ class TaskSpaceController(LeafSystem):
             raise ValueError(
                 f"effort_limits: expected {n} positive values, got {effort_limits}"
             )
+        self._lower_limits = -self._effort_limits
 
         self._state_port = self.DeclareVectorInputPort("state", 2 * n)
         self._x_desired_port = self.DeclareVectorInputPort("x_desired", TASK_SIZE)
@@ -304,6 +343,11 @@ class TaskSpaceController(LeafSystem):
         )
         self._residual_port = self.DeclareVectorInputPort("residual", n)
         self._mode_port = self.DeclareVectorInputPort("mode", 1)
+        self._desired_ports = (
+            self._x_desired_port,
+            self._xdot_desired_port,
+            self._xddot_desired_port,
+        )
 
         def ticket(port):
             return self.input_port_ticket(port.get_index())
@@ -326,13 +370,7 @@ class TaskSpaceController(LeafSystem):
             {terms_ticket}
             | {
                 ticket(p)
-                for p in (
-                    self._x_desired_port,
-                    self._xdot_desired_port,
-                    self._xddot_desired_port,
-                    self._residual_port,
-                    self._mode_port,
-                )
+                for p in (*self._desired_ports, self._residual_port, self._mode_port)
             },
         )
         self._actuation_port = self.DeclareVectorOutputPort(
@@ -411,9 +449,10 @@ class TaskSpaceController(LeafSystem):
         return value
 
     def _read_mode(self, context) -> Mode:
-        code = self._read(context, self._mode_port)[0]
+        code = self._mode_port.Eval(context)[0]
         mode = _MODE_OF_CODE.get(float(code))
         if mode is None:
+            self._read(context, self._mode_port)  # Raises if not finite.
             raise ValueError(
                 f"TaskSpaceController: input port 'mode' has {code}, which is "
                 f"not a Mode code ({', '.join(f'{m.name}={m.value}' for m in Mode)})"
@@ -423,13 +462,15 @@ class TaskSpaceController(LeafSystem):
     def _calc_state_terms(self, context, value):
         state = self._read(context, self._state_port)
         terms = value.get_mutable_value()
-        if terms.state is not None and np.array_equal(state, terms.state):
+        # A list compares faster than an array, with the same value semantics.
+        state_list = state.tolist()
+        if state_list == terms.state:
             return  # The same state as last computed in this context.
-        plant, plant_context = self._plant, terms.plant_context
-        plant.SetPositionsAndVelocities(plant_context, state)
-        terms.state = state.copy()
+        self._plant.SetPositionsAndVelocities(terms.plant_context, state)
+        terms.state = state_list
         terms.v = state[self._n :]
         terms.kinematics = None
+        terms.gravity = None
         terms.dynamics = None
         terms.full_task = None
         terms.relaxed_task = None
@@ -443,41 +484,52 @@ class TaskSpaceController(LeafSystem):
             )
         return kin
 
-    def _dynamics(self, terms: _StateTerms) -> _Dynamics:
-        """M, its Cholesky factor and inverse factor, g, C qdot, once per state.
+    def _gravity(self, terms: _StateTerms) -> np.ndarray:
+        """g(q), once per state, when first asked (every law needs it)."""
+        g = terms.gravity
+        if g is None:
+            g = terms.gravity = gravity(self._plant, terms.plant_context)
+        return g
 
-        Computed when a torque first needs them (the kinematic outputs do
-        not).
+    def _dynamics(self, terms: _StateTerms) -> _Dynamics:
+        """M's Cholesky factor L, L^-1 and M^-1 C qdot, once per state.
+
+        Computed when a task torque first needs them (the joint-space laws
+        and the kinematic outputs do not).
         """
         dyn = terms.dynamics
         if dyn is None:
             plant, plant_context = self._plant, terms.plant_context
-            M = mass_matrix(plant, plant_context)
-            L = np.linalg.cholesky(M)
+            L = np.linalg.cholesky(mass_matrix(plant, plant_context))
             L_inv = np.linalg.inv(L)
-            Cv = coriolis_times_v(plant, plant_context)
             dyn = terms.dynamics = _Dynamics(
-                M=M,
                 L=L,
                 L_inv=L_inv,
-                g=gravity(plant, plant_context),
-                Cv=Cv,
-                Minv_Cv=L_inv.T @ (L_inv @ Cv),
+                Minv_Cv=L_inv.T @ (L_inv @ coriolis_times_v(plant, plant_context)),
             )
         return dyn
 
-    def _task_terms(self, terms: _StateTerms, relaxed: bool) -> _TaskTerms:
-        """The full or position-only task terms, computed once per state."""
+    def _task_terms(self, context, terms: _StateTerms, mode: Mode) -> _TaskTerms:
+        """The mode's (full or position-only) task terms, once per state."""
+        relaxed = mode == Mode.RELAXED
         task = terms.relaxed_task if relaxed else terms.full_task
         if task is None:
-            rows = POSITION_TASK if relaxed else slice(0, TASK_SIZE)
             kin, dyn = self._kinematics(terms), self._dynamics(terms)
+            if not relaxed and not _all_finite(kin.J):
+                raise RuntimeError(
+                    "TaskSpaceController: the task orientation is at the "
+                    f"roll-pitch-yaw singularity (pitch = {kin.x[4]:.4f} rad) at "
+                    f"t = {context.get_time()} in mode {mode.name}: the full "
+                    "task is undefined there; choose an orientation with "
+                    "|pitch| < 1 rad"
+                )
+            rows = POSITION_TASK if relaxed else slice(0, TASK_SIZE)
             J = kin.J[rows]
+            svd = _DampedSvd(J, dyn.L, dyn.L_inv, self._damping)
             task = _TaskTerms(
-                terms=dynamically_consistent_terms(
-                    J, dyn.L, self._damping, M_cholesky_inverse=dyn.L_inv
-                ),
                 J=J,
+                Lambda=svd.Lambda,
+                null_projector=svd.null_projector,
                 bias=J @ dyn.Minv_Cv - kin.Jdot_qdot[rows],
             )
             if relaxed:
@@ -489,39 +541,30 @@ class TaskSpaceController(LeafSystem):
     def _calc_torque(self, context) -> np.ndarray:
         mode = self._read_mode(context)
         terms = self._terms_cache.Eval(context)
-        dyn = self._dynamics(terms)
-        v = terms.v
         if mode == Mode.ABORTED:
             r = self._read(context, self._residual_port)
-            tau = self._K_R * r - self._K_V * v + dyn.g
+            tau = self._K_R * r - self._K_V * terms.v + self._gravity(terms)
         elif mode == Mode.REFLEX:
             r = self._read(context, self._residual_port)
-            tau = dyn.g + self._K_R * r
+            tau = self._gravity(terms) + self._K_R * r
         else:
-            tau_0 = -self._K_V0 * v
-            if mode in (Mode.REACTING, Mode.RELAXED):
+            tau_0 = -self._K_V0 * terms.v
+            if mode != Mode.NOMINAL:
                 tau_0 = tau_0 + self._K_R0 * self._read(context, self._residual_port)
-            kin = self._kinematics(terms)
-            if mode != Mode.RELAXED and not _all_finite(kin.J):
-                raise RuntimeError(
-                    "TaskSpaceController: the task orientation is at the "
-                    f"roll-pitch-yaw singularity (pitch = {kin.x[4]:.4f} rad) at "
-                    f"t = {context.get_time()} in mode {mode.name}: the full "
-                    "task is undefined there; choose an orientation with "
-                    "|pitch| < 1 rad"
-                )
-            relaxed = mode == Mode.RELAXED
-            rows = POSITION_TASK if relaxed else slice(0, TASK_SIZE)
-            task = self._task_terms(terms, relaxed)
-            x_d = self._read(context, self._x_desired_port)
-            xdot_d = self._read(context, self._xdot_desired_port)
-            xddot_d = self._read(context, self._xddot_desired_port)
-            e = task_error(x_d, kin.x)[rows]
-            edot = (xdot_d - kin.xdot)[rows]
-            F = task.terms.Lambda @ (
-                xddot_d[rows] + self._K_P[rows] * e + self._K_D[rows] * edot + task.bias
+            task = self._task_terms(context, terms, mode)
+            kin = terms.kinematics
+            x_d, xdot_d, xddot_d = (
+                self._read(context, port) for port in self._desired_ports
             )
-            tau = task.J.T @ F + dyn.g + task.terms.null_projector @ tau_0
+            # On all six rows (the same values row by row), then the task's.
+            accel = (
+                xddot_d
+                + self._K_P * task_error(x_d, kin.x)
+                + self._K_D * (xdot_d - kin.xdot)
+            )
+            rows = POSITION_TASK if mode == Mode.RELAXED else slice(0, TASK_SIZE)
+            F = task.Lambda @ (accel[rows] + task.bias)
+            tau = task.J.T @ F + self._gravity(terms) + task.null_projector @ tau_0
         if not _all_finite(tau):
             raise RuntimeError(
                 f"TaskSpaceController: non-finite torque {tau} in mode {mode.name} "
@@ -532,7 +575,8 @@ class TaskSpaceController(LeafSystem):
     def _calc_actuation(self, context, output):
         tau = self._torque_cache.Eval(context)
         if self._config.saturate:
-            tau = np.clip(tau, -self._effort_limits, self._effort_limits)
+            # np.clip's values, with less call overhead.
+            tau = np.minimum(np.maximum(tau, self._lower_limits), self._effort_limits)
         output.SetFromVector(tau)
 
 
