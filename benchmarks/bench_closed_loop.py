@@ -18,8 +18,9 @@ Prints, for each paper scenario, measured in one run on this machine:
 4. the accuracy: the metrics (peak contact force, final position and
    orientation errors, largest peak residual) against a reference run of the
    same scenario at 100x tighter integrator accuracy (``--reference-factor``;
-   ``--no-reference`` to skip: task_abort's radau3 reference at 1e-6 did not
-   finish within 15 minutes on the 2-core machine).
+   ``--no-reference`` to skip; ``--reference-integrator runge_kutta3`` for
+   task_abort, whose radau3 reference at 1e-6 did not finish within 15
+   minutes on the 2-core machine).
 
 The machine is shared and noisy: compare figures from the same run.
 
@@ -246,6 +247,12 @@ def main(argv=None):
         default=100.0,
         help="the reference runs at accuracy / this factor",
     )
+    parser.add_argument(
+        "--reference-integrator",
+        default=None,
+        help="the reference's integrator (default: the scenario's); e.g. "
+        "runge_kutta3 for task_abort, whose radau3 at 1e-6 does not finish",
+    )
     parser.add_argument("--no-leaf-costs", action="store_true")
     args = parser.parse_args(argv)
 
@@ -277,14 +284,19 @@ def main(argv=None):
         row = {"name": name, "wall": wall, "rtf": sim_config.duration / wall}
         row["overhead"] = wall / alone["wall"]
         if not args.no_reference:
-            tight = apply_overrides(
-                scenario,
-                [f"simulator.accuracy={sim_config.accuracy / args.reference_factor}"],
-            )
+            tight_overrides = [
+                f"simulator.accuracy={sim_config.accuracy / args.reference_factor}"
+            ]
+            if args.reference_integrator:
+                tight_overrides.append(
+                    f"simulator.integrator={args.reference_integrator}"
+                )
+            tight = apply_overrides(scenario, tight_overrides)
             reference = simulate(tight)
             ours, ref = _metrics(result), _metrics(reference)
             print(
-                f"  reference at accuracy {tight.simulator.accuracy:g}: "
+                f"  reference ({tight.simulator.integrator}) at accuracy "
+                f"{tight.simulator.accuracy:g}: "
                 f"{reference.stats['wall_time']:.1f} s wall, "
                 f"{reference.stats['steps']} steps"
             )
