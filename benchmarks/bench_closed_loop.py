@@ -96,24 +96,32 @@ def plant_alone(scenario, result, repeats: int) -> dict:
         LogVectorOutput(
             plant.get_state_output_port(arm), builder, sim_config.logging_period
         )
-        diagram = builder.Build()
-        simulator = Simulator(diagram)
-        context = simulator.get_mutable_context()
-        plant_context = plant.GetMyMutableContextFromRoot(context)
-        plant.SetPositions(plant_context, arm, scenario.robot.q0)
-        plant.SetVelocities(plant_context, arm, scenario.robot.v0)
-        ResetIntegratorFromFlags(simulator, sim_config.integrator, sim_config.max_step)
-        simulator.get_mutable_integrator().set_target_accuracy(sim_config.accuracy)
-        start = time.perf_counter()
-        simulator.Initialize()
-        simulator.AdvanceTo(sim_config.duration)
-        walls.append(time.perf_counter() - start)
-    integrator = simulator.get_integrator()
+        wall, integrator = run_from_start(builder.Build(), plant, arm, scenario)
+        walls.append(wall)
     return {
         "wall": statistics.median(walls[1:]),
         "steps": integrator.get_num_steps_taken(),
         "derivative_evaluations": integrator.get_num_derivative_evaluations(),
     }
+
+
+def run_from_start(diagram, plant, arm, scenario):
+    """Runs ``diagram`` from the scenario's initial arm state, its integrator.
+
+    Returns:
+        The wall time of Initialize and AdvanceTo (s), and the integrator.
+    """
+    sim_config = scenario.simulator
+    simulator = Simulator(diagram)
+    plant_context = plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
+    plant.SetPositions(plant_context, arm, scenario.robot.q0)
+    plant.SetVelocities(plant_context, arm, scenario.robot.v0)
+    ResetIntegratorFromFlags(simulator, sim_config.integrator, sim_config.max_step)
+    simulator.get_mutable_integrator().set_target_accuracy(sim_config.accuracy)
+    start = time.perf_counter()
+    simulator.Initialize()
+    simulator.AdvanceTo(sim_config.duration)
+    return time.perf_counter() - start, simulator.get_integrator()
 
 
 def _best(function, number=200, repeat=7) -> float:

@@ -28,12 +28,11 @@ observer that uses Drake for its dynamics.
 
 import argparse
 import statistics
-import time
 
 import numpy as np
+from bench_closed_loop import run_from_start
 from pydrake.math import RollPitchYaw
 from pydrake.multibody.tree import JacobianWrtVariable, MultibodyForces
-from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import LogVectorOutput, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
@@ -65,22 +64,9 @@ class PassThroughController(LeafSystem):
             plant.SetPositionsAndVelocities(plant_context, x)
             X_WE = self._frame_E.CalcPoseInWorld(plant_context)
             RollPitchYaw(X_WE.rotation()).vector()
-            plant.CalcJacobianSpatialVelocity(
-                plant_context,
-                JacobianWrtVariable.kV,
-                self._frame_E,
-                np.zeros(3),
-                frame_W,
-                frame_W,
-            )
-            plant.CalcBiasSpatialAcceleration(
-                plant_context,
-                JacobianWrtVariable.kV,
-                self._frame_E,
-                np.zeros(3),
-                frame_W,
-                frame_W,
-            )
+            task = (JacobianWrtVariable.kV, self._frame_E, np.zeros(3), frame_W)
+            plant.CalcJacobianSpatialVelocity(plant_context, *task, frame_W)
+            plant.CalcBiasSpatialAcceleration(plant_context, *task, frame_W)
             plant.CalcMassMatrix(plant_context)
             plant.CalcBiasTerm(plant_context)
             plant.CalcGravityGeneralizedForces(plant_context)
@@ -148,18 +134,7 @@ def replay(scenario, result, variant):
     LogVectorOutput(
         plant.get_state_output_port(arm), builder, sim_config.logging_period
     )
-    diagram = builder.Build()
-    simulator = Simulator(diagram)
-    plant_context = plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
-    plant.SetPositions(plant_context, arm, scenario.robot.q0)
-    plant.SetVelocities(plant_context, arm, scenario.robot.v0)
-    ResetIntegratorFromFlags(simulator, sim_config.integrator, sim_config.max_step)
-    simulator.get_mutable_integrator().set_target_accuracy(sim_config.accuracy)
-    start = time.perf_counter()
-    simulator.Initialize()
-    simulator.AdvanceTo(sim_config.duration)
-    wall = time.perf_counter() - start
-    integrator = simulator.get_integrator()
+    wall, integrator = run_from_start(builder.Build(), plant, arm, scenario)
     return wall, (
         integrator.get_num_steps_taken(),
         integrator.get_num_derivative_evaluations(),
