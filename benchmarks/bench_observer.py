@@ -10,8 +10,8 @@ evaluation of
   AutoDiff gradient of the kinetic energy (n derivative directions), and
   Pinocchio's computeCoriolisMatrix(...).T @ v (C++, an external reference);
 - one observer derivative (EvalTimeDerivatives on fresh state input, so the
-  cached dynamic terms are recomputed), with the fast route and with the
-  AutoDiff baseline swapped in;
+  cached dynamic terms are recomputed), with the fast route, and with the
+  AutoDiff baseline and Pinocchio's C^T qd swapped in;
 
 as ratios. Each figure is the best of several repeats (the machine is shared).
 
@@ -128,13 +128,21 @@ def main():
     slow_observer._coriolis_transpose = lambda context, v_: (
         dynamics.coriolis_transpose_times_v_autodiff(slow_plant, context)
     )
+    # And with Pinocchio's C^T qd (C++ throughout) as the external reference.
+    pin_observer = MomentumObserver(make_arm_plant(), 100.0)
+    pin_observer._coriolis_transpose = lambda context, v_: (
+        pin.computeCoriolisMatrix(model, data, q, v_).T @ v_
+    )
     fast_eval, fix_cost = observer_cost(fast_observer, 1000)
     slow_eval, _ = observer_cost(slow_observer, 200)
+    pin_eval, _ = observer_cost(pin_observer, 1000)
     print("MomentumObserver, one EvalTimeDerivatives on a new state input:")
     print(f"  with the fast C^T qd        {fast_eval * 1e6:8.1f} us")
     print(f"  with the AutoDiff baseline  {slow_eval * 1e6:8.1f} us")
+    print(f"  with Pinocchio's C^T qd     {pin_eval * 1e6:8.1f} us")
     print(f"  (setting the input alone    {fix_cost * 1e6:8.1f} us)")
     print(f"  baseline/fast = {slow_eval / fast_eval:.1f}")
+    print(f"  fast/Pinocchio = {fast_eval / pin_eval:.2f}")
     print(
         f"  fast C^T qd share of the fast derivative = "
         f"{times['fast (dynamics.coriolis_transpose_times_v)'] / fast_eval:.0%}"
