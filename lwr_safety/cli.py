@@ -7,8 +7,9 @@
                         [--meshcat] [--html FILE]
     lwr-safety reproduce [--out DIR] [--no-html] [--set FIELD=VALUE ...]
     lwr-safety sweep SCENARIO FIELD VALUE [VALUE ...] [--set FIELD=VALUE ...]
-                     [--out DIR]
+                     [--out DIR] [--jobs N]
     lwr-safety compare [--base SCENARIO] [--set FIELD=VALUE ...] [--out DIR]
+                       [--jobs N]
 
 SCENARIO is a shipped scenario's name (``lwr-safety list``) or a path to a
 YAML file. An error in the input (unknown scenario, bad override, bad YAML,
@@ -209,7 +210,9 @@ def _cmd_sweep(args) -> int:
     sweep_scenarios(scenario, args.field, args.values)  # validates every value
     default = Path("results") / f"sweep_{scenario.name}_{args.field}"
     out = ensure_writable_dir(Path(args.out) if args.out else default)
-    rows = sweep(scenario, args.field, args.values, progress=not args.quiet)
+    rows = sweep(
+        scenario, args.field, args.values, progress=not args.quiet, jobs=args.jobs
+    )
     _write_study(rows, out, "sweep")
     return 0
 
@@ -221,9 +224,33 @@ def _cmd_compare(args) -> int:
     base = apply_overrides(load_scenario(args.base), args.overrides)
     strategy_scenarios(base)  # validates every strategy on this base
     out = ensure_writable_dir(Path(args.out) if args.out else Path("results/compare"))
-    rows = compare_strategies(base, progress=not args.quiet)
+    rows = compare_strategies(base, progress=not args.quiet, jobs=args.jobs)
     _write_study(rows, out, "compare")
     return 0
+
+
+def _jobs(text: str) -> int:
+    """The type of ``--jobs`` for argparse: a whole number >= 1."""
+    from lwr_safety.study import check_jobs
+
+    try:
+        return check_jobs(int(text))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"must be a whole number >= 1, not {text!r}"
+        ) from None
+
+
+def _add_jobs_option(parser: argparse.ArgumentParser) -> None:
+    """The ``--jobs N`` option of the study verbs."""
+    parser.add_argument(
+        "--jobs",
+        type=_jobs,
+        default=1,
+        metavar="N",
+        help="runs at a time, one process each (default 1; up to the number "
+        "of cores pays: each run uses one)",
+    )
 
 
 def _add_set_option(parser: argparse.ArgumentParser, help_text: str) -> None:
@@ -326,6 +353,7 @@ def make_parser() -> argparse.ArgumentParser:
         help="where sweep.csv and sweep.png go (default results/sweep_<name>_<field>)",
     )
     p_sweep.add_argument("--quiet", action="store_true", help="no progress lines")
+    _add_jobs_option(p_sweep)
     p_sweep.set_defaults(func=_cmd_sweep)
 
     p_cmp = sub.add_parser(
@@ -345,6 +373,7 @@ def make_parser() -> argparse.ArgumentParser:
         help="where compare.csv and compare.png go (default results/compare)",
     )
     p_cmp.add_argument("--quiet", action="store_true", help="no progress lines")
+    _add_jobs_option(p_cmp)
     p_cmp.set_defaults(func=_cmd_compare)
     return parser
 

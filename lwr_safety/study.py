@@ -7,6 +7,7 @@ happens::
     rows = sweep("orientation_relaxation", "supervisor.r_relax", [2.5, 3, 4, 6])
     plot_sweep(rows, "value", ["peak_contact_force", "peak_position_error"])
     rows = compare_strategies("no_relaxation")   # the paper's three + reflex
+    rows = sweep("task_abort", "supervisor.r_abort", [4, 5, 6, 8], jobs=2)
 
 Every run is an ordinary :func:`lwr_safety.simulation.simulate` of a copy of
 the scenario with one field overridden (through
@@ -26,6 +27,7 @@ import dataclasses as dc
 import math
 import sys
 from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 from matplotlib.figure import Figure
@@ -269,15 +271,50 @@ def _report(progress, k: int, n: int, row: dict) -> None:
         progress(k, n, row)
 
 
-def _run(scenarios, field, values, progress) -> list[dict]:
+def check_jobs(jobs) -> int:
+    """``jobs`` as a number of worker processes (a whole number >= 1).
+
+    Raises:
+        ValueError: for anything else, naming what was given.
+    """
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise ValueError(f"jobs must be a whole number >= 1, not {jobs!r}")
+    return jobs
+
+
+def _row(scenario, field: str, value) -> dict:
+    """The row of one run (module level, so that worker processes can call it)."""
     # Imported here: a bad input is refused before Drake's diagram loads.
     from lwr_safety.simulation import simulate
 
-    rows = []
-    for k, (scenario, value) in enumerate(zip(scenarios, values, strict=True), 1):
-        row = row_from_result(simulate(scenario), field, value)
-        rows.append(row)
-        _report(progress, k, len(scenarios), row)
+    return row_from_result(simulate(scenario), field, value)
+
+
+def _run(scenarios, field, values, progress, jobs: int = 1) -> list[dict]:
+    jobs = min(check_jobs(jobs), len(scenarios))
+    runs = list(zip(scenarios, values, strict=True))
+    if jobs == 1:
+        rows = []
+        for k, (scenario, value) in enumerate(runs, 1):
+            rows.append(_row(scenario, field, value))
+            _report(progress, k, len(runs), rows[-1])
+        return rows
+    # The platform's way of starting processes: on Linux a fork of this one,
+    # so a script needs no ``if __name__ == "__main__"`` guard (with "spawn",
+    # macOS's default, it does, as for any multiprocessing).
+    rows = [None] * len(runs)
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        futures = {
+            pool.submit(_row, scenario, field, value): i
+            for i, (scenario, value) in enumerate(runs)
+        }
+        try:
+            for k, future in enumerate(as_completed(futures), 1):
+                rows[futures[future]] = future.result()
+                _report(progress, k, len(runs), rows[futures[future]])
+        except BaseException:
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
     return rows
 
 
@@ -286,6 +323,7 @@ def sweep(
     field: str,
     values: Iterable,
     progress: Callable[[int, int, dict], None] | bool | None = None,
+    jobs: int = 1,
 ) -> list[dict]:
     """Runs ``scenario`` once per value of ``field``; one row per run.
 
@@ -298,16 +336,23 @@ def sweep(
         values: the values, as for :func:`sweep_scenarios`.
         progress: True to print one line per finished run on stderr, a
             callable ``progress(k, n, row)`` called after run k of n, or None.
+        jobs: how many runs at a time, each in its own process (1: one
+            after another in this process). With more than one, k counts
+            the runs finished, in the order they finish, and each row's
+            ``wall_time`` is measured while the other runs share the
+            machine.
 
     Returns:
         The rows (:data:`ROW_KEYS`), in the order of ``values``.
 
     Raises:
         ScenarioError: as :func:`sweep_scenarios`.
+        ValueError: ``jobs`` is not a whole number >= 1.
     """
+    check_jobs(jobs)
     values = list(values)
     scenarios = sweep_scenarios(scenario, field, values)
-    return _run(scenarios, field, values, progress)
+    return _run(scenarios, field, values, progress, jobs)
 
 
 def strategy_scenarios(base="no_relaxation", strategies=STRATEGIES) -> list[Scenario]:
@@ -330,6 +375,7 @@ def compare_strategies(
     base="no_relaxation",
     strategies: Sequence[str] = STRATEGIES,
     progress: Callable[[int, int, dict], None] | bool | None = None,
+    jobs: int = 1,
 ) -> list[dict]:
     """Runs the paper's reactions and the reflex baseline on one geometry.
 
@@ -339,14 +385,16 @@ def compare_strategies(
         strategies: shipped scenario names whose reaction to use
             (:data:`STRATEGY_FIELDS`); by default :data:`STRATEGIES`.
         progress: as for :func:`sweep`.
+        jobs: as for :func:`sweep`.
 
     Returns:
         One row per strategy, in order, with ``field`` = ``"strategy"`` and
         ``value`` the strategy's name.
     """
+    check_jobs(jobs)
     strategies = list(strategies)
     scenarios = strategy_scenarios(base, strategies)
-    return _run(scenarios, "strategy", strategies, progress)
+    return _run(scenarios, "strategy", strategies, progress, jobs)
 
 
 def _cell(value) -> str:

@@ -19,6 +19,7 @@ from lwr_safety.study import (
     ISO_TS_15066_UPPER_ARM_ELBOW,
     ROW_KEYS,
     STRATEGIES,
+    check_jobs,
     compare_strategies,
     format_table,
     plot_sweep,
@@ -127,6 +128,34 @@ def test_sweep_rows_are_the_direct_runs_in_order(relax_sweep, compare_rows):
         assert rows[1][key] == compare_rows[1][key], key
 
 
+def test_parallel_sweep_gives_the_sequential_rows_in_order(relax_sweep):
+    values, rows = relax_sweep
+    finished = []
+    parallel = sweep(
+        short("orientation_relaxation"),
+        "supervisor.r_relax",
+        values,
+        progress=lambda k, n, row: finished.append((k, n, row["value"])),
+        jobs=2,
+    )
+    assert [r["value"] for r in parallel] == values
+    for ours, theirs in zip(parallel, rows, strict=True):
+        for key in UNTIMED:
+            assert ours[key] == theirs[key], key
+    assert [k for k, _, _ in finished] == [1, 2]
+    assert sorted(v for _, _, v in finished) == sorted(values)
+
+
+@pytest.mark.parametrize("jobs", [0, -1, 1.5, True, "2", None])
+def test_jobs_must_be_a_whole_number_of_at_least_one(jobs):
+    with pytest.raises(
+        ValueError, match=f"jobs must be a whole number >= 1, not {jobs!r}"
+    ):
+        check_jobs(jobs)
+    with pytest.raises(ValueError, match="jobs"):
+        sweep("orientation_relaxation", "supervisor.r_relax", [3.0], jobs=jobs)
+
+
 def test_relaxation_happens_only_below_the_peak_residual(relax_sweep, compare_rows):
     (above, low), (row_above, row_low) = relax_sweep
     no_relax = compare_rows[0]
@@ -226,6 +255,16 @@ def test_cli_sweep_bad_input_is_one_line_exit_2(args, fragment, tmp_path):
     assert not (tmp_path / "out").exists()  # refused before any run
 
 
+@pytest.mark.parametrize("jobs", ["0", "x", "1.5"])
+def test_cli_bad_jobs_is_a_usage_error(jobs, tmp_path):
+    proc = run_cli("sweep", "no_relaxation", "observer.K_I", "50", "--jobs", jobs)
+    assert proc.returncode == EXIT_USAGE, proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert proc.stderr.splitlines()[-1].endswith(
+        f"error: argument --jobs: must be a whole number >= 1, not '{jobs}'"
+    )
+
+
 def test_cli_sweep_writes_table_and_figure(tmp_path):
     out = tmp_path / "sweep"
     proc = run_cli(
@@ -251,7 +290,14 @@ def test_cli_sweep_writes_table_and_figure(tmp_path):
 
 def test_cli_compare_writes_one_row_per_strategy(tmp_path):
     proc = run_cli(
-        "compare", "--set", "simulator.duration=0.03", "--out", str(tmp_path), "--quiet"
+        "compare",
+        "--set",
+        "simulator.duration=0.03",
+        "--out",
+        str(tmp_path),
+        "--quiet",
+        "--jobs",
+        "2",
     )
     assert proc.returncode == 0, proc.stderr
     with (tmp_path / "compare.csv").open(newline="") as f:
