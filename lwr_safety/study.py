@@ -25,9 +25,10 @@ It is a reference line only; see the caveat there.
 import csv
 import dataclasses as dc
 import math
+import multiprocessing
+import signal
 import sys
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 from matplotlib.figure import Figure
@@ -283,11 +284,22 @@ def check_jobs(jobs) -> int:
 
 
 def _row(scenario, field: str, value) -> dict:
-    """The row of one run (module level, so that worker processes can call it)."""
+    """The row of one run."""
     # Imported here: a bad input is refused before Drake's diagram loads.
     from lwr_safety.simulation import simulate
 
     return row_from_result(simulate(scenario), field, value)
+
+
+def _ignore_sigint() -> None:
+    """Worker start-up: Ctrl-C is the parent's to handle (it ends the workers)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _indexed_row(task) -> tuple[int, dict]:
+    """(i, the row of run i): the work of one worker process."""
+    i, scenario, field, value = task
+    return i, _row(scenario, field, value)
 
 
 def _run(scenarios, field, values, progress, jobs: int = 1) -> list[dict]:
@@ -301,20 +313,14 @@ def _run(scenarios, field, values, progress, jobs: int = 1) -> list[dict]:
         return rows
     # The platform's way of starting processes: on Linux a fork of this one,
     # so a script needs no ``if __name__ == "__main__"`` guard (with "spawn",
-    # macOS's default, it does, as for any multiprocessing).
+    # macOS's default, it does, as for any multiprocessing). Leaving the
+    # ``with`` block terminates the workers, also on an error or Ctrl-C.
     rows = [None] * len(runs)
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        futures = {
-            pool.submit(_row, scenario, field, value): i
-            for i, (scenario, value) in enumerate(runs)
-        }
-        try:
-            for k, future in enumerate(as_completed(futures), 1):
-                rows[futures[future]] = future.result()
-                _report(progress, k, len(runs), rows[futures[future]])
-        except BaseException:
-            pool.shutdown(wait=False, cancel_futures=True)
-            raise
+    tasks = [(i, scenario, field, value) for i, (scenario, value) in enumerate(runs)]
+    with multiprocessing.Pool(jobs, initializer=_ignore_sigint) as pool:
+        for k, (i, row) in enumerate(pool.imap_unordered(_indexed_row, tasks), 1):
+            rows[i] = row
+            _report(progress, k, len(runs), row)
     return rows
 
 

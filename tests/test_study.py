@@ -11,7 +11,7 @@ import pytest
 from helpers import run_cli
 from matplotlib.figure import Figure
 
-from lwr_safety import apply_overrides, load_scenario, simulate
+from lwr_safety import apply_overrides, load_scenario, simulate, study
 from lwr_safety.cli import EXIT_USAGE
 from lwr_safety.metrics import position_error
 from lwr_safety.scenario import ScenarioError
@@ -144,6 +144,21 @@ def test_parallel_sweep_gives_the_sequential_rows_in_order(relax_sweep):
             assert ours[key] == theirs[key], key
     assert [k for k, _, _ in finished] == [1, 2]
     assert sorted(v for _, _, v in finished) == sorted(values)
+
+
+def test_a_failing_run_in_a_worker_raises_in_the_caller(monkeypatch):
+    # The workers are forks (Linux), so they see this stand-in for one run.
+    def fake_row(scenario, field, value):
+        if value == 4.0:
+            raise RuntimeError("run 4 failed")
+        return {"value": value}
+
+    monkeypatch.setattr(study, "_row", fake_row)
+    values = [2.5, 3.0, 4.0, 6.0]
+    with pytest.raises(RuntimeError, match="run 4 failed"):
+        sweep("orientation_relaxation", "supervisor.r_relax", values, jobs=2)
+    rows = sweep("orientation_relaxation", "supervisor.r_relax", [2.5, 3.0], jobs=2)
+    assert rows == [{"value": 2.5}, {"value": 3.0}]
 
 
 @pytest.mark.parametrize("jobs", [0, -1, 1.5, True, "2", None])
