@@ -19,7 +19,9 @@ with exit status 2; a simulation that fails reports one line with status 1
 """
 
 import argparse
+import signal
 import sys
+import threading
 from pathlib import Path
 
 from lwr_safety.scenario import (
@@ -383,8 +385,16 @@ def _error(message: str) -> None:
     print(f"{PROG}: error: {' '.join(message.split())}", file=sys.stderr)
 
 
+def _exit_on_sigterm(signum, frame) -> None:
+    # kill, timeout and batch schedulers send SIGTERM: leave through the
+    # normal exits, so that a parallel study ends its worker processes.
+    raise SystemExit(128 + signum)
+
+
 def main(argv=None) -> int:
     """Runs the command line; returns the exit status."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _exit_on_sigterm)
     parser = make_parser()
     args = parser.parse_args(argv)
     try:

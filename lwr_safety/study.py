@@ -26,9 +26,11 @@ import csv
 import dataclasses as dc
 import math
 import multiprocessing
+import pickle
 import signal
 import sys
 from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 from matplotlib.figure import Figure
@@ -291,36 +293,76 @@ def _row(scenario, field: str, value) -> dict:
     return row_from_result(simulate(scenario), field, value)
 
 
-def _ignore_sigint() -> None:
-    """Worker start-up: Ctrl-C is the parent's to handle (it ends the workers)."""
+def _init_worker() -> None:
+    """Worker start-up: Ctrl-C is the parent's, SIGTERM ends the worker.
+
+    The parent handles Ctrl-C and ends the workers; SIGTERM, with which it
+    ends them, takes effect at once whatever handler the parent had.
+    """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
-def _indexed_row(task) -> tuple[int, dict]:
-    """(i, the row of run i): the work of one worker process."""
-    i, scenario, field, value = task
-    return i, _row(scenario, field, value)
+def _worker_row(scenario, field: str, value) -> dict:
+    """The row of one run, in a worker process.
+
+    An exception that would not survive the trip back to the parent (one
+    whose class cannot be rebuilt from its pickle) comes back as a
+    RuntimeError with its type and message.
+    """
+    try:
+        return _row(scenario, field, value)
+    except Exception as error:
+        try:
+            pickle.loads(pickle.dumps(error))
+        except Exception:
+            raise RuntimeError(f"{type(error).__name__}: {error}") from None
+        raise
+
+
+def _process_context():
+    """Fork where there is fork (Linux): scripts need no ``__main__`` guard.
+
+    Elsewhere (macOS, Windows) the platform's default, "spawn", with which a
+    script that calls a parallel sweep needs ``if __name__ == "__main__":``
+    as for any multiprocessing.
+    """
+    if sys.platform.startswith("linux"):
+        return multiprocessing.get_context("fork")
+    return multiprocessing.get_context()
 
 
 def _run(scenarios, field, values, progress, jobs: int = 1) -> list[dict]:
     jobs = min(check_jobs(jobs), len(scenarios))
     runs = list(zip(scenarios, values, strict=True))
-    if jobs == 1:
+    if jobs <= 1:
         rows = []
         for k, (scenario, value) in enumerate(runs, 1):
             rows.append(_row(scenario, field, value))
             _report(progress, k, len(runs), rows[-1])
         return rows
-    # The platform's way of starting processes: on Linux a fork of this one,
-    # so a script needs no ``if __name__ == "__main__"`` guard (with "spawn",
-    # macOS's default, it does, as for any multiprocessing). Leaving the
-    # ``with`` block terminates the workers, also on an error or Ctrl-C.
     rows = [None] * len(runs)
-    tasks = [(i, scenario, field, value) for i, (scenario, value) in enumerate(runs)]
-    with multiprocessing.Pool(jobs, initializer=_ignore_sigint) as pool:
-        for k, (i, row) in enumerate(pool.imap_unordered(_indexed_row, tasks), 1):
-            rows[i] = row
-            _report(progress, k, len(runs), row)
+    pool = ProcessPoolExecutor(
+        max_workers=jobs, mp_context=_process_context(), initializer=_init_worker
+    )
+    try:
+        futures = {
+            pool.submit(_worker_row, scenario, field, value): i
+            for i, (scenario, value) in enumerate(runs)
+        }
+        # A worker that dies (killed, crashed) raises BrokenProcessPool here.
+        for k, future in enumerate(as_completed(futures), 1):
+            rows[futures[future]] = future.result()
+            _report(progress, k, len(runs), rows[futures[future]])
+    except BaseException:
+        # An error, Ctrl-C or SystemExit: stop now, not after the runs going
+        # on (the executor has no public way to end its workers before 3.14).
+        workers = list((getattr(pool, "_processes", None) or {}).values())
+        for process in workers:
+            process.terminate()
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown()
     return rows
 
 

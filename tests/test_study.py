@@ -5,6 +5,9 @@ at t = 0.40 s, so that every reaction is exercised.
 """
 
 import csv
+import os
+import signal
+from concurrent.futures.process import BrokenProcessPool
 
 import numpy as np
 import pytest
@@ -159,6 +162,37 @@ def test_a_failing_run_in_a_worker_raises_in_the_caller(monkeypatch):
         sweep("orientation_relaxation", "supervisor.r_relax", values, jobs=2)
     rows = sweep("orientation_relaxation", "supervisor.r_relax", [2.5, 3.0], jobs=2)
     assert rows == [{"value": 2.5}, {"value": 3.0}]
+
+
+class _TwoArgumentError(Exception):
+    def __init__(self, code, text):
+        super().__init__(f"{code}: {text}")
+
+
+def test_worker_failures_that_cannot_travel_still_end_the_sweep(monkeypatch):
+    # A worker killed mid-run, and an exception that cannot be unpickled,
+    # raise in the caller instead of leaving it waiting forever.
+    def killed(scenario, field, value):
+        if value == 4.0:
+            os.kill(os.getpid(), signal.SIGKILL)
+        return {"value": value}
+
+    values = [2.5, 3.0, 4.0, 6.0]
+    monkeypatch.setattr(study, "_row", killed)
+    with pytest.raises(BrokenProcessPool):
+        sweep("orientation_relaxation", "supervisor.r_relax", values, jobs=2)
+
+    def odd(scenario, field, value):
+        raise _TwoArgumentError(7, "odd")
+
+    monkeypatch.setattr(study, "_row", odd)
+    with pytest.raises(RuntimeError, match="_TwoArgumentError: 7: odd"):
+        sweep("orientation_relaxation", "supervisor.r_relax", values, jobs=2)
+
+
+def test_no_strategies_is_no_rows():
+    assert compare_strategies("no_relaxation", strategies=[]) == []
+    assert compare_strategies("no_relaxation", strategies=[], jobs=2) == []
 
 
 @pytest.mark.parametrize("jobs", [0, -1, 1.5, True, "2", None])
