@@ -14,14 +14,19 @@ takes the same steps:
    system with n continuous states and zero derivatives that reads the state
    and the actuation (as the observer);
 3. the same two systems making the Drake queries that our controller and
-   observer make per evaluation, and nothing else: set the arm plant's
+   observer make, and nothing else, once per new state as they do (the
+   same state evaluated again is not queried again): set the arm plant's
    state, end-effector pose, Jacobian, bias acceleration, M(q), C qd, g(q)
-   (controller); set the state, M(q), force elements, the bodies' poses
-   (observer). Their outputs are still the replayed torque and zero.
+   in the task modes, only g(q) in ABORTED and REFLEX (the closed loop's
+   logged mode, replayed) (controller); set the state, M(q), force
+   elements, the bodies' poses (observer). Their outputs are still the
+   replayed torque and zero.
 
-The supervisor, the trajectory and the contact monitor are left out, so (3)
-is a lower bound of any Python implementation of the controller and the
-observer that uses Drake for its dynamics.
+The supervisor, the trajectory, the contact monitor and the controller's
+logged kinematic outputs are left out, and each system keeps its own plant
+context, so (3) is close to a lower bound of any Python implementation of
+the controller and the observer that uses Drake for its dynamics (sharing
+one context between the two saves about 0.3x of the plant alone).
 
     /work/venv/bin/python benchmarks/bench_python_floor.py --repeats 5
 """
@@ -39,18 +44,27 @@ from pydrake.trajectories import PiecewisePolynomial
 
 from lwr_safety import load_scenario, simulate
 from lwr_safety.kinematics import end_effector_frame
+from lwr_safety.modes import Mode
 from lwr_safety.plant import add_scene_plant, make_arm_plant
 
 
 class PassThroughController(LeafSystem):
-    """tau = the replayed torque; reads the state, optionally queries Drake."""
+    """tau = the replayed torque; reads the state, optionally queries Drake.
+
+    With ``queries``, it makes per new state (as the controller, which
+    computes nothing again for a state it has seen last) the queries of the
+    torque in the replayed mode: the task modes' kinematics and dynamics, or
+    only g(q) in ABORTED and REFLEX.
+    """
 
     def __init__(self, n, queries):
         super().__init__()
         self._state = self.DeclareVectorInputPort("state", 2 * n)
         self._tau = self.DeclareVectorInputPort("tau", n)
+        self._mode = self.DeclareVectorInputPort("mode", 1)
         self.DeclareVectorOutputPort("actuation", BasicVector(n), self._calc)
         self._queries = queries
+        self._last = None
         if queries:
             self._plant = make_arm_plant()
             self._context = self._plant.CreateDefaultContext()
@@ -58,19 +72,25 @@ class PassThroughController(LeafSystem):
 
     def _calc(self, context, output):
         x = self._state.Eval(context)
-        if self._queries:
+        state = x.tolist()
+        if self._queries and state != self._last:
+            self._last = state
             plant, plant_context = self._plant, self._context
-            frame_W = plant.world_frame()
             plant.SetPositionsAndVelocities(plant_context, x)
-            X_WE = self._frame_E.CalcPoseInWorld(plant_context)
-            RollPitchYaw(X_WE.rotation()).vector()
-            task = (JacobianWrtVariable.kV, self._frame_E, np.zeros(3), frame_W)
-            plant.CalcJacobianSpatialVelocity(plant_context, *task, frame_W)
-            plant.CalcBiasSpatialAcceleration(plant_context, *task, frame_W)
-            plant.CalcMassMatrix(plant_context)
-            plant.CalcBiasTerm(plant_context)
+            if self._mode.Eval(context)[0] not in _JOINT_SPACE_MODES:
+                frame_W = plant.world_frame()
+                X_WE = self._frame_E.CalcPoseInWorld(plant_context)
+                RollPitchYaw(X_WE.rotation()).vector()
+                task = (JacobianWrtVariable.kV, self._frame_E, np.zeros(3), frame_W)
+                plant.CalcJacobianSpatialVelocity(plant_context, *task, frame_W)
+                plant.CalcBiasSpatialAcceleration(plant_context, *task, frame_W)
+                plant.CalcMassMatrix(plant_context)
+                plant.CalcBiasTerm(plant_context)
             plant.CalcGravityGeneralizedForces(plant_context)
         output.SetFromVector(self._tau.Eval(context))
+
+
+_JOINT_SPACE_MODES = (float(Mode.ABORTED), float(Mode.REFLEX))
 
 
 class IdleObserver(LeafSystem):
@@ -83,6 +103,7 @@ class IdleObserver(LeafSystem):
         self.DeclareContinuousState(n)
         self._zero = np.zeros(n)
         self._queries = queries
+        self._last = None
         if queries:
             self._plant = make_arm_plant()
             self._context = self._plant.CreateDefaultContext()
@@ -92,7 +113,9 @@ class IdleObserver(LeafSystem):
     def DoCalcTimeDerivatives(self, context, derivatives):
         x = self._state.Eval(context)
         self._actuation.Eval(context)
-        if self._queries:
+        state = x.tolist()
+        if self._queries and state != self._last:
+            self._last = state
             plant, plant_context = self._plant, self._context
             plant.SetPositionsAndVelocities(plant_context, x)
             plant.CalcMassMatrix(plant_context)
@@ -122,6 +145,14 @@ def replay(scenario, result, variant):
         controller = builder.AddSystem(PassThroughController(n, queries))
         observer = builder.AddSystem(IdleObserver(n, queries))
         state = plant.get_state_output_port(arm)
+        mode = builder.AddSystem(
+            TrajectorySource(
+                PiecewisePolynomial.ZeroOrderHold(
+                    result.logs["time"], result.logs["mode"][None, :].astype(float)
+                )
+            )
+        )
+        builder.Connect(mode.get_output_port(), controller.GetInputPort("mode"))
         builder.Connect(source.get_output_port(), controller.GetInputPort("tau"))
         builder.Connect(state, controller.GetInputPort("state"))
         builder.Connect(
