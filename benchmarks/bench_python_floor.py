@@ -48,35 +48,52 @@ from lwr_safety.modes import Mode
 from lwr_safety.plant import add_scene_plant, make_arm_plant
 
 
-class PassThroughController(LeafSystem):
-    """tau = the replayed torque; reads the state, optionally queries Drake.
-
-    With ``queries``, it makes per new state (as the controller, which
-    computes nothing again for a state it has seen last) the queries of the
-    torque in the replayed mode: the task modes' kinematics and dynamics, or
-    only g(q) in ABORTED and REFLEX.
-    """
+class _FloorSystem(LeafSystem):
+    """A ``state`` input and, with ``queries``, an arm plant to query."""
 
     def __init__(self, n, queries):
         super().__init__()
         self._state = self.DeclareVectorInputPort("state", 2 * n)
-        self._tau = self.DeclareVectorInputPort("tau", n)
-        self._mode = self.DeclareVectorInputPort("mode", 1)
-        self.DeclareVectorOutputPort("actuation", BasicVector(n), self._calc)
         self._queries = queries
         self._last = None
         if queries:
             self._plant = make_arm_plant()
             self._context = self._plant.CreateDefaultContext()
+
+    def _new_state(self, context) -> bool:
+        """Reads the state; sets it in the plant context if queried and new.
+
+        Returns:
+            Whether to make the queries (as our systems, which compute
+            nothing again for the state they saw last).
+        """
+        x = self._state.Eval(context)
+        state = x.tolist()
+        if not self._queries or state == self._last:
+            return False
+        self._last = state
+        self._plant.SetPositionsAndVelocities(self._context, x)
+        return True
+
+
+class PassThroughController(_FloorSystem):
+    """tau = the replayed torque; optionally the controller's Drake queries.
+
+    Per new state, the queries of the torque in the replayed mode: the task
+    modes' kinematics and dynamics, or only g(q) in ABORTED and REFLEX.
+    """
+
+    def __init__(self, n, queries):
+        super().__init__(n, queries)
+        self._tau = self.DeclareVectorInputPort("tau", n)
+        self._mode = self.DeclareVectorInputPort("mode", 1)
+        self.DeclareVectorOutputPort("actuation", BasicVector(n), self._calc)
+        if queries:
             self._frame_E = end_effector_frame(self._plant)
 
     def _calc(self, context, output):
-        x = self._state.Eval(context)
-        state = x.tolist()
-        if self._queries and state != self._last:
-            self._last = state
+        if self._new_state(context):
             plant, plant_context = self._plant, self._context
-            plant.SetPositionsAndVelocities(plant_context, x)
             if self._mode.Eval(context)[0] not in _JOINT_SPACE_MODES:
                 frame_W = plant.world_frame()
                 X_WE = self._frame_E.CalcPoseInWorld(plant_context)
@@ -93,31 +110,22 @@ class PassThroughController(LeafSystem):
 _JOINT_SPACE_MODES = (float(Mode.ABORTED), float(Mode.REFLEX))
 
 
-class IdleObserver(LeafSystem):
-    """n continuous states with zero derivatives; optionally queries Drake."""
+class IdleObserver(_FloorSystem):
+    """n continuous states, zero derivatives; optionally the observer's queries."""
 
     def __init__(self, n, queries):
-        super().__init__()
-        self._state = self.DeclareVectorInputPort("state", 2 * n)
+        super().__init__(n, queries)
         self._actuation = self.DeclareVectorInputPort("actuation", n)
         self.DeclareContinuousState(n)
         self._zero = np.zeros(n)
-        self._queries = queries
-        self._last = None
         if queries:
-            self._plant = make_arm_plant()
-            self._context = self._plant.CreateDefaultContext()
             self._forces = MultibodyForces(self._plant)
             self._poses = self._plant.get_body_poses_output_port()
 
     def DoCalcTimeDerivatives(self, context, derivatives):
-        x = self._state.Eval(context)
         self._actuation.Eval(context)
-        state = x.tolist()
-        if self._queries and state != self._last:
-            self._last = state
+        if self._new_state(context):
             plant, plant_context = self._plant, self._context
-            plant.SetPositionsAndVelocities(plant_context, x)
             plant.CalcMassMatrix(plant_context)
             plant.CalcForceElementsContribution(plant_context, self._forces)
             plant.CalcGeneralizedForces(plant_context, self._forces)
