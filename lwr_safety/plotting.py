@@ -179,54 +179,55 @@ def _title(result, caption: str | None, default: str) -> str:
     return f"{caption}\n(lwr_safety, scenario '{name}')"
 
 
-def plot_position_errors(result, window=None, caption=None) -> Figure:
-    """The position errors e_p = p_d - p (m) on x, y, z (Figs. 2, 6, 10)."""
-    time = _time(result)
-    mask = _window_mask(time, window)
-    e_p = position_error(result.logs)
-    fig = Figure(figsize=(8.0, 4.2), layout="constrained")
-    ax = fig.add_subplot()
-    _decorate(ax, result, window)
-    for k, axis in enumerate("xyz"):
-        ax.plot(
-            time[mask], e_p[mask, k], color=AXIS_COLORS[k], lw=1.2, label=f"$e_{axis}$"
-        )
-    ax.set_xlabel(TIME_LABEL)
-    ax.set_ylabel("position error [m]")
-    ax.set_title(_title(result, caption, "Position errors"), fontsize=10)
+def _legend_with_context(ax, result, window, **kwargs) -> None:
+    """The axes' own legend entries, then the context ones (contact, modes)."""
     ax.legend(
         handles=ax.get_legend_handles_labels()[0] + _context_handles(result, window),
         fontsize=8,
-        loc="best",
+        **kwargs,
     )
+
+
+def _plot_task_errors(result, window, caption, errors, labels, ylabel, title):
+    """One panel with the three task-error components against time."""
+    time = _time(result)
+    mask = _window_mask(time, window)
+    fig = Figure(figsize=(8.0, 4.2), layout="constrained")
+    ax = fig.add_subplot()
+    _decorate(ax, result, window)
+    for k, label in enumerate(labels):
+        ax.plot(time[mask], errors[mask, k], color=AXIS_COLORS[k], lw=1.2, label=label)
+    ax.set_xlabel(TIME_LABEL)
+    ax.set_ylabel(ylabel)
+    ax.set_title(_title(result, caption, title), fontsize=10)
+    _legend_with_context(ax, result, window, loc="best")
     return fig
+
+
+def plot_position_errors(result, window=None, caption=None) -> Figure:
+    """The position errors e_p = p_d - p (m) on x, y, z (Figs. 2, 6, 10)."""
+    return _plot_task_errors(
+        result,
+        window,
+        caption,
+        position_error(result.logs),
+        [f"$e_{axis}$" for axis in "xyz"],
+        "position error [m]",
+        "Position errors",
+    )
 
 
 def plot_orientation_errors(result, window=None, caption=None) -> Figure:
     """The Euler-angle errors (deg), roll, pitch, yaw (Figs. 3, 7)."""
-    time = _time(result)
-    mask = _window_mask(time, window)
-    e_o = np.degrees(orientation_error(result.logs))
-    fig = Figure(figsize=(8.0, 4.2), layout="constrained")
-    ax = fig.add_subplot()
-    _decorate(ax, result, window)
-    for k, angle in enumerate(("roll", "pitch", "yaw")):
-        ax.plot(
-            time[mask],
-            e_o[mask, k],
-            color=AXIS_COLORS[k],
-            lw=1.2,
-            label=f"$e_{{\\mathrm{{{angle}}}}}$",
-        )
-    ax.set_xlabel(TIME_LABEL)
-    ax.set_ylabel("orientation error (RPY angles) [deg]")
-    ax.set_title(_title(result, caption, "Orientation errors"), fontsize=10)
-    ax.legend(
-        handles=ax.get_legend_handles_labels()[0] + _context_handles(result, window),
-        fontsize=8,
-        loc="best",
+    return _plot_task_errors(
+        result,
+        window,
+        caption,
+        np.degrees(orientation_error(result.logs)),
+        [f"$e_{{\\mathrm{{{angle}}}}}$" for angle in ("roll", "pitch", "yaw")],
+        "orientation error (RPY angles) [deg]",
+        "Orientation errors",
     )
-    return fig
 
 
 def _joint_grid(num_joints: int, extra_panel: bool):
@@ -532,10 +533,7 @@ def plot_contact_force(result, window=None) -> Figure:
     ax.set_title(
         f"Contact force on the arm (scenario '{result.scenario.name}')", fontsize=10
     )
-    ax.legend(
-        handles=ax.get_legend_handles_labels()[0] + _context_handles(result, window),
-        fontsize=8,
-    )
+    _legend_with_context(ax, result, window)
     return fig
 
 
