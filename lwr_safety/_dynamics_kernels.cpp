@@ -166,9 +166,6 @@ class KineticEnergyGradient {
     return result;
   }
 
-  py::ssize_t num_bodies() const { return nb_; }
-  py::ssize_t num_velocities() const { return nv_; }
-
  private:
   py::ssize_t nb_{};
   py::ssize_t nv_{};
@@ -190,8 +187,5 @@ PYBIND11_MODULE(_dynamics_kernels, m) {
            "child frames (nv, 6), spatial inertias about Bo in B (nb, 6, 6).")
       .def("__call__", &KineticEnergyGradient::Calc, py::arg("poses"),
            py::arg("v"),
-           "dT/dq = C^T(q, qd) qd (nv) from the poses X_WB (nb, 3, 4) and qd.")
-      .def_property_readonly("num_bodies", &KineticEnergyGradient::num_bodies)
-      .def_property_readonly("num_velocities",
-                             &KineticEnergyGradient::num_velocities);
+           "dT/dq = C^T(q, qd) qd (nv) from the poses X_WB (nb, 3, 4) and qd.");
 }

@@ -285,7 +285,6 @@ class CoriolisTransposeTimesV:
             ]
         ).reshape(len(bodies), 6, 6)
         self._I_B_swapped = self._I_B[:, _SWAP][:, :, _SWAP]
-        self._bodies = bodies
         self._body_indices = [int(b.index()) for b in bodies]
         self._nv = nv
         self._nb = len(bodies)
