@@ -333,7 +333,7 @@ def _process_context():
 
 
 def _run(scenarios, field, values, progress, jobs: int = 1) -> list[dict]:
-    jobs = min(check_jobs(jobs), len(scenarios))
+    jobs = min(jobs, len(scenarios))  # jobs was checked by the caller
     runs = list(zip(scenarios, values, strict=True))
     if jobs <= 1:
         rows = []
