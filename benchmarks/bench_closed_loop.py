@@ -124,15 +124,16 @@ def run_from_start(diagram, plant, arm, scenario):
     return time.perf_counter() - start, simulator.get_integrator()
 
 
-def _best(function, number=200, repeat=7) -> float:
+def best_time(function, number=200, repeat=7) -> float:
+    """Best mean time of one call (s) over ``repeat`` runs of ``number`` calls."""
     function()
     return min(timeit.repeat(function, number=number, repeat=repeat)) / number
 
 
-def _fixed_context(system, root_context, parts_system):
+def _fixed_context(system, root_context):
     """A context of ``system`` alone, inputs fixed at their values in the loop."""
     context = system.CreateDefaultContext()
-    sub = parts_system.GetMyContextFromRoot(root_context)
+    sub = system.GetMyContextFromRoot(root_context)
     for i in range(system.num_input_ports()):
         port = system.get_input_port(i)
         port.FixValue(context, port.EvalAbstract(sub).Clone())
@@ -171,40 +172,37 @@ def leaf_costs(scenario_name: str = "no_relaxation", t_contact=None) -> dict:
         arm.SetPositionsAndVelocities(arm_context, states[k[0]])
         arm.CalcMassMatrix(arm_context)
 
-    costs["CalcMassMatrix"] = _best(mass_matrix)
+    costs["CalcMassMatrix"] = best_time(mass_matrix)
 
-    def with_state(system, context, port, evaluate):
+    def with_state(context, port, evaluate):
         def call():
             k[0] ^= 1
             port.FixValue(context, states[k[0]])
             evaluate()
 
-        return _best(call)
+        return best_time(call)
 
     observer = parts.observer
-    obs_context = _fixed_context(observer, root, observer)
+    obs_context = _fixed_context(observer, root)
     costs["observer derivatives"] = with_state(
-        observer,
         obs_context,
         observer.get_state_input_port(),
         lambda: observer.EvalTimeDerivatives(obs_context),
     )
     controller = parts.controller
-    ctrl_context = _fixed_context(controller, root, controller)
+    ctrl_context = _fixed_context(controller, root)
     actuation = controller.get_actuation_output_port()
     for mode in (Mode.NOMINAL, Mode.REACTING, Mode.RELAXED, Mode.ABORTED):
         controller.get_mode_input_port().FixValue(ctrl_context, [float(mode)])
         costs[f"controller actuation ({mode.name})"] = with_state(
-            controller,
             ctrl_context,
             controller.get_state_input_port(),
             lambda: actuation.Eval(ctrl_context),
         )
     monitor = parts.monitor
-    mon_context = _fixed_context(monitor, root, monitor)
+    mon_context = _fixed_context(monitor, root)
     contact = monitor.GetOutputPort("contact")
     costs["contact monitor (in contact)"] = with_state(
-        monitor,
         mon_context,
         monitor.GetInputPort("state"),
         lambda: contact.Eval(mon_context),

@@ -18,22 +18,16 @@ as ratios. Each figure is the best of several repeats (the machine is shared).
     /work/venv/bin/python benchmarks/bench_observer.py
 """
 
-import timeit
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
+from bench_closed_loop import best_time
 from pydrake.autodiffutils import InitializeAutoDiff
 
 from lwr_safety import dynamics
 from lwr_safety.plant import arm_model_path, make_arm_plant
 from lwr_safety.systems.momentum_observer import MomentumObserver
-
-
-def best_time(function, number, repeat=7):
-    """Best mean time of one call (s) over ``repeat`` runs of ``number`` calls."""
-    function()
-    return min(timeit.repeat(function, number=number, repeat=repeat)) / number
 
 
 def main():
