@@ -21,6 +21,11 @@ from lwr_safety import dynamics
 from lwr_safety.plant import arm_model_path, make_arm_plant
 
 
+def _plant(path):
+    """The LWR as the project builds it, or another model file's plant."""
+    return make_arm_plant() if path == arm_model_path() else drake_plant(path)
+
+
 def _random_states(n, count, seed):
     rng = np.random.default_rng(seed)
     return rng.uniform(-np.pi, np.pi, (count, n)), rng.uniform(-3, 3, (count, n))
@@ -44,7 +49,7 @@ def _velocity_permutation(plant, model):
     "path", [arm_model_path(), ACROBOT, TEST_ROBOT, BRANCHED_TREE], ids=str
 )
 def test_coriolis_transpose_matches_pinocchio(path, backend):
-    plant = make_arm_plant() if path == arm_model_path() else drake_plant(path)
+    plant = _plant(path)
     context = plant.CreateDefaultContext()
     model = pinocchio_model(path, continuous_as_revolute=True)
     data = model.createData()
@@ -118,7 +123,7 @@ def test_compiled_kernel_is_built_from_the_checkout_source():
     "path", [arm_model_path(), ACROBOT, TEST_ROBOT, BRANCHED_TREE], ids=str
 )
 def test_fast_equals_autodiff_baseline(path):
-    plant = make_arm_plant() if path == arm_model_path() else drake_plant(path)
+    plant = _plant(path)
     context = plant.CreateDefaultContext()
     qs, vs = _random_states(plant.num_velocities(), 50, seed=4)
     for q, v in zip(qs, vs, strict=True):
@@ -200,7 +205,7 @@ def test_rejects_floating_body():
 def test_christoffel_matrix_is_a_valid_factorization(path):
     """The explicit C: C qd is Drake's bias term, Mdot = C + C^T (eq. 2), and
     C^T qd equals Pinocchio's."""
-    plant = make_arm_plant() if path == arm_model_path() else drake_plant(path)
+    plant = _plant(path)
     context = plant.CreateDefaultContext()
     model = pinocchio_model(path, continuous_as_revolute=True)
     data = model.createData()

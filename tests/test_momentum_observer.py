@@ -191,6 +191,19 @@ def test_eq8_holds_instantaneously_whatever_the_torque():
 # ---------------------------------------------------------- LWR simulations
 
 
+def _finish_diagram(builder, plant, observer, external):
+    """Observer reads the plant's state; the optional external generalized
+    force; a residual logger at 1 ms. Returns (diagram, plant, logger)."""
+    builder.Connect(plant.get_state_output_port(), observer.get_state_input_port())
+    if external is not None:
+        builder.Connect(
+            builder.AddSystem(external).get_output_port(0),
+            plant.get_applied_generalized_force_input_port(),
+        )
+    log = LogVectorOutput(observer.get_residual_output_port(), builder, 1e-3)
+    return builder.Build(), plant, log
+
+
 def _lwr_diagram(rng, external=None, accel_amplitude=5.0):
     """The arm-only plant under an inverse-dynamics law with random smooth
     reference accelerations, the observer, an optional applied force."""
@@ -210,14 +223,7 @@ def _lwr_diagram(rng, external=None, accel_amplitude=5.0):
     tau = law.get_output_port_generalized_force()
     builder.Connect(tau, plant.get_actuation_input_port())
     builder.Connect(tau, observer.get_actuation_input_port())
-    builder.Connect(plant.get_state_output_port(), observer.get_state_input_port())
-    if external is not None:
-        builder.Connect(
-            builder.AddSystem(external).get_output_port(0),
-            plant.get_applied_generalized_force_input_port(),
-        )
-    log = LogVectorOutput(observer.get_residual_output_port(), builder, 1e-3)
-    return builder.Build(), plant, log
+    return _finish_diagram(builder, plant, observer, external)
 
 
 @pytest.mark.parametrize("speed", [0.0, 1.0, 3.0])
@@ -298,15 +304,8 @@ def _acrobot_diagram(rng, external=None):
     builder.Connect(u.get_output_port(), plant.get_actuation_input_port())
     builder.Connect(u.get_output_port(), B.get_input_port())
     builder.Connect(B.get_output_port(), observer.get_actuation_input_port())
-    builder.Connect(plant.get_state_output_port(), observer.get_state_input_port())
-    if external is not None:
-        builder.Connect(
-            builder.AddSystem(external).get_output_port(0),
-            plant.get_applied_generalized_force_input_port(),
-        )
-    log = LogVectorOutput(observer.get_residual_output_port(), builder, 1e-3)
     assert model.num_velocities() == n
-    return builder.Build(), plant, log
+    return _finish_diagram(builder, plant, observer, external)
 
 
 @pytest.mark.parametrize("speed", [0.0, 2.0])
