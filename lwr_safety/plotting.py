@@ -53,24 +53,19 @@ TIME_LABEL = "t [s]"
 
 def _draw_relax_abort_thresholds(ax, sup) -> None:
     """Draws r_relax and r_abort (where the scenario sets them) on ``ax``."""
-    if sup.r_relax is not None:
-        ax.axhline(
-            sup.r_relax,
-            color="tab:purple",
-            ls="--",
-            lw=0.9,
-            gid="r_relax",
-            label=rf"$r_{{relax}}$ = {sup.r_relax:g} Nm",
-        )
-    if sup.r_abort is not None:
-        ax.axhline(
-            sup.r_abort,
-            color="tab:red",
-            ls="-.",
-            lw=0.9,
-            gid="r_abort",
-            label=rf"$r_{{abort}}$ = {sup.r_abort:g} Nm",
-        )
+    for name, value, color, ls in (
+        ("relax", sup.r_relax, "tab:purple", "--"),
+        ("abort", sup.r_abort, "tab:red", "-."),
+    ):
+        if value is not None:
+            ax.axhline(
+                value,
+                color=color,
+                ls=ls,
+                lw=0.9,
+                gid=f"r_{name}",
+                label=rf"$r_{{{name}}}$ = {value:g} Nm",
+            )
 
 
 def _time(result) -> np.ndarray:
