@@ -5,7 +5,8 @@
     lwr-safety list
     lwr-safety simulate SCENARIO [--set FIELD=VALUE ...] [--out DIR]
                         [--meshcat] [--html FILE]
-    lwr-safety reproduce [--out DIR] [--no-html] [--set FIELD=VALUE ...]
+    lwr-safety reproduce [--out DIR] [--no-html] [--no-hydroelastic]
+                         [--set FIELD=VALUE ...]
     lwr-safety sweep SCENARIO FIELD VALUE [VALUE ...] [--set FIELD=VALUE ...]
                      [--out DIR] [--jobs N]
     lwr-safety compare [--base SCENARIO] [--set FIELD=VALUE ...] [--out DIR]
@@ -189,6 +190,7 @@ def _cmd_reproduce(args) -> int:
         overrides=args.overrides,
         html=not args.no_html,
         progress=not args.quiet,
+        hydroelastic=not args.no_hydroelastic,
     )
     print(f"reproduced in {args.out}: see {Path(args.out) / 'comparison.md'}")
     return 0
@@ -319,6 +321,11 @@ def make_parser() -> argparse.ArgumentParser:
     )
     p_rep.add_argument(
         "--no-html", action="store_true", help="skip the HTML animations"
+    )
+    p_rep.add_argument(
+        "--no-hydroelastic",
+        action="store_true",
+        help="skip the second set of runs with the hydroelastic sphere",
     )
     _add_set_option(
         p_rep, "override a field in every scenario (e.g. simulator.duration=0.5)"

@@ -16,6 +16,10 @@ IMPACT_FORCE_THRESHOLD = 0.1
 REST_SPEED = 1.0e-2
 """The arm is at rest when every joint speed is below this (rad/s)."""
 
+REST_FRACTION = 0.05
+"""The relative rest criterion: every joint speed below this fraction of its
+own peak after the abort (dimensionless)."""
+
 BODY_LABELS = ["base"] + [f"link {i}" for i in range(1, 8)]
 
 
@@ -27,6 +31,30 @@ def position_error(logs: dict) -> np.ndarray:
 def orientation_error(logs: dict) -> np.ndarray:
     """The Euler-angle part of e = x_d - x, wrapped (rad), (N, 3)."""
     return wrap_angle(logs["x_desired"][:, 3:] - logs["x"][:, 3:])
+
+
+def _rpy_to_rotation(rpy: np.ndarray) -> np.ndarray:
+    """Drake's roll-pitch-yaw (R = Rz(y) Ry(p) Rx(r)) as matrices, (N, 3, 3)."""
+    cr, cp, cy = (np.cos(rpy[:, i]) for i in range(3))
+    sr, sp, sy = (np.sin(rpy[:, i]) for i in range(3))
+    R = np.empty((len(rpy), 3, 3))
+    R[:, 0] = np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], 1)
+    R[:, 1] = np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], 1)
+    R[:, 2] = np.stack([-sp, cp * sr, cp * cr], 1)
+    return R
+
+
+def orientation_error_angle(logs: dict) -> np.ndarray:
+    """The geodesic orientation error (rad), (N,).
+
+    The angle of the rotation R_WD R_WE^T that takes the end-effector frame E
+    to the desired one D: independent of the Euler-angle set, unlike the
+    three angle errors of :func:`orientation_error`.
+    """
+    R_WD = _rpy_to_rotation(logs["x_desired"][:, 3:])
+    R_WE = _rpy_to_rotation(logs["x"][:, 3:])
+    trace = np.einsum("nij,nij->n", R_WD, R_WE)
+    return np.arccos(np.clip((trace - 1.0) / 2.0, -1.0, 1.0))
 
 
 def filtered_contact_torque(time: np.ndarray, tau_K: np.ndarray, K_I) -> np.ndarray:
@@ -60,7 +88,9 @@ def find_impacts(logs: dict, threshold: float = IMPACT_FORCE_THRESHOLD) -> list[
         A list of dicts, in time order: ``start`` and ``end`` (s, the first and
         last samples above ``threshold``), ``peak_force`` (N) and
         ``peak_time`` (s), ``links`` (the bodies touched), ``speed`` and
-        ``approach_speed`` (m/s, of the arm's contact point at ``start``).
+        ``approach_speed`` (m/s, of the arm's contact point at ``start``),
+        ``speed_at_peak`` (m/s, at ``peak_time``) and ``max_speed`` (m/s,
+        the largest over the impact).
     """
     time = logs["time"]
     force = logs["contact_force"]
@@ -88,6 +118,8 @@ def find_impacts(logs: dict, threshold: float = IMPACT_FORCE_THRESHOLD) -> list[
                 "links": [BODY_LABELS[i] for i in np.flatnonzero(touched)],
                 "speed": float(logs["contact_speed"][start]),
                 "approach_speed": float(logs["contact_approach_speed"][start]),
+                "speed_at_peak": float(logs["contact_speed"][peak]),
+                "max_speed": float(np.max(logs["contact_speed"][window])),
             }
         )
     return impacts
@@ -96,6 +128,19 @@ def find_impacts(logs: dict, threshold: float = IMPACT_FORCE_THRESHOLD) -> list[
 def _first_time(time: np.ndarray, mask: np.ndarray):
     hits = np.flatnonzero(mask)
     return float(time[hits[0]]) if hits.size else None
+
+
+def _rest_time(time: np.ndarray, after: np.ndarray, moving: np.ndarray, start):
+    """The first sample after which ``moving`` stays false, within ``after``.
+
+    ``start`` if it never moves there; None if it still moves at the end.
+    """
+    still_moving = np.flatnonzero(moving & after)
+    if still_moving.size == 0:
+        return start
+    if still_moving[-1] + 1 < len(time):
+        return float(time[still_moving[-1] + 1])
+    return None
 
 
 def compute_metrics(logs: dict, transitions: list[dict], r_low=None) -> dict:
@@ -123,6 +168,7 @@ def compute_metrics(logs: dict, transitions: list[dict], r_low=None) -> dict:
     time = logs["time"]
     e_p = np.linalg.norm(position_error(logs), axis=1)
     e_o = np.degrees(np.linalg.norm(orientation_error(logs), axis=1))
+    e_geo = orientation_error_angle(logs)
     impacts = find_impacts(logs)
     detected = logs["collision_index"] > 1.0
     true_above = (
@@ -147,18 +193,34 @@ def compute_metrics(logs: dict, transitions: list[dict], r_low=None) -> dict:
     codes = set(np.unique(logs["mode"]).tolist())
     codes |= {int(Mode[t["to"]]) for t in transitions}
     modes = [Mode(c).name for c in sorted(codes)]
-    abort_time = next(
-        (t["time"] for t in transitions if t["to"] in ("ABORTED", "REFLEX")), None
-    )
-    rest_time = None
+    abort = next((t for t in transitions if t["to"] in ("ABORTED", "REFLEX")), None)
+    abort_time = None if abort is None else abort["time"]
+    rest_time = rest_time_relative = None
     if abort_time is not None:
-        moving = np.max(np.abs(logs["v"]), axis=1) >= REST_SPEED
         after = time > abort_time
-        still_moving = np.flatnonzero(moving & after)
-        if still_moving.size == 0:
-            rest_time = abort_time
-        elif still_moving[-1] + 1 < len(time):
-            rest_time = float(time[still_moving[-1] + 1])
+        speed = np.abs(logs["v"])
+        rest_time = _rest_time(
+            time, after, np.max(speed, axis=1) >= REST_SPEED, abort_time
+        )
+        if np.any(after):
+            # Relative: every joint below REST_FRACTION of its own post-abort
+            # peak, with a floor of 1e-5 rad/s for a joint that hardly moved.
+            bound = np.maximum(
+                REST_FRACTION * np.max(speed[after], axis=0), REST_SPEED * 1e-3
+            )
+            rest_time_relative = _rest_time(
+                time, after, np.any(speed >= bound, axis=1), abort_time
+            )
+    abort_impact = None
+    if abort is not None:
+        abort_impact = next(
+            (
+                k + 1
+                for k, i in enumerate(impacts)
+                if i["start"] - 1e-12 <= abort["time"] <= i["end"] + 1e-12
+            ),
+            None,
+        )
     delays = [i["detection_delay"] for i in impacts if i["detection_delay"] is not None]
     delays_thr = [
         i["detection_delay_from_threshold"]
@@ -170,6 +232,9 @@ def compute_metrics(logs: dict, transitions: list[dict], r_low=None) -> dict:
         "peak_contact_force": float(np.max(logs["contact_force"])),
         "peak_contact_force_time": float(time[np.argmax(logs["contact_force"])]),
         "contact_speed_at_peak_impact": None if peak is None else peak["speed"],
+        "contact_speed_at_peak_force": None if peak is None else peak["speed_at_peak"],
+        "max_contact_speed_at_peak_impact": None if peak is None else peak["max_speed"],
+        "max_contact_speed": max((i["max_speed"] for i in impacts), default=None),
         "approach_speed_at_peak_impact": None
         if peak is None
         else peak["approach_speed"],
@@ -189,11 +254,20 @@ def compute_metrics(logs: dict, transitions: list[dict], r_low=None) -> dict:
             np.degrees(np.max(np.abs(orientation_error(logs))))
         ),
         "final_orientation_error_deg": float(e_o[-1]),
+        # The geodesic angle between the desired and actual orientations.
+        "peak_orientation_geodesic_deg": float(np.degrees(np.max(e_geo))),
+        "final_orientation_geodesic_deg": float(np.degrees(e_geo[-1])),
         "peak_residual": np.max(np.abs(logs["residual"]), axis=0).tolist(),
         "peak_contact_torque": np.max(np.abs(logs["tau_contact"]), axis=0).tolist(),
         "modes_visited": modes,
         "abort_time": abort_time,
+        # The joint (1-based) whose residual decided the abort, its value
+        # (Nm) and the impact (1-based, in time order) it happened in.
+        "abort_joint": None if abort is None else abort["joint"],
+        "abort_residual": None if abort is None else abort["value"],
+        "abort_impact": abort_impact,
         "rest_time": rest_time,
+        "rest_time_relative": rest_time_relative,
         "final_joint_speed": float(np.max(np.abs(logs["v"][-1]))),
         "saturated_fraction": float(
             np.mean(np.any(logs["tau"] != logs["tau_unsaturated"], axis=1))

@@ -139,6 +139,15 @@ class Claim:
             gives them), or "" for counts, ratios and words.
         source: where in the paper.
         quote: the paper's words.
+        band: how close ours must come for the claim to be met, or None
+            when the paper's words give nothing to measure against:
+            ``("relative", f)``: within f x the paper's value;
+            ``("absolute", a)``: within +-a (the claim's unit);
+            ``("range", low, high)``: ours in [low, high];
+            ``("at_least", low)`` or ``("at_most", high)``;
+            ``("equal",)``: the same count or word. Test 1's bands are the
+            calibration targets of :mod:`lwr_safety.scene_search`; tests 2
+            and 3 are predictions on that scene.
     """
 
     key: str
@@ -148,6 +157,66 @@ class Claim:
     unit: str
     source: str
     quote: str
+    band: tuple | None = None
+
+
+def band_text(band: tuple | None, unit: str = "") -> str:
+    """A band in words, e.g. ``+-25 %`` or ``0.35-0.65``."""
+    if band is None:
+        return "no band"
+    kind = band[0]
+    u = f" {unit}" if unit else ""
+    if kind == "relative":
+        return f"+-{band[1] * 100:g} %"
+    if kind == "absolute":
+        return f"+-{band[1]:g}{u}"
+    if kind == "range":
+        return f"{band[1]:g}-{band[2]:g}{u}"
+    if kind == "at_least":
+        return f">= {band[1]:g}{u}"
+    if kind == "at_most":
+        return f"<= {band[1]:g}{u}"
+    return "the same"
+
+
+def verdict(claim: "Claim", ours) -> tuple[bool | None, str]:
+    """Whether ours meets the claim's band, and the verdict in words.
+
+    Returns:
+        (met, text): met is None when the claim has no band or ours is
+        missing; text says "within +-25 %" or "off: 2.36x the paper's
+        (band +-25 %)", and the like.
+    """
+    band = claim.band
+    if band is None:
+        return None, "no band: see the note"
+    if ours is None or (isinstance(ours, str) and band[0] != "equal"):
+        return None, f"not measured (band {band_text(band, claim.unit)})"
+    kind = band[0]
+    text = band_text(band, claim.unit)
+    if kind == "equal":
+        met = ours == claim.paper
+        return met, "the same" if met else f"differs ({ours} vs {claim.paper})"
+    value = float(ours)
+    if kind == "relative":
+        met = abs(value - claim.paper) <= band[1] * abs(claim.paper)
+    elif kind == "absolute":
+        met = abs(value - claim.paper) <= band[1]
+    elif kind == "range":
+        met = band[1] <= value <= band[2]
+    elif kind == "at_least":
+        met = value >= band[1]
+    else:
+        met = value <= band[1]
+    if met:
+        return True, f"within {text}"
+    if not isinstance(claim.paper, int | float):
+        return False, f"off (band {text})"
+    if kind in ("relative", "range", "at_least", "at_most") and claim.paper:
+        factor = value / float(claim.paper)
+        return False, f"off: {factor:.2f}x the paper's (band {text})"
+    delta = value - float(claim.paper)
+    return False, f"off by {delta:+.3g} {claim.unit} (band {text})".replace("  ", " ")
 
 
 _S6 = "Sect. VI"
@@ -163,6 +232,17 @@ CLAIMS = (
         f"{_S6}, test 1",
         "no thresholds r_relax and r_abort were imposed and the full task is "
         "executed up to its end",
+        band=("equal",),
+    ),
+    Claim(
+        "first_contact",
+        1,
+        "first contact on link 4",
+        0.25,
+        "s",
+        f"{_S6}, test 1",
+        "three major subsequent impacts on link 4, between t = 0.25 and t = 0.5 s",
+        band=("absolute", 0.05),
     ),
     Claim(
         "major_impacts",
@@ -172,6 +252,7 @@ CLAIMS = (
         "",
         f"{_S6}, test 1",
         "there were three major subsequent impacts on link 4",
+        band=("equal",),
     ),
     Claim(
         "major_impacts_window",
@@ -190,6 +271,7 @@ CLAIMS = (
         "N",
         f"{_S6}, test 1",
         "with a peak collision force of 55 N",
+        band=("relative", 0.25),
     ),
     Claim(
         "contact_speed",
@@ -199,6 +281,7 @@ CLAIMS = (
         "m/s",
         f"{_S6}, test 1",
         "and a speed of 2.3 m/s at the contact point",
+        band=("relative", 0.25),
     ),
     Claim(
         "link5_impact",
@@ -208,6 +291,7 @@ CLAIMS = (
         "s",
         f"{_S6}, test 1",
         "The last isolated impact ... occurs around t = 0.7 s on link 5",
+        band=("absolute", 0.1),
     ),
     Claim(
         "link5_residual",
@@ -227,6 +311,7 @@ CLAIMS = (
         "",
         f"{_S6}, test 2",
         "there were three clear impacts only on link 4",
+        band=("equal",),
     ),
     Claim(
         "peak_force",
@@ -236,6 +321,7 @@ CLAIMS = (
         "N",
         f"{_S6}, test 2",
         "with a halved peak contact force of 27 N",
+        band=("relative", 0.25),
     ),
     Claim(
         "contact_speed",
@@ -245,6 +331,7 @@ CLAIMS = (
         "m/s",
         f"{_S6}, test 2",
         "which occurs at a contact speed of 1.1 m/s",
+        band=("relative", 0.25),
     ),
     Claim(
         "no_link5",
@@ -254,6 +341,7 @@ CLAIMS = (
         "",
         f"{_S6}, test 2",
         "the collision for link 5 of the previous case no longer occurs",
+        band=("equal",),
     ),
     Claim(
         "peak_orientation_error",
@@ -263,6 +351,7 @@ CLAIMS = (
         "deg",
         f"{_S6}, test 2; Fig. 7",
         "reaches a peak of about 30 deg",
+        band=("relative", 0.25),
     ),
     Claim(
         "orientation_recovered",
@@ -273,6 +362,7 @@ CLAIMS = (
         f"{_S6}, test 2; Fig. 7",
         "able to recover approximately zero orientation error before the end "
         "of the trajectory",
+        band=("at_most", 1.0),
     ),
     # Test 3: r_relax = 3 Nm, r_abort = 4 Nm (Figs. 10-12).
     Claim(
@@ -283,6 +373,7 @@ CLAIMS = (
         "",
         f"{_S6}, test 3",
         "Only the first two impacts occur (on link 4)",
+        band=("equal",),
     ),
     Claim(
         "same_as_test2_until",
@@ -292,6 +383,7 @@ CLAIMS = (
         "s",
         f"{_S6}, test 3",
         "the behavior is exactly the same as in the second case until t = 0.35 s",
+        band=("absolute", 0.05),
     ),
     Claim(
         "abort_joint",
@@ -301,6 +393,17 @@ CLAIMS = (
         "",
         f"{_S6}, test 3",
         "at the second impact the residual r_1 exceeds now r_abort",
+        band=("equal",),
+    ),
+    Claim(
+        "abort_impact",
+        3,
+        "impact during which the task is abandoned",
+        2,
+        "",
+        f"{_S6}, test 3",
+        "since at the second impact the residual r_1 exceeds now r_abort",
+        band=("equal",),
     ),
     Claim(
         "rest_time",
@@ -312,6 +415,17 @@ CLAIMS = (
         "stops rather quickly (at t = 0.44 s)",
     ),
     Claim(
+        "rest_delay",
+        3,
+        "time from the abort to rest",
+        0.09,
+        "s",
+        f"{_S6}, test 3 (abort near 0.35 s, stop at 0.44 s)",
+        "the behavior is exactly the same as in the second case until "
+        "t = 0.35 s ... stops rather quickly (at t = 0.44 s)",
+        band=("at_most", 0.15),
+    ),
+    Claim(
         "position_error_grows",
         3,
         "position error after the stop",
@@ -319,6 +433,7 @@ CLAIMS = (
         "",
         f"{_S6}, test 3; Fig. 10",
         "The position error in Fig. 10 continues to grow for a while",
+        band=("equal",),
     ),
     Claim(
         "gravity_torque",
@@ -329,6 +444,7 @@ CLAIMS = (
         f"{_S6}, test 3; Fig. 12",
         "The steady-state torques in Fig. 12 are those provided by gravity "
         "compensation",
+        band=("at_most", 0.01),
     ),
     # Between tests.
     Claim(
@@ -339,6 +455,7 @@ CLAIMS = (
         "",
         f"{_S6}, test 2",
         "a halved peak contact force (27 N vs 55 N)",
+        band=("absolute", 0.15),
     ),
     Claim(
         "orientation_ratio",
@@ -348,6 +465,7 @@ CLAIMS = (
         "",
         f"{_S6}, test 2; Figs. 3, 7",
         "the orientation error in Fig. 7 grows five time bigger than before",
+        band=("range", 3.0, 8.0),
     ),
     Claim(
         "position_ratio",
@@ -357,6 +475,7 @@ CLAIMS = (
         "",
         f"{_S6}, test 2; Figs. 2, 6",
         "the position error is reduced by a factor of 20",
+        band=("at_least", 5.0),
     ),
 )
 """Every result the paper reports in Sect. VI."""

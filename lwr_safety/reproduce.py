@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from lwr_safety import paper
-from lwr_safety.metrics import position_error
+from lwr_safety.metrics import REST_FRACTION, REST_SPEED, position_error
 from lwr_safety.scenario import apply_overrides, load_scenario
 
 PAPER_SCENARIOS = tuple(paper.TEST_SCENARIOS.values())
@@ -134,27 +134,38 @@ def write_figures(results: dict, out_dir) -> list[Path]:
     return written
 
 
-def metrics_payload(results: dict) -> dict:
-    """What ``metrics.json`` holds: per scenario metrics, transitions, stats."""
+def _per_scenario(results: dict) -> dict:
     return {
-        "paper": "De Luca and Ferrajoli, IROS 2008, Sect. VI",
-        "scenarios": {
-            name: {
-                "description": result.scenario.description,
-                "metrics": result.metrics,
-                "transitions": result.transitions,
-                "stats": result.stats,
-            }
-            for name, result in results.items()
-        },
-        "comparison": comparison_rows(results),
+        name: {
+            "description": result.scenario.description,
+            "metrics": result.metrics,
+            "transitions": result.transitions,
+            "stats": result.stats,
+        }
+        for name, result in results.items()
     }
 
 
-def write_metrics_json(results: dict, out_dir) -> Path:
+def metrics_payload(results: dict, second: dict | None = None) -> dict:
+    """What ``metrics.json`` holds: per scenario metrics, transitions, stats.
+
+    With ``second`` (the hydroelastic runs), a ``hydroelastic`` entry holds
+    theirs, and each comparison row its second verdict.
+    """
+    payload = {
+        "paper": "De Luca and Ferrajoli, IROS 2008, Sect. VI",
+        "scenarios": _per_scenario(results),
+        "comparison": comparison_rows(results, second),
+    }
+    if second is not None:
+        payload[SECOND_LABEL] = _per_scenario(second)
+    return payload
+
+
+def write_metrics_json(results: dict, out_dir, second: dict | None = None) -> Path:
     """Writes ``metrics.json`` (see :func:`metrics_payload`)."""
     path = Path(out_dir) / METRICS_FILE
-    path.write_text(json.dumps(metrics_payload(results), indent=2) + "\n")
+    path.write_text(json.dumps(metrics_payload(results, second), indent=2) + "\n")
     return path
 
 
@@ -205,29 +216,43 @@ def _first_divergence(a, b, tolerance: float = SAME_RUN_TOLERANCE):
     return float(a.logs["time"][hits[0]]) if hits.size else None
 
 
-def _impact_index_at(metrics: dict, t: float):
-    """The 1-based index of the impact in progress (or just over) at t."""
-    for k, impact in enumerate(metrics["impacts"], start=1):
-        if impact["start"] - 1e-9 <= t <= impact["end"] + 0.05:
-            return k
-    return None
+MAJOR_IMPACTS_WINDOW = (0.2, 0.5)
+"""Impacts on link 4 that start in this window (s) count as the paper's
+"major impacts between t = 0.25 and 0.5 s" (its start less the 0.05 s band
+of the first contact)."""
+
+LINK5_AFTER = 0.6
+"""A link-5 impact after this time (s) is the paper's "last isolated" one."""
 
 
 def _test1(r) -> dict:
     m = r.metrics
     on4 = _impacts_on(m, "link 4")
-    on5 = _impacts_on(m, "link 5")
+    low, high = MAJOR_IMPACTS_WINDOW
+    major = [i for i in on4 if low <= i["start"] <= high]
+    on5 = [i for i in _impacts_on(m, "link 5") if i["start"] >= LINK5_AFTER]
     aborted = m["abort_time"] is not None
+    first = m["impacts"][0] if m["impacts"] else None
     out = {
         "full_task": (
             "no" if aborted else "yes",
             f"modes visited: {', '.join(m['modes_visited'])}; final position "
             f"error {m['final_position_error'] * 1e3:.2f} mm",
         ),
-        "major_impacts": (len(on4), f"all impacts: {_describe_impacts(m)}"),
+        "first_contact": (
+            first["start"] if first is not None else None,
+            "no impact"
+            if first is None
+            else f"start of the first impact, on {', '.join(first['links'])}",
+        ),
+        "major_impacts": (
+            len(major),
+            f"impacts on link 4 starting in {low:g}-{high:g} s; all impacts: "
+            f"{_describe_impacts(m)}",
+        ),
         "major_impacts_window": (
-            f"{on4[0]['start']:.3f}-{on4[-1]['end']:.3f} s" if on4 else "n/a",
-            "first to last contact on link 4",
+            f"{major[0]['start']:.3f}-{major[-1]['end']:.3f} s" if major else "n/a",
+            "first to last contact of the major impacts",
         ),
         "peak_force": (
             m["peak_contact_force"],
@@ -235,8 +260,8 @@ def _test1(r) -> dict:
         ),
         "contact_speed": _contact_speed_row(m),
         "link5_impact": (
-            ", ".join(f"{i['start']:.3f} s" for i in on5) if on5 else "none",
-            "start of each contact involving link 5",
+            on5[0]["start"] if on5 else "none",
+            f"start of the first contact involving link 5 after {LINK5_AFTER:g} s",
         ),
     }
     if on5:
@@ -256,9 +281,12 @@ def _test1(r) -> dict:
 
 def _contact_speed_row(m) -> tuple:
     return (
-        m["contact_speed_at_peak_impact"],
-        "speed of the arm's contact point at the start of the peak impact; "
-        f"approach (normal) speed {_fmt(m['approach_speed_at_peak_impact'], 'm/s')}",
+        m["contact_speed_at_peak_force"],
+        "speed of the arm's contact point at the peak force; at the start of "
+        f"that impact {_fmt(m['contact_speed_at_peak_impact'], 'm/s')}, the "
+        f"largest during it {_fmt(m['max_contact_speed_at_peak_impact'], 'm/s')}; "
+        f"approach (normal) speed at its start "
+        f"{_fmt(m['approach_speed_at_peak_impact'], 'm/s')}",
     )
 
 
@@ -284,11 +312,12 @@ def _test2(r) -> dict:
         "peak_orientation_error": (
             m["peak_orientation_angle_deg"],
             "largest single roll, pitch or yaw error (as the paper's Fig. 7 "
-            f"plots); norm of the three {m['peak_orientation_error_deg']:.1f} deg",
+            f"plots); geodesic angle {m['peak_orientation_geodesic_deg']:.1f} deg",
         ),
         "orientation_recovered": (
-            f"{m['final_orientation_error_deg']:.2f} deg",
-            "at the end of the run",
+            m["final_orientation_geodesic_deg"],
+            "geodesic angle between the desired and actual orientations at the "
+            "end of the run",
         ),
     }
 
@@ -311,44 +340,51 @@ def _test3(r, r2) -> dict:
         out["same_as_test2_until"] = ("test 2 not run", "")
     if aborts:
         a = aborts[0]
-        k = _impact_index_at(m, a["time"])
+        k = m["abort_impact"]
         where = f"during impact {k}" if k is not None else "outside any impact"
         out["abort_joint"] = (
             a["joint"],
             f"r_{a['joint']} = {a['value']:.2f} Nm at t = {a['time']:.3f} s, {where}",
         )
+        out["abort_impact"] = (
+            k if k is not None else "outside any impact",
+            f"abort at t = {a['time']:.3f} s; {_describe_impacts(m)}",
+        )
     else:
         out["abort_joint"] = ("never aborted", "")
-    out["rest_time"] = (m["rest_time"], f"abort at {_fmt(m['abort_time'], 's')}")
-    if m["rest_time"] is not None:
+        out["abort_impact"] = ("never aborted", "")
+    out["rest_time"] = (
+        m["rest_time"],
+        f"every joint speed below {REST_SPEED:g} rad/s; abort at "
+        f"{_fmt(m['abort_time'], 's')}",
+    )
+    rest = m["rest_time_relative"]
+    out["rest_delay"] = (
+        None if rest is None else rest - m["abort_time"],
+        "from the abort to the time every joint speed stays below "
+        f"{REST_FRACTION * 100:g} % of its own post-abort peak"
+        + ("" if rest is None else f" (t = {rest:.3f} s)"),
+    )
+    if rest is not None:
         time = r.logs["time"]
         e_p = np.linalg.norm(position_error(r.logs), axis=1)
-        e_rest = float(np.interp(m["rest_time"], time, e_p))
+        e_rest = float(np.interp(rest, time, e_p))
         out["position_error_grows"] = (
-            "yes" if e_p[-1] > e_rest else "no",
+            "keeps growing" if e_p[-1] > e_rest else "does not grow",
             f"|e_p| {e_rest:.3f} m at rest, {e_p[-1]:.3f} m at the end",
         )
     else:
         out["position_error_grows"] = ("the arm does not come to rest", "")
     out["gravity_torque"] = (
-        f"max |tau - g(q)| = {m['final_torque_minus_gravity']:.3g} Nm",
-        f"at the end; final joint speed {m['final_joint_speed']:.2g} rad/s",
+        m["final_torque_minus_gravity"],
+        f"max_i |tau_i - g_i(q)| (Nm) at the end; final joint speed "
+        f"{m['final_joint_speed']:.2g} rad/s",
     )
     return out
 
 
-def comparison_rows(results: dict) -> list[dict]:
-    """Every claim of the paper (:data:`lwr_safety.paper.CLAIMS`) beside ours.
-
-    Args:
-        results: results by scenario name; claims of a test not in it say
-            "not run".
-
-    Returns:
-        Dicts with ``test``, ``key``, ``what``, ``paper``, ``ours`` (numbers
-        or short texts), ``ours_text`` (formatted with its unit), ``unit``,
-        ``note`` (how ours was measured) and ``source`` (where in the paper).
-    """
+def _ours(results: dict) -> dict:
+    """Our (value, note) of every claim, by test number then claim key."""
     r1 = results.get(paper.TEST_SCENARIOS[1])
     r2 = results.get(paper.TEST_SCENARIOS[2])
     r3 = results.get(paper.TEST_SCENARIOS[3])
@@ -370,9 +406,12 @@ def comparison_rows(results: dict) -> list[dict]:
                     m2["peak_orientation_angle_deg"], m1["peak_orientation_angle_deg"]
                 ),
                 "largest single-angle orientation error of test 2 / test 1 "
-                "(ratio of the norms: "
+                "(ratio of the geodesic angles: "
                 + _fmt(
-                    m2["peak_orientation_error_deg"] / m1["peak_orientation_error_deg"],
+                    _ratio(
+                        m2["peak_orientation_geodesic_deg"],
+                        m1["peak_orientation_geodesic_deg"],
+                    ),
                     "",
                 )
                 + ")",
@@ -383,24 +422,56 @@ def comparison_rows(results: dict) -> list[dict]:
                 f"{m2['peak_position_error'] * 1e3:.2f} mm (test 2)",
             ),
         }
+    return ours
+
+
+def comparison_rows(results: dict, second: dict | None = None) -> list[dict]:
+    """Every claim of the paper (:data:`lwr_safety.paper.CLAIMS`) beside ours.
+
+    Args:
+        results: results by scenario name; claims of a test not in it say
+            "not run".
+        second: optional results of the same tests under a second set-up
+            (e.g. the hydroelastic sphere), by the same scenario names; each
+            row then also holds ``second``, ``second_text``,
+            ``second_verdict`` and ``second_met``.
+
+    Returns:
+        Dicts with ``test``, ``key``, ``what``, ``paper``, ``ours`` (numbers
+        or short texts), ``ours_text`` (formatted with its unit), ``unit``,
+        ``band`` (in words), ``met`` (True, False, or None where the claim
+        has no band or was not run) and ``verdict`` (in words), ``note`` (how
+        ours was measured) and ``source`` (where in the paper).
+    """
+    ours = _ours(results)
+    extra = _ours(second) if second is not None else None
     rows = []
     for c in paper.CLAIMS:
         value, note = ours[c.test].get(c.key, ("not run", ""))
         unit = c.unit if not isinstance(value, str) else ""
-        rows.append(
-            {
-                "test": c.test,
-                "key": c.key,
-                "what": c.what,
-                "paper": c.paper,
-                "paper_text": _fmt(c.paper, c.unit),
-                "ours": value,
-                "ours_text": _fmt(value, unit),
-                "unit": c.unit,
-                "note": note,
-                "source": c.source,
-            }
-        )
+        met, verdict = paper.verdict(c, value)
+        row = {
+            "test": c.test,
+            "key": c.key,
+            "what": c.what,
+            "paper": c.paper,
+            "paper_text": _fmt(c.paper, c.unit),
+            "ours": value,
+            "ours_text": _fmt(value, unit),
+            "unit": c.unit,
+            "band": paper.band_text(c.band, c.unit),
+            "met": met,
+            "verdict": verdict,
+            "note": note,
+            "source": c.source,
+        }
+        if extra is not None:
+            value2, _ = extra[c.test].get(c.key, ("not run", ""))
+            unit2 = c.unit if not isinstance(value2, str) else ""
+            row["second"] = value2
+            row["second_text"] = _fmt(value2, unit2)
+            row["second_met"], row["second_verdict"] = paper.verdict(c, value2)
+        rows.append(row)
     return rows
 
 
@@ -416,42 +487,75 @@ def _versions() -> str:
     return f"lwr_safety {lwr_safety.__version__}, Drake {drake}"
 
 
-def comparison_markdown(results: dict, tests: Iterable[int] | None = None) -> str:
+SECOND_LABEL = "hydroelastic"
+"""The label of the second set-up's columns in comparison.md."""
+
+
+def _summary(rows: list[dict], key: str) -> str:
+    banded = [row for row in rows if row[key] is not None]
+    met = sum(bool(row[key]) for row in banded)
+    return f"{met} of {len(banded)} banded claims met"
+
+
+def comparison_markdown(
+    results: dict, tests: Iterable[int] | None = None, second: dict | None = None
+) -> str:
     """The comparison table (Markdown) of :func:`comparison_rows`.
 
     Args:
         results: results by scenario name.
         tests: only the claims of these tests (1, 2, 3; 0 for the ratios
             between tests 1 and 2); default all.
+        second: results of the same tests with the hydroelastic sphere, for
+            two more columns; None for none.
     """
     names = {0: "1 vs 2", **{k: f"{k} ({v})" for k, v in paper.TEST_SCENARIOS.items()}}
+    header = ["test", "quantity", "paper", "ours", "band", "verdict"]
+    if second is not None:
+        header += [f"ours, {SECOND_LABEL}", f"verdict, {SECOND_LABEL}"]
+    header += ["how ours is measured", "paper source"]
+    order = [1, 2, 3, 0]
+    rows = sorted(
+        comparison_rows(results, second), key=lambda row: order.index(row["test"])
+    )
+    if tests is not None:
+        wanted = set(tests)
+        rows = [row for row in rows if row["test"] in wanted]
     lines = [
         "# The paper's numbers beside ours",
         "",
         "De Luca and Ferrajoli, IROS 2008, Sect. VI (Simulink) beside lwr_safety "
         "(Drake), written by `lwr-safety reproduce` "
         "(`lwr_safety.reproduce.comparison_markdown`); every number in the "
-        "*ours* column is computed from the logs of the runs named here.",
+        "*ours* columns is computed from the logs of the runs named here. "
+        "Test 1's bands are the targets its scene was calibrated on "
+        "(`lwr_safety.scene_search`); tests 2 and 3 ran on that scene with no "
+        "further tuning, so their verdicts score predictions.",
         "",
         f"Versions: {_versions()}.",
         "",
-        "| test | quantity | paper | ours | how ours is measured | paper source |",
-        "|---|---|---|---|---|---|",
+        f"Point contact (the default): {_summary(rows, 'met')}."
+        + (
+            f" {SECOND_LABEL.capitalize()} sphere: {_summary(rows, 'second_met')}."
+            if second is not None
+            else ""
+        ),
+        "",
+        "| " + " | ".join(header) + " |",
+        "|" + "---|" * len(header),
     ]
-    order = [1, 2, 3, 0]
-    rows = sorted(comparison_rows(results), key=lambda row: order.index(row["test"]))
-    if tests is not None:
-        wanted = set(tests)
-        rows = [row for row in rows if row["test"] in wanted]
     for row in rows:
         cells = [
             names[row["test"]],
             row["what"],
             row["paper_text"],
             row["ours_text"],
-            row["note"],
-            row["source"],
+            row["band"],
+            row["verdict"],
         ]
+        if second is not None:
+            cells += [row["second_text"], row["second_verdict"]]
+        cells += [row["note"], row["source"]]
         lines.append(
             "| " + " | ".join(str(c).replace("|", "\\|") for c in cells) + " |"
         )
@@ -460,7 +564,10 @@ def comparison_markdown(results: dict, tests: Iterable[int] | None = None) -> st
         "| scenario | wall time | real-time factor | integrator steps |",
         "|---|---|---|---|",
     ]
-    for name, result in results.items():
+    runs = list(results.items())
+    if second is not None:
+        runs += [(f"{name} ({SECOND_LABEL})", r) for name, r in second.items()]
+    for name, result in runs:
         s = result.stats
         rtf = s.get("real_time_factor")
         lines.append(
@@ -470,10 +577,10 @@ def comparison_markdown(results: dict, tests: Iterable[int] | None = None) -> st
     return "\n".join(lines) + "\n"
 
 
-def write_comparison(results: dict, out_dir) -> Path:
+def write_comparison(results: dict, out_dir, second: dict | None = None) -> Path:
     """Writes ``comparison.md``."""
     path = Path(out_dir) / COMPARISON_FILE
-    path.write_text(comparison_markdown(results))
+    path.write_text(comparison_markdown(results, second=second))
     return path
 
 
@@ -489,6 +596,10 @@ def expected_files(
     return files
 
 
+HYDROELASTIC_OVERRIDE = "obstacle.contact_model=hydroelastic"
+"""The override that swaps the point-contact sphere for the hydroelastic one."""
+
+
 def reproduce(
     out_dir,
     names: Sequence[str] = PAPER_SCENARIOS,
@@ -496,6 +607,7 @@ def reproduce(
     html: bool = True,
     progress: bool = True,
     log: Callable[[str], None] = _log,
+    hydroelastic: bool = True,
 ) -> dict:
     """Runs the paper's tests and writes figures, metrics, table, animations.
 
@@ -506,6 +618,11 @@ def reproduce(
         html: write the HTML animations.
         progress: draw progress bars on stderr.
         log: where the per-scenario announcements go.
+        hydroelastic: also run every scenario with the compliant
+            hydroelastic sphere on the same scene (saved in
+            ``out_dir/hydroelastic/``), as two more columns of the
+            comparison, so that a reader sees which claims survive the
+            contact model.
 
     Returns:
         The results, by scenario name.
@@ -514,9 +631,19 @@ def reproduce(
     results = run_scenarios(
         folder, names, overrides, html=html, progress=progress, log=log
     )
+    second = None
+    if hydroelastic:
+        second = run_scenarios(
+            folder / SECOND_LABEL,
+            names,
+            [*overrides, HYDROELASTIC_OVERRIDE],
+            html=False,
+            progress=progress,
+            log=log,
+        )
     figures = write_figures(results, folder)
-    write_metrics_json(results, folder)
-    write_comparison(results, folder)
+    write_metrics_json(results, folder, second)
+    write_comparison(results, folder, second)
     log(
         f"wrote {len(figures)} figures, {METRICS_FILE} and {COMPARISON_FILE} "
         f"in {folder}"

@@ -29,6 +29,13 @@ PAPER_EFFORT_LIMITS = [200.0, 200.0, 100.0, 100.0, 100.0, 40.0, 40.0]
 """The paper's maximum joint torques (Nm), Sect. VI."""
 
 
+REFLECTED_INERTIA = [3.184, 3.281, 2.01, 1.92, 0.776, 0.391, 0.399]
+"""The LWR's reflected actuator inertias, link side (kg m^2): Jubien,
+Gautier and Janot (2014) for joints 3-7; joints 1 and 2 derived from their
+grouped base parameters ZZ1R and ZZ2R and this model's links (the
+derivation is in models/README.md)."""
+
+
 def _vec(*values):
     return dc.field(default_factory=lambda: [float(v) for v in values])
 
@@ -45,8 +52,11 @@ class RobotConfig:
     v0: list[float] = _vec(0, 0, 0, 0, 0, 0, 0)
     # Reflected actuator (rotor) inertia on each joint, link side (kg m^2),
     # 7 values. Added to the diagonal of M(q) for both the simulated arm and
-    # the controller's model. Zero = the link-side rigid-body model alone.
-    reflected_inertia: list[float] = _vec(0, 0, 0, 0, 0, 0, 0)
+    # the controller's model, as the paper's M(q) includes them. The default
+    # is the LWR's as identified by Jubien, Gautier and Janot (2014), joints
+    # 1 and 2 derived from their grouped parameters (models/README.md).
+    # Zero = the link-side rigid-body model alone.
+    reflected_inertia: list[float] = _vec(*REFLECTED_INERTIA)
     # Actuator torque limits (Nm), 7 values: the commanded torque is
     # saturated at these. The paper's maximum torques by default.
     effort_limits: list[float] = dc.field(

@@ -24,7 +24,7 @@ def reproduce_dir(tmp_path_factory):
     from lwr_safety.reproduce import reproduce
 
     out = tmp_path_factory.mktemp("reproduce")
-    reproduce(out)
+    reproduce(out, hydroelastic=False)
     return out
 
 

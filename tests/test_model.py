@@ -27,7 +27,7 @@ from lwr_safety.plant import (
     effort_limits,
     make_arm_plant,
 )
-from lwr_safety.scenario import PAPER_EFFORT_LIMITS, RobotConfig
+from lwr_safety.scenario import PAPER_EFFORT_LIMITS, REFLECTED_INERTIA, RobotConfig
 
 JOINT_NAMES = [f"lwr_joint_{i}" for i in range(1, 8)]
 GRAVITY = 9.81  # m/s^2, Drake's and Pinocchio's default.
@@ -449,3 +449,96 @@ def test_gravity_sign_when_leaning(arm, q2):
     l_c = np.dot(masses, com_z) / m_up
     # The small x/y CoM offsets change g_2 by well under 2 %.
     assert g[1] == pytest.approx(-m_up * GRAVITY * l_c * np.sin(q2), rel=0.02)
+
+
+# Jubien, Gautier and Janot (IFAC 2014), identified base parameters of the
+# LWR in Khalil-Kleinfinger modified DH (alpha = 0, pi/2, -pi/2, -pi/2, pi/2,
+# pi/2, -pi/2; r3 = 0.4 m, r5 = 0.39 m; all d = 0).
+_JUBIEN_ZZ1R = 3.20  # kg m^2
+_JUBIEN_ZZ2R = 4.46  # kg m^2
+_JUBIEN_IA3_7 = [2.01, 1.92, 0.776, 0.391, 0.399]  # kg m^2
+_R3 = 0.4  # m, shoulder to elbow
+
+
+def _about(link: dict, origin, axis) -> float:
+    """Moment of inertia of a link about the line through origin along axis.
+
+    From the URDF's numbers (mass, centre of mass, inertia about it, link
+    frame aligned with the world at q = 0), by the parallel-axis theorem.
+    """
+    axis = np.asarray(axis, dtype=float)
+    r = np.asarray(link["com"]) + np.asarray(link["origin"]) - np.asarray(origin)
+    r_perp = r - axis * (r @ axis)
+    return float(axis @ link["inertia"] @ axis + link["mass"] * (r_perp @ r_perp))
+
+
+def _urdf_links() -> dict:
+    """Each link's mass, CoM, inertia at the CoM and frame origin at q = 0."""
+    root = ET.parse(arm_model_path()).getroot()
+    origins = {"lwr_base_link": np.zeros(3)}
+    for joint in root.findall("joint"):
+        parent = joint.find("parent").get("link")
+        child = joint.find("child").get("link")
+        xyz = np.array([float(v) for v in joint.find("origin").get("xyz").split()])
+        origins[child] = origins[parent] + xyz  # all frames aligned at q = 0
+    links = {}
+    for link in root.findall("link"):
+        inertial = link.find("inertial")
+        if inertial is None:
+            continue
+        i = inertial.find("inertia").attrib
+        inertia = np.array(
+            [
+                [float(i["ixx"]), float(i["ixy"]), float(i["ixz"])],
+                [float(i["ixy"]), float(i["iyy"]), float(i["iyz"])],
+                [float(i["ixz"]), float(i["iyz"]), float(i["izz"])],
+            ]
+        )
+        com = [float(v) for v in inertial.find("origin").get("xyz").split()]
+        links[link.get("name")] = {
+            "mass": float(inertial.find("mass").get("value")),
+            "com": np.array(com),
+            "inertia": inertia,
+            "origin": origins[link.get("name")],
+        }
+    return links
+
+
+def test_default_reflected_inertias_follow_from_jubiens_grouped_parameters():
+    """IA1, IA2 = Jubien's ZZ1R, ZZ2R less this model's grouped link terms.
+
+    With every alpha = +-pi/2 and d = 0 the grouping rules give
+    ZZ1R = ZZ1 + YY2 + IA1 and ZZ2R = ZZ2 + YY3 + 2 r3 MZ3 + r3^2 (M3 + ... +
+    M7) + IA2, each inertia about the origin of its modified-DH frame: the
+    shoulder for links 1 and 2, the elbow for link 3 (z3 from the shoulder
+    to the elbow). At q = 0 (arm straight up) z1, y2 and z3 are vertical, z2
+    and y3 horizontal, across the arm.
+    """
+    links = _urdf_links()
+    shoulder = np.array([0.0, 0.0, 0.3105])
+    elbow = shoulder + [0.0, 0.0, _R3]
+    up, across = [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]
+    zz1 = _about(links["lwr_link_1"], shoulder, up)
+    yy2 = _about(links["lwr_link_2"], shoulder, up)
+    zz2 = _about(links["lwr_link_2"], shoulder, across)
+    yy3 = _about(links["lwr_link_3"], elbow, across)
+    link3 = links["lwr_link_3"]
+    mz3 = link3["mass"] * (link3["origin"][2] + link3["com"][2] - elbow[2])
+    m3_7 = sum(links[f"lwr_link_{k}"]["mass"] for k in range(3, 8))
+    ia1 = _JUBIEN_ZZ1R - zz1 - yy2
+    ia2 = _JUBIEN_ZZ2R - zz2 - yy3 - 2 * _R3 * mz3 - _R3**2 * m3_7
+    assert ia1 > 0 and ia2 > 0  # physical
+    derived = [ia1, ia2, *_JUBIEN_IA3_7]
+    # The defaults are the derived values rounded to 1e-3 kg m^2.
+    np.testing.assert_allclose(REFLECTED_INERTIA, derived, atol=5e-4)
+    assert RobotConfig().reflected_inertia == REFLECTED_INERTIA
+    # And they reach the robot's M(q) diagonal, over the link-side model.
+    plant = make_arm_plant(RobotConfig())
+    bare = make_arm_plant(RobotConfig(reflected_inertia=[0.0] * 7))
+    q = np.array([0.3, 0.7, -0.4, -1.2, 0.5, 0.9, -0.2])
+    M = []
+    for p in (plant, bare):
+        context = p.CreateDefaultContext()
+        p.SetPositions(context, q)
+        M.append(p.CalcMassMatrix(context))
+    np.testing.assert_allclose(np.diag(M[0] - M[1]), REFLECTED_INERTIA, atol=1e-12)

@@ -1,0 +1,563 @@
+"""A seeded search for the paper's scene, calibrated on its test 1 alone.
+
+The paper gives neither its initial configuration nor where its sphere is
+("approximately halfway and above the path, close to the elbow"). This module
+chooses them: the initial joint positions ``robot.q0`` (which fix the line's
+start point, the constant orientation and the elbow's self-motion), the
+horizontal direction of the line ``trajectory.direction`` and the sphere
+centre ``obstacle.position``, so that the paper's test 1 (``no_relaxation``)
+shows what the paper reports of it. Tests 2 and 3 are never run here: on the
+chosen scene they are predictions.
+
+The search, for a seed:
+
+1. **Start poses.** q0 is drawn uniformly within bounds (:data:`Q0_LOW`,
+   :data:`Q0_HIGH`), the line's azimuth uniformly in [0, 2 pi). A pose is
+   kept if its wrist stays reachable along the whole 0.89 m line, no two
+   non-adjacent links of the arm touch at q0, and test 1 *without the
+   sphere* (free motion) tracks the line (peak position error below
+   :data:`MAX_FREE_ERROR`) with every joint within :data:`MAX_LIMIT_FRACTION`
+   of its position limit at every sample.
+2. **Sphere placements.** From the free motion's joint trajectory, sphere
+   centres are drawn next to the link-4 capsule at an instant in
+   [:data:`SPHERE_TIME_LOW`, :data:`SPHERE_TIME_HIGH`], overlapping it by
+   :data:`DEPTH_LOW` to :data:`DEPTH_HIGH` there, and kept if, swept against
+   the free motion, the sphere is first touched by link 4 between 0.2 and
+   0.3 s, by no other link before 0.6 s, and lies above the line (higher
+   than the end effector).
+3. **Test 1 runs.** Each kept placement is simulated with the full test-1
+   scenario; its :func:`objective` scores the paper's test-1 observables.
+4. **Refinement.** The best placements are perturbed (sphere centre, seeded
+   normal steps of :data:`REFINE_STEP`) and kept when they score better.
+
+The objective (:func:`objective`, smaller is better) is a sum of one term per
+test-1 observable, each the deviation divided by its band: inside the band a
+term is below 1 (quadratic), outside it grows linearly with slope 10:
+
+- first contact on link 4 at 0.25 +- 0.05 s;
+- three impacts on link 4 between 0.25 and 0.5 s (a term per missing or
+  extra impact), no impact on any other link before 0.6 s;
+- peak contact force 55 N +- 25 %;
+- contact-point speed 2.3 m/s +- 25 %, for the best-matching of three
+  definitions (at the start of the peak impact, at its peak force, the
+  largest during it);
+- a bonus of -0.5 for a last isolated impact on link 5 between 0.6 and
+  0.8 s, and 1 per joint that leaves its position limits.
+
+Run it with ``python -m lwr_safety.scene_search --seed 0 --out DIR``: it
+writes ``scene_search.json`` (the seed, the bounds, every candidate evaluated
+with its metrics and score) and ``best_scene.yaml`` (a scenario file holding
+the best scene, loadable with ``load_scenario``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses as dc
+import json
+import math
+import sys
+import time as wall_clock
+from pathlib import Path
+
+import numpy as np
+from pydrake.geometry import Capsule, Cylinder, Sphere
+from pydrake.systems.framework import DiagramBuilder
+
+from lwr_safety.kinematics import task_pose
+from lwr_safety.plant import LINK_NAMES, add_scene_plant, make_arm_plant
+from lwr_safety.scenario import Scenario, load_scenario, scenario_to_yaml
+from lwr_safety.simulation import simulate
+
+BODY_NAMES = ["lwr_base_link"] + LINK_NAMES
+"""The arm's bodies, in the slot order of the contact logs (base = 0)."""
+
+Q0_LOW = np.array([-2.4, -0.2, -2.4, -2.0, -2.4, -1.6, -2.4])
+"""Lower bounds of the drawn q0 (rad): 80 % of the joint limits, the
+shoulder leaning forward and the elbow bent one way (q4 < 0)."""
+Q0_HIGH = np.array([2.4, 1.3, 2.4, -0.6, 2.4, 1.6, 2.4])
+"""Upper bounds of the drawn q0 (rad)."""
+
+MAX_REACH = 0.76
+"""Largest shoulder-to-wrist distance allowed along the line (m): the arm's
+0.79 m less a margin against the stretched singularity."""
+MIN_LINE_HEIGHT = 0.1
+"""Lowest height of the line above the base (m)."""
+MIN_AXIS_DISTANCE = 0.12
+"""Smallest distance of the wrist from the joint-1 axis along the line (m)."""
+MAX_FREE_ERROR = 1.0e-3
+"""Largest position error accepted in free motion (m)."""
+MAX_LIMIT_FRACTION = 0.95
+"""Largest fraction of a joint position limit reached in free motion."""
+DEPTH_LOW, DEPTH_HIGH = 0.002, 0.06
+"""How deep the free-moving link 4 would sink into a drawn sphere (m)."""
+SPHERE_TIME_LOW, SPHERE_TIME_HIGH = 0.24, 0.40
+"""The window of the free motion in which sphere centres are drawn (s)."""
+MAX_RUN_WALL_TIME = 20.0
+"""A run that takes longer than this (s of wall time) is given up: a stiff
+path, near a singularity, is not a scene to keep."""
+REFINE_STEP = 0.005
+"""Standard deviation of a refinement step of the sphere centre (m)."""
+
+PAPER_TEST1 = {
+    "first_contact_time": (0.25, 0.05),  # s, target and band
+    "impacts_window": (0.25, 0.5),  # s
+    "num_impacts": 3,
+    "peak_contact_force": (55.0, 0.25),  # N, relative band
+    "contact_speed": (2.3, 0.25),  # m/s, relative band
+    "link5_window": (0.6, 0.8),  # s
+}
+"""The paper's test-1 observables the objective scores (Sect. VI)."""
+
+SPEED_DEFINITIONS = {
+    "contact_speed_at_peak_impact": "at the start of the peak impact",
+    "contact_speed_at_peak_force": "at the peak force",
+    "max_contact_speed_at_peak_impact": "the largest during the peak impact",
+}
+"""The three contact-speed metrics compared with the paper's 2.3 m/s."""
+
+
+class _TooSlowError(RuntimeError):
+    """A run exceeded :data:`MAX_RUN_WALL_TIME`."""
+
+
+def _run(scenario: Scenario):
+    """simulate(scenario), or None if it fails or takes too long."""
+    start = wall_clock.perf_counter()
+
+    def watch(t: float) -> None:
+        if wall_clock.perf_counter() - start > MAX_RUN_WALL_TIME:
+            raise _TooSlowError(f"gave up at t = {t:.3f} s")
+
+    try:
+        return simulate(scenario, progress=watch)
+    except RuntimeError:
+        return None
+
+
+def _term(deviation: float) -> float:
+    """One objective term: quadratic inside the band (|x| <= 1), then linear."""
+    x = abs(deviation)
+    return x * x if x <= 1.0 else 1.0 + 10.0 * (x - 1.0)
+
+
+def objective(metrics: dict, limit_fraction: float = 0.0) -> tuple[float, dict]:
+    """Scores a test-1 run against the paper's test-1 observables.
+
+    Args:
+        metrics: the run's metrics (:func:`lwr_safety.metrics.compute_metrics`).
+        limit_fraction: the largest fraction of a joint position limit reached.
+
+    Returns:
+        (score, terms): the sum, smaller is better, and each term by name.
+    """
+    target = PAPER_TEST1
+    impacts = metrics["impacts"]
+    terms = {}
+    on4 = [i for i in impacts if i["links"] == ["link 4"]]
+    if not on4 or impacts[0]["links"] != ["link 4"]:
+        terms["first_contact"] = 20.0
+    else:
+        t0, band = target["first_contact_time"]
+        terms["first_contact"] = _term((impacts[0]["start"] - t0) / band)
+    low, high = target["impacts_window"]
+    # An impact that starts in the window (with the first-contact band's
+    # slack at its start) counts towards the three.
+    slack = target["first_contact_time"][1]
+    window = [i for i in on4 if low - slack <= i["start"] <= high]
+    terms["num_impacts"] = 2.0 * abs(len(window) - target["num_impacts"])
+    others = [
+        i for i in impacts if i["links"] != ["link 4"] and i["start"] < low + 0.35
+    ]
+    terms["other_links"] = 5.0 * len(others)
+    force, rel = target["peak_contact_force"]
+    terms["peak_force"] = _term(
+        math.log(metrics["peak_contact_force"] / force) / math.log(1.0 + rel)
+        if metrics["peak_contact_force"] > 0
+        else 10.0
+    )
+    speed, rel = target["contact_speed"]
+    speeds = [metrics[k] for k in SPEED_DEFINITIONS if metrics.get(k)]
+    terms["contact_speed"] = min(
+        (_term(math.log(v / speed) / math.log(1.0 + rel)) for v in speeds if v > 0),
+        default=20.0,
+    )
+    low5, high5 = target["link5_window"]
+    link5 = [i for i in impacts if "link 5" in i["links"] and low5 <= i["start"]]
+    terms["link5_bonus"] = -0.5 if any(i["start"] <= high5 for i in link5) else 0.0
+    terms["joint_limits"] = 1.0 if limit_fraction > 1.0 else 0.0
+    return float(sum(terms.values())), terms
+
+
+@dc.dataclass
+class ArmGeometry:
+    """The arm's collision shapes as swept segments: capsules and spheres.
+
+    A cylinder is taken as the capsule of the same radius and length (a
+    slight over-estimate at its ends, for screening only: the simulation
+    decides). ``ends`` holds each shape's segment end points in its body
+    frame, (k, 2, 3); ``radius`` (k,); ``slot`` the body (0 base .. 7).
+    """
+
+    slot: np.ndarray
+    radius: np.ndarray
+    ends: np.ndarray
+
+    @classmethod
+    def from_scenario(cls, scenario: Scenario) -> ArmGeometry:
+        """Reads the shapes of the scene plant built from ``scenario``."""
+        builder = DiagramBuilder()
+        plant, scene_graph, _ = add_scene_plant(builder, scenario)
+        inspector = scene_graph.model_inspector()
+        slots, radii, ends = [], [], []
+        for slot, name in enumerate(BODY_NAMES):
+            for geometry in plant.GetCollisionGeometriesForBody(
+                plant.GetBodyByName(name)
+            ):
+                shape = inspector.GetShape(geometry)
+                X_BG = inspector.GetPoseInFrame(geometry)
+                if isinstance(shape, Capsule | Cylinder):
+                    half = 0.5 * shape.length()
+                elif isinstance(shape, Sphere):
+                    half = 0.0
+                else:
+                    raise TypeError(f"unsupported arm shape {type(shape).__name__}")
+                axis = X_BG.rotation().col(2) * half
+                p = X_BG.translation()
+                slots.append(slot)
+                radii.append(shape.radius())
+                ends.append([p - axis, p + axis])
+        return cls(np.array(slots), np.array(radii), np.array(ends))
+
+    def world_segments(self, arm_plant, q: np.ndarray) -> np.ndarray:
+        """The shapes' segment end points in the world (T, k, 2, 3) along q (T, n)."""
+        context = arm_plant.CreateDefaultContext()
+        bodies = [arm_plant.GetBodyByName(BODY_NAMES[s]) for s in self.slot]
+        out = np.empty((len(q), len(self.slot), 2, 3))
+        for t, q_t in enumerate(q):
+            arm_plant.SetPositions(context, q_t)
+            for k, body in enumerate(bodies):
+                X_WB = arm_plant.EvalBodyPoseInWorld(context, body)
+                out[t, k] = (X_WB.rotation().matrix() @ self.ends[k].T).T + (
+                    X_WB.translation()
+                )
+        return out
+
+
+def segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance from points p to segments [a, b], broadcast over leading axes."""
+    ab = b - a
+    length2 = np.sum(ab * ab, axis=-1)
+    u = np.sum((p - a) * ab, axis=-1) / np.where(length2 > 0, length2, 1.0)
+    u = np.clip(u, 0.0, 1.0)
+    closest = a + u[..., None] * ab
+    return np.linalg.norm(p - closest, axis=-1)
+
+
+def self_contact_pairs(geometry: ArmGeometry, segments: np.ndarray) -> list:
+    """Pairs of bodies three or more apart whose shapes overlap, at one pose.
+
+    Args:
+        geometry: the arm's shapes.
+        segments: their world segments at the pose, (k, 2, 3).
+
+    Returns:
+        [(body i, body j, overlap in m)], bodies at least three apart in the
+        chain: neighbours share a joint, and bodies two apart overlap by
+        construction across the elbow's and the wrist's housings.
+    """
+    pairs = []
+    k = len(geometry.slot)
+    for i in range(k):
+        for j in range(i + 1, k):
+            si, sj = geometry.slot[i], geometry.slot[j]
+            if abs(si - sj) < 3:
+                continue
+            # Segment-segment distance by dense sampling of one segment.
+            s = np.linspace(0.0, 1.0, 41)[:, None]
+            points = segments[i, 0] + s * (segments[i, 1] - segments[i, 0])
+            d = np.min(segment_distance(points, segments[j, 0], segments[j, 1]))
+            overlap = geometry.radius[i] + geometry.radius[j] - d
+            if overlap > 0:
+                pairs.append((int(si), int(sj), float(overlap)))
+    return pairs
+
+
+def _wrist_reachable(arm_plant, q0: np.ndarray, direction: np.ndarray, length):
+    context = arm_plant.CreateDefaultContext()
+    arm_plant.SetPositions(context, q0)
+    p_WW = arm_plant.EvalBodyPoseInWorld(
+        context, arm_plant.GetBodyByName("lwr_link_6")
+    ).translation()
+    p_WS = arm_plant.EvalBodyPoseInWorld(
+        context, arm_plant.GetBodyByName("lwr_link_2")
+    ).translation()
+    if task_pose(arm_plant, context)[2] < MIN_LINE_HEIGHT:
+        return False
+    for s in np.linspace(0.0, length, 12):
+        w = p_WW + s * direction
+        if np.linalg.norm(w - p_WS) > MAX_REACH:
+            return False
+        if np.linalg.norm(w[:2]) < MIN_AXIS_DISTANCE:
+            return False
+    return True
+
+
+def _scene(base: Scenario, q0, direction, sphere=None) -> Scenario:
+    robot = dc.replace(base.robot, q0=[float(v) for v in q0])
+    trajectory = dc.replace(
+        base.trajectory, direction=[float(v) for v in direction], start=[]
+    )
+    obstacle = (
+        dc.replace(base.obstacle, enabled=False)
+        if sphere is None
+        else dc.replace(
+            base.obstacle, enabled=True, position=[float(v) for v in sphere]
+        )
+    )
+    return dc.replace(base, robot=robot, trajectory=trajectory, obstacle=obstacle)
+
+
+def _limit_fraction(arm_plant, q: np.ndarray) -> float:
+    upper = arm_plant.GetPositionUpperLimits()
+    lower = arm_plant.GetPositionLowerLimits()
+    return float(np.max(np.maximum(q / upper, q / lower)))
+
+
+def _speed_fraction(arm_plant, v: np.ndarray) -> list[float]:
+    return (np.max(np.abs(v), axis=0) / arm_plant.GetVelocityUpperLimits()).tolist()
+
+
+def _draw_spheres(rng, geometry, segments, time, z_line, radius, count):
+    """Sphere centres beside link 4, swept against the free motion."""
+    link4 = np.flatnonzero(geometry.slot == 4)[0]
+    chosen = []
+    early = time < 0.6
+    for _ in range(count * 40):
+        if len(chosen) == count:
+            break
+        t_m = rng.uniform(SPHERE_TIME_LOW, SPHERE_TIME_HIGH)
+        k = int(np.argmin(np.abs(time - t_m)))
+        a, b = segments[k, link4]
+        axis = (b - a) / np.linalg.norm(b - a)
+        # A random direction normal to the capsule axis.
+        n = rng.normal(size=3)
+        n -= axis * (n @ axis)
+        n /= np.linalg.norm(n)
+        depth = rng.uniform(DEPTH_LOW, DEPTH_HIGH)
+        centre = (
+            a
+            + rng.uniform(0.0, 1.0) * (b - a)
+            + n * (geometry.radius[link4] + radius - depth)
+        )
+        if centre[2] <= z_line:
+            continue
+        d = segment_distance(centre, segments[:, :, 0], segments[:, :, 1])
+        gap = d - geometry.radius - radius  # (T, k)
+        touching = gap < 0.0
+        first = np.flatnonzero(np.any(touching, axis=1))
+        if first.size == 0:
+            continue
+        t_first = time[first[0]]
+        if not 0.2 <= t_first <= 0.3:
+            continue
+        if not np.any(touching[first[0], geometry.slot == 4]):
+            continue
+        if np.any(touching[early][:, geometry.slot != 4]):
+            continue
+        chosen.append(centre)
+    return chosen
+
+
+def _record(kind, q0, direction, sphere, result, score, terms, free) -> dict:
+    m = result.metrics
+    return {
+        "kind": kind,
+        "q0": [float(v) for v in q0],
+        "direction": [float(v) for v in direction],
+        "sphere": [float(v) for v in sphere],
+        "score": score,
+        "terms": terms,
+        "peak_contact_force": m["peak_contact_force"],
+        "speeds": {k: m.get(k) for k in SPEED_DEFINITIONS},
+        "impacts": [
+            {key: i[key] for key in ("start", "end", "peak_force", "links")}
+            for i in m["impacts"]
+        ],
+        "free_motion": free,
+    }
+
+
+def search(
+    seed: int = 0,
+    poses: int = 30,
+    spheres: int = 6,
+    refine: int = 40,
+    keep: int = 3,
+    base: Scenario | None = None,
+    progress=None,
+) -> dict:
+    """Runs the seeded search; returns every record and the best scene.
+
+    Args:
+        seed: the seed of every random draw (the search is deterministic).
+        poses: how many start poses pass step 1 before the search moves on.
+        spheres: sphere placements drawn per start pose (step 2).
+        refine: refinement runs in all (step 4), spread over the best
+            ``keep`` scenes.
+        keep: how many of the best scenes are refined.
+        base: the test-1 scenario to start from (``no_relaxation``).
+        progress: a callable receiving one line of text per run, or None.
+
+    Returns:
+        A JSON-ready dict: ``seed``, ``bounds``, ``records`` (every test-1
+        run), ``best`` (the record of the best scene).
+    """
+    say = progress or (lambda line: None)
+    base = load_scenario("no_relaxation") if base is None else base
+    rng = np.random.default_rng(seed)
+    arm_plant = make_arm_plant(base.robot)
+    geometry = ArmGeometry.from_scenario(_scene(base, base.robot.q0, [1, 0, 0]))
+    radius = base.obstacle.radius
+    length = base.trajectory.length
+    records = []
+    found = attempts = 0
+    while found < poses and attempts < 50 * poses:
+        attempts += 1
+        q0 = rng.uniform(Q0_LOW, Q0_HIGH)
+        azimuth = rng.uniform(0.0, 2.0 * math.pi)
+        direction = np.array([math.cos(azimuth), math.sin(azimuth), 0.0])
+        if not _wrist_reachable(arm_plant, q0, direction, length):
+            continue
+        segments0 = geometry.world_segments(arm_plant, q0[None, :])[0]
+        if self_contact_pairs(geometry, segments0):
+            continue
+        free = _run(_scene(base, q0, direction))
+        if free is None:
+            continue
+        q = free.logs["q"]
+        fraction = _limit_fraction(arm_plant, q)
+        if (
+            free.metrics["peak_position_error"] > MAX_FREE_ERROR
+            or fraction > MAX_LIMIT_FRACTION
+        ):
+            continue
+        found += 1
+        time = free.logs["time"]
+        segments = geometry.world_segments(arm_plant, q)
+        context = arm_plant.CreateDefaultContext()
+        arm_plant.SetPositions(context, q0)
+        z_line = task_pose(arm_plant, context)[2]
+        free_info = {
+            "limit_fraction": fraction,
+            "speed_fraction": _speed_fraction(arm_plant, free.logs["v"]),
+        }
+        for sphere in _draw_spheres(
+            rng, geometry, segments, time, z_line, radius, spheres
+        ):
+            result = _run(_scene(base, q0, direction, sphere))
+            if result is None:
+                continue
+            score, terms = objective(
+                result.metrics, _limit_fraction(arm_plant, result.logs["q"])
+            )
+            records.append(
+                _record("draw", q0, direction, sphere, result, score, terms, free_info)
+            )
+            say(
+                f"pose {found}/{poses}: score {score:7.2f}, peak "
+                f"{result.metrics['peak_contact_force']:6.1f} N, "
+                f"{result.metrics['num_impacts']} impacts"
+            )
+    best = sorted(records, key=lambda r: r["score"])[:keep]
+    for k in range(refine):
+        parent = best[k % len(best)] if best else None
+        if parent is None:
+            break
+        sphere = np.array(parent["sphere"]) + rng.normal(scale=REFINE_STEP, size=3)
+        result = _run(_scene(base, parent["q0"], parent["direction"], sphere))
+        if result is None:
+            continue
+        score, terms = objective(
+            result.metrics, _limit_fraction(arm_plant, result.logs["q"])
+        )
+        record = _record(
+            "refine",
+            parent["q0"],
+            parent["direction"],
+            sphere,
+            result,
+            score,
+            terms,
+            parent["free_motion"],
+        )
+        records.append(record)
+        if score < parent["score"]:
+            best[k % len(best)] = record
+        say(
+            f"refine {k + 1}/{refine}: score {score:7.2f} "
+            f"(parent {parent['score']:.2f})"
+        )
+    overall = min(records, key=lambda r: r["score"]) if records else None
+    return {
+        "seed": seed,
+        "bounds": {
+            "q0_low": Q0_LOW.tolist(),
+            "q0_high": Q0_HIGH.tolist(),
+            "max_reach": MAX_REACH,
+            "min_axis_distance": MIN_AXIS_DISTANCE,
+            "min_line_height": MIN_LINE_HEIGHT,
+            "max_free_error": MAX_FREE_ERROR,
+            "max_limit_fraction": MAX_LIMIT_FRACTION,
+            "sphere_time_window": [SPHERE_TIME_LOW, SPHERE_TIME_HIGH],
+            "sphere_depth": [DEPTH_LOW, DEPTH_HIGH],
+            "refine_step": REFINE_STEP,
+        },
+        "targets": PAPER_TEST1,
+        "attempts": attempts,
+        "records": records,
+        "best": overall,
+    }
+
+
+def best_scenario(record: dict, base: Scenario | None = None) -> Scenario:
+    """The test-1 scenario holding the scene of a search record."""
+    base = load_scenario("no_relaxation") if base is None else base
+    return _scene(base, record["q0"], record["direction"], record["sphere"])
+
+
+def main(argv=None) -> int:
+    """The command line: ``python -m lwr_safety.scene_search --out DIR``."""
+    parser = argparse.ArgumentParser(
+        prog="python -m lwr_safety.scene_search", description=__doc__.split("\n")[0]
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    parser.add_argument("--poses", type=int, default=30, help="start poses kept")
+    parser.add_argument("--spheres", type=int, default=6, help="spheres per pose")
+    parser.add_argument("--refine", type=int, default=40, help="refinement runs")
+    parser.add_argument("--out", required=True, help="output folder")
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    start = wall_clock.perf_counter()
+    report = search(
+        seed=args.seed,
+        poses=args.poses,
+        spheres=args.spheres,
+        refine=args.refine,
+        progress=lambda line: print(
+            f"[{wall_clock.perf_counter() - start:7.1f} s] {line}", flush=True
+        ),
+    )
+    (out / "scene_search.json").write_text(json.dumps(report, indent=1))
+    if report["best"] is None:
+        print("no scene found", file=sys.stderr)
+        return 1
+    scenario = best_scenario(report["best"])
+    (out / "best_scene.yaml").write_text(scenario_to_yaml(scenario))
+    print(f"best score {report['best']['score']:.3f}: {out / 'best_scene.yaml'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
