@@ -45,7 +45,8 @@ term is below 1 (quadratic), outside it grows linearly with slope 10:
   0.8 s, and 1 per joint that leaves its position limits.
 
 Run it with ``python -m lwr_safety.scene_search --seed 0 --out DIR``: it
-writes ``scene_search.json`` (the seed, the bounds, every candidate evaluated
+writes ``scene_search.jsonl`` (each test-1 run as it ends, so an interrupted
+search keeps them), ``scene_search.json`` (the seed, the bounds, every run
 with its metrics and score) and ``best_scene.yaml`` (a scenario file holding
 the best scene, loadable with ``load_scenario``).
 """
@@ -92,6 +93,10 @@ MAX_LIMIT_FRACTION = 0.95
 DEPTH_LOW, DEPTH_HIGH = 0.002, 0.06
 """How deep the free-moving link 4 would sink into a drawn sphere (m)."""
 SPHERE_TIME_LOW, SPHERE_TIME_HIGH = 0.24, 0.40
+MIN_LINK4_SPEED = 0.0
+"""Smallest peak speed of link 4's capsule axis end points over the major
+impacts' window in free motion (m/s) for a start pose to be kept: the
+paper's contact point moves at 2.3 m/s (``--min-link4-speed``)."""
 """The window of the free motion in which sphere centres are drawn (s)."""
 MAX_RUN_WALL_TIME = 20.0
 """A run that takes longer than this (s of wall time) is given up: a stiff
@@ -328,6 +333,15 @@ def _speed_fraction(arm_plant, v: np.ndarray) -> list[float]:
     return (np.max(np.abs(v), axis=0) / arm_plant.GetVelocityUpperLimits()).tolist()
 
 
+def _link4_peak_speed(geometry, segments, time) -> float:
+    """Peak speed of the link-4 capsule axis end points in 0.25-0.5 s (m/s)."""
+    link4 = np.flatnonzero(geometry.slot == 4)[0]
+    ends = segments[:, link4]  # (T, 2, 3)
+    speed = np.linalg.norm(np.diff(ends, axis=0), axis=-1) / np.diff(time)[:, None]
+    window = (time[1:] >= 0.25) & (time[1:] <= 0.5)
+    return float(np.max(speed[window])) if np.any(window) else 0.0
+
+
 def _draw_spheres(rng, geometry, segments, time, z_line, radius, count):
     """Sphere centres beside link 4, swept against the free motion."""
     link4 = np.flatnonzero(geometry.slot == 4)[0]
@@ -394,8 +408,10 @@ def search(
     spheres: int = 6,
     refine: int = 40,
     keep: int = 3,
+    min_link4_speed: float = MIN_LINK4_SPEED,
     base: Scenario | None = None,
     progress=None,
+    on_record=None,
 ) -> dict:
     """Runs the seeded search; returns every record and the best scene.
 
@@ -406,12 +422,17 @@ def search(
         refine: refinement runs in all (step 4), spread over the best
             ``keep`` scenes.
         keep: how many of the best scenes are refined.
+        min_link4_speed: see :data:`MIN_LINK4_SPEED`.
         base: the test-1 scenario to start from (``no_relaxation``).
         progress: a callable receiving one line of text per run, or None.
+        on_record: a callable receiving each record as soon as it is made
+            (e.g. to append it to a file), or None.
 
     Returns:
-        A JSON-ready dict: ``seed``, ``bounds``, ``records`` (every test-1
-        run), ``best`` (the record of the best scene).
+        A JSON-ready dict: ``seed``, ``bounds``, ``free_motions`` (every
+        start pose that passed step 1, with its link-4 peak speed),
+        ``records`` (every test-1 run), ``best`` (the record of the best
+        scene).
     """
     say = progress or (lambda line: None)
     base = load_scenario("no_relaxation") if base is None else base
@@ -421,6 +442,7 @@ def search(
     radius = base.obstacle.radius
     length = base.trajectory.length
     records = []
+    free_motions = []  # every start pose that passed step 1
     found = attempts = 0
     while found < poses and attempts < 50 * poses:
         attempts += 1
@@ -442,13 +464,20 @@ def search(
             or fraction > MAX_LIMIT_FRACTION
         ):
             continue
-        found += 1
         time = free.logs["time"]
         segments = geometry.world_segments(arm_plant, q)
+        link4_speed = _link4_peak_speed(geometry, segments, time)
+        free_motions.append(
+            {"q0": q0.tolist(), "azimuth": azimuth, "link4_peak_speed": link4_speed}
+        )
+        if link4_speed < min_link4_speed:
+            continue
+        found += 1
         context = arm_plant.CreateDefaultContext()
         arm_plant.SetPositions(context, q0)
         z_line = task_pose(arm_plant, context)[2]
         free_info = {
+            "link4_peak_speed": link4_speed,
             "limit_fraction": fraction,
             "speed_fraction": _speed_fraction(arm_plant, free.logs["v"]),
         }
@@ -464,8 +493,10 @@ def search(
             records.append(
                 _record("draw", q0, direction, sphere, result, score, terms, free_info)
             )
+            if on_record is not None:
+                on_record(records[-1])
             say(
-                f"pose {found}/{poses}: score {score:7.2f}, peak "
+                f"pose {found}/{poses} ({attempts} drawn): score {score:7.2f}, peak "
                 f"{result.metrics['peak_contact_force']:6.1f} N, "
                 f"{result.metrics['num_impacts']} impacts"
             )
@@ -492,6 +523,8 @@ def search(
             parent["free_motion"],
         )
         records.append(record)
+        if on_record is not None:
+            on_record(record)
         if score < parent["score"]:
             best[k % len(best)] = record
         say(
@@ -511,10 +544,12 @@ def search(
             "max_limit_fraction": MAX_LIMIT_FRACTION,
             "sphere_time_window": [SPHERE_TIME_LOW, SPHERE_TIME_HIGH],
             "sphere_depth": [DEPTH_LOW, DEPTH_HIGH],
+            "min_link4_speed": min_link4_speed,
             "refine_step": REFINE_STEP,
         },
         "targets": PAPER_TEST1,
         "attempts": attempts,
+        "free_motions": free_motions,
         "records": records,
         "best": overall,
     }
@@ -535,19 +570,34 @@ def main(argv=None) -> int:
     parser.add_argument("--poses", type=int, default=30, help="start poses kept")
     parser.add_argument("--spheres", type=int, default=6, help="spheres per pose")
     parser.add_argument("--refine", type=int, default=40, help="refinement runs")
+    parser.add_argument(
+        "--min-link4-speed",
+        type=float,
+        default=MIN_LINK4_SPEED,
+        help="keep start poses whose link 4 reaches this speed in 0.25-0.5 s (m/s)",
+    )
     parser.add_argument("--out", required=True, help="output folder")
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     start = wall_clock.perf_counter()
+    stream = out / "scene_search.jsonl"
+    stream.write_text("")
+
+    def append(record: dict) -> None:
+        with stream.open("a") as f:
+            f.write(json.dumps(record) + "\n")
+
     report = search(
         seed=args.seed,
         poses=args.poses,
         spheres=args.spheres,
         refine=args.refine,
+        min_link4_speed=args.min_link4_speed,
         progress=lambda line: print(
             f"[{wall_clock.perf_counter() - start:7.1f} s] {line}", flush=True
         ),
+        on_record=append,
     )
     (out / "scene_search.json").write_text(json.dumps(report, indent=1))
     if report["best"] is None:

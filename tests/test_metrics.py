@@ -117,3 +117,76 @@ def test_threshold_based_delay():
     assert impact["torque_above_threshold"]
     assert impact["detection_delay"] == pytest.approx(0.058, abs=1e-9)
     assert impact["detection_delay_from_threshold"] == pytest.approx(0.007, abs=1.5e-3)
+
+
+def test_contact_speed_at_the_start_at_the_peak_and_largest():
+    logs = _logs()
+    t = logs["time"]
+    window = (t >= 0.2) & (t <= 0.26)
+    logs["contact_force"][window] = 40.0 * np.sin(np.pi * (t[window] - 0.2) / 0.06)
+    logs["contact_force"][np.flatnonzero(window)[0]] = 1.0  # above 0.1 N
+    logs["contact_force_links"][:, 4] = logs["contact_force"]
+    # Speed falls linearly from 2 m/s at the start to 1 m/s at the end, then
+    # a spike of 3 m/s late in the contact.
+    logs["contact_speed"][window] = np.linspace(2.0, 1.0, window.sum())
+    logs["contact_speed"][np.flatnonzero(window)[-3]] = 3.0
+    (impact,) = find_impacts(logs)
+    peak = int(np.argmax(logs["contact_force"]))
+    assert impact["speed"] == pytest.approx(2.0)
+    assert impact["speed_at_peak"] == pytest.approx(logs["contact_speed"][peak])
+    assert 1.4 < impact["speed_at_peak"] < 1.6  # the middle of the ramp
+    assert impact["max_speed"] == pytest.approx(3.0)
+    m = compute_metrics(logs, [])
+    assert m["contact_speed_at_peak_force"] == impact["speed_at_peak"]
+    assert m["max_contact_speed_at_peak_impact"] == 3.0
+
+
+def test_geodesic_orientation_error_matches_drakes_rotations():
+    from pydrake.math import RollPitchYaw, RotationMatrix
+
+    rng = np.random.default_rng(3)
+    logs = _logs(20)
+    logs["x"][:, 3:] = rng.uniform(-np.pi, np.pi, (20, 3))
+    logs["x_desired"][:, 3:] = rng.uniform(-np.pi, np.pi, (20, 3))
+    from lwr_safety.metrics import orientation_error_angle
+
+    angle = orientation_error_angle(logs)
+    for k in range(20):
+        R_WD = RotationMatrix(RollPitchYaw(logs["x_desired"][k, 3:]))
+        R_WE = RotationMatrix(RollPitchYaw(logs["x"][k, 3:]))
+        expected = (R_WD @ R_WE.inverse()).ToAngleAxis().angle()
+        assert angle[k] == pytest.approx(expected, abs=1e-7)
+    # A pure 30 deg yaw error is 30 deg.
+    logs = _logs(3)
+    logs["x_desired"][:, 5] = np.radians(30.0)
+    m = compute_metrics(logs, [])
+    assert m["peak_orientation_geodesic_deg"] == pytest.approx(30.0)
+
+
+def test_relative_rest_time_and_abort_joint_and_impact():
+    logs = _logs()
+    t = logs["time"]
+    # Two impacts; the abort comes during the second.
+    for start in (0.2, 0.4):
+        window = (t >= start) & (t <= start + 0.03)
+        logs["contact_force"][window] = 20.0
+        logs["contact_force_links"][window, 4] = 20.0
+    abort = 0.41
+    transitions = [
+        {"time": 0.2, "from": "NOMINAL", "to": "REACTING", "joint": 2, "value": 3.0},
+        {"time": abort, "from": "RELAXED", "to": "ABORTED", "joint": 1, "value": 4.5},
+    ]
+    # Joint 1 decays exponentially from 1 rad/s after the abort (time
+    # constant 0.02 s); joint 2 from 0.1 rad/s: the relative criterion (5 %
+    # of each joint's own peak) holds once exp(-dt / 0.02) < 0.05, at
+    # dt = 0.02 ln 20 = 0.0599 s for both; the absolute one (1e-2 rad/s)
+    # once joint 1 is below 1e-2, at dt = 0.02 ln 100 = 0.0921 s.
+    after = t > abort
+    decay = np.exp(-(t - abort) / 0.02)
+    logs["v"][after, 0] = decay[after]
+    logs["v"][after, 1] = -0.1 * decay[after]
+    m = compute_metrics(logs, transitions)
+    assert m["abort_joint"] == 1 and m["abort_residual"] == 4.5
+    assert m["abort_impact"] == 2
+    assert m["rest_time_relative"] - abort == pytest.approx(0.02 * np.log(20), abs=DT)
+    assert m["rest_time"] - abort == pytest.approx(0.02 * np.log(100), abs=DT)

@@ -164,3 +164,33 @@ def test_comparison_table_puts_every_paper_number_beside_ours(reproduce_dir):
     ]
     ours = float(peak_row.split(" | ")[3].split()[0])
     assert ours == pytest.approx(saved.metrics["peak_contact_force"], rel=1e-2)
+
+
+def test_verdicts_follow_each_band():
+    peak = paper.claim(1, "peak_force")  # 55 N, +-25 %
+    assert paper.verdict(peak, 68.0) == (True, "within +-25 %")
+    met, text = paper.verdict(peak, 130.0)
+    assert met is False and "2.36x" in text and "+-25 %" in text
+    ratio = paper.claim(0, "position_ratio")  # >= 5
+    assert paper.verdict(ratio, 5.0)[0] is True
+    assert paper.verdict(ratio, 2.2)[0] is False
+    orientation = paper.claim(0, "orientation_ratio")  # 3-8
+    assert [paper.verdict(orientation, v)[0] for v in (2.9, 3.0, 8.0, 8.1)] == [
+        False,
+        True,
+        True,
+        False,
+    ]
+    first = paper.claim(1, "first_contact")  # 0.25 +- 0.05 s
+    assert paper.verdict(first, 0.299)[0] is True
+    met, text = paper.verdict(first, 0.4)
+    assert met is False and "+0.15 s" in text
+    impacts = paper.claim(3, "impacts")  # exactly 2
+    assert paper.verdict(impacts, 2)[0] is True
+    assert paper.verdict(impacts, 1) == (False, "differs (1 vs 2)")
+    assert paper.verdict(peak, None)[0] is None
+    assert paper.verdict(paper.claim(1, "link5_residual"), "x")[0] is None
+    # Every claim with a number has a band; only wordings without one lack it.
+    for claim in paper.CLAIMS:
+        if isinstance(claim.paper, int | float):
+            assert claim.band is not None or claim.key == "rest_time", claim.key
