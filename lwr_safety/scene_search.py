@@ -471,6 +471,7 @@ def search(
             {"q0": q0.tolist(), "azimuth": azimuth, "link4_peak_speed": link4_speed}
         )
         if link4_speed < min_link4_speed:
+            say(f"start pose {attempts}: link 4 at {link4_speed:.2f} m/s at most")
             continue
         found += 1
         context = arm_plant.CreateDefaultContext()
