@@ -19,10 +19,12 @@ import weakref
 
 import numpy as np
 from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
+from pydrake.math import RigidTransform
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import (
     BodyIndex,
     JointIndex,
+    ModelInstanceIndex,
     MultibodyForces,
     PrismaticJoint,
     RevoluteJoint,
@@ -332,6 +334,227 @@ class CoriolisTransposeTimesV:
         # (V_k x S_k) . H_k.
         B = (H @ _MOTION_CROSS_SWAPPED).reshape(nv, 6, 6)
         return ((V[:nv, None, :] @ B) @ S[:, :, None]).reshape(nv)
+
+
+def _pose_array(X) -> np.ndarray:
+    """A RigidTransform as its 3 x 4 matrix [R | p]."""
+    return X.GetAsMatrix34()
+
+
+def _motion_transform(X_AB) -> np.ndarray:
+    """The 6 x 6 map of a motion vector from A's to B's coordinates.
+
+    Spatial vectors are [angular; linear], about each frame's origin:
+    w_B = R_BA w_A, v_B = R_BA (v_A - p_AB x w_A).
+    """
+    R_BA = X_AB.rotation().matrix().T
+    p = X_AB.translation()
+    p_cross = np.array([[0, -p[2], p[1]], [p[2], 0, -p[0]], [-p[1], p[0], 0]])
+    X = np.zeros((6, 6))
+    X[:3, :3] = R_BA
+    X[3:, 3:] = R_BA
+    X[3:, :3] = -R_BA @ p_cross
+    return X
+
+
+class UnsupportedPlantError(ValueError):
+    """The plant has something :class:`ArmDynamics` does not model."""
+
+
+class ArmDynamics:
+    """The arm's dynamics and task-frame kinematics in one compiled call.
+
+    The constants of the plant's own tree are read once, from the finalized
+    plant and its default context: for each body moved by a 1-dof joint its
+    parent, the joint's type, axis, X_PF (frame F on the parent) and X_BM
+    (frame M on the child), its spatial inertia (with the bodies welded to
+    it folded in), the reflected inertia of its actuator (rotor inertia x
+    gear ratio^2, which Drake adds to M's diagonal) and its damping; and
+    gravity. They go to the C++ kernel ``lwr_safety._dynamics_kernels``
+    (``ArmModel``), which then computes from (q, v) alone, with no query to
+    the plant: M(q), g(q) (the paper's sign, the torque that holds the arm:
+    -CalcGravityGeneralizedForces), C(q, v) v (CalcBiasTerm), C^T(q, v) v
+    (= dT/dq, see :class:`CoriolisTransposeTimesV`), the joint damping
+    forces f = d v, the pose X_WE of a frame E, its geometric Jacobian
+    (JacobianWrtVariable.kV, about Eo, in W, angular rows first) and its
+    bias acceleration (CalcBiasSpatialAcceleration, the same frames).
+
+    Like Drake's own queries, the values are those of the plant's default
+    parameters: a context whose mass or frame parameters were changed later
+    is not supported.
+
+    Args:
+        plant: a finalized MultibodyPlant whose joints with degrees of
+            freedom are revolute or prismatic, with gravity as its only
+            force element (joint damping allowed).
+        frame_E: the task frame; None for the world frame.
+
+    Raises:
+        UnsupportedPlantError: for another kind of mobile joint (floating
+            bases, ball joints...), another force element (springs,
+            bushings...), or gravity disabled for some model instance.
+        ImportError: the compiled kernel was not built.
+    """
+
+    def __init__(self, plant: MultibodyPlant, frame_E=None):
+        if _kernels is None:
+            raise ImportError(
+                "the compiled kernel lwr_safety._dynamics_kernels was not built "
+                f"({_KERNELS_IMPORT_ERROR}); reinstall the package with a C++ "
+                "compiler (pip install .)"
+            )
+        if not plant.is_finalized():
+            raise ValueError("ArmDynamics needs a finalized plant")
+        n = plant.num_velocities()
+        if plant.num_positions() != n:
+            raise UnsupportedPlantError(
+                f"ArmDynamics needs qdot = v: the plant has "
+                f"{plant.num_positions()} positions and {n} velocities"
+            )
+        if plant.num_force_elements() != 1:
+            raise UnsupportedPlantError(
+                "ArmDynamics models gravity and joint damping only; the plant "
+                f"has {plant.num_force_elements() - 1} other force element(s)"
+            )
+        field = plant.gravity_field()
+        for i in range(plant.num_model_instances()):
+            if not field.is_enabled(ModelInstanceIndex(i)):
+                raise UnsupportedPlantError(
+                    "ArmDynamics needs gravity enabled for every model instance"
+                )
+        context = plant.CreateDefaultContext()
+        inboard = {}
+        for j in plant.GetJointIndices():
+            joint = plant.get_joint(j)
+            inboard[int(joint.child_body().index())] = joint
+        parents = np.full(n, -1, dtype=np.int64)
+        prismatic = np.zeros(n, dtype=np.int64)
+        axes = np.zeros((n, 3))
+        X_PF = np.zeros((n, 3, 4))
+        X_MB = np.zeros((n, 3, 4))
+        inertias = np.zeros((n, 6, 6))
+        damping = np.zeros(n)
+        seen = [False] * n
+        anchors = {0: (-1, RigidTransform())}  # body -> (slot, X_SB).
+
+        def anchor(index):
+            """(slot, X_SB): the moving body S that body B is welded to."""
+            found = anchors.get(index)
+            if found is not None:
+                return found
+            body = plant.get_body(BodyIndex(index))
+            joint = inboard.get(index)
+            if joint is None:
+                raise UnsupportedPlantError(f"body '{body.name()}' has no joint")
+            parent_slot, X_SP = anchor(int(joint.parent_body().index()))
+            X_PF_joint = joint.frame_on_parent().CalcPoseInBodyFrame(context)
+            X_BM_joint = joint.frame_on_child().CalcPoseInBodyFrame(context)
+            if joint.num_velocities() == 0:
+                # A weld: X_PB is fixed; read it at the default state.
+                X_PB = plant.CalcRelativeTransform(
+                    context, joint.parent_body().body_frame(), body.body_frame()
+                )
+                found = (parent_slot, X_SP @ X_PB)
+            elif isinstance(joint, RevoluteJoint | PrismaticJoint):
+                k = joint.velocity_start()
+                if parent_slot >= k:
+                    raise UnsupportedPlantError(
+                        "the plant's velocities are not in topological order"
+                    )
+                parents[k] = parent_slot
+                if isinstance(joint, PrismaticJoint):
+                    prismatic[k] = 1
+                    axes[k] = joint.translation_axis()
+                else:
+                    axes[k] = joint.revolute_axis()
+                X_PF[k] = _pose_array(X_SP @ X_PF_joint)
+                X_MB[k] = _pose_array(X_BM_joint.inverse())
+                damping[k] = joint.default_damping()
+                seen[k] = True
+                found = (k, RigidTransform())
+            else:
+                raise UnsupportedPlantError(
+                    f"ArmDynamics supports revolute and prismatic joints only; "
+                    f"joint '{joint.name()}' is a {joint.type_name()} joint"
+                )
+            anchors[index] = found
+            return found
+
+        for i in range(1, plant.num_bodies()):
+            slot, X_SB = anchor(i)
+            if slot < 0:
+                continue  # Fixed to the world: no kinetic or potential energy.
+            body = plant.get_body(BodyIndex(i))
+            I_B = body.CalcSpatialInertiaInBodyFrame(context).CopyToFullMatrix6()
+            X = _motion_transform(X_SB)  # From S's to B's coordinates.
+            inertias[slot] += X.T @ I_B @ X
+        if not all(seen):
+            raise UnsupportedPlantError("the plant's velocities are not one per joint")
+        reflected = np.zeros(n)
+        for index in plant.GetJointActuatorIndices():
+            actuator = plant.get_joint_actuator(index)
+            reflected[actuator.joint().velocity_start()] += (
+                actuator.calc_reflected_inertia(context)
+            )
+        frame_body, X_BE = -1, RigidTransform()
+        if frame_E is not None:
+            slot, X_SB = anchor(int(frame_E.body().index()))
+            frame_body = slot
+            X_BE = X_SB @ frame_E.CalcPoseInBodyFrame(context)
+            if slot < 0:
+                X_BE = frame_E.CalcPoseInWorld(context)
+        self._n = n
+        self._kernel = _kernels.ArmModel(
+            parents,
+            prismatic,
+            axes,
+            X_PF,
+            X_MB,
+            inertias,
+            reflected,
+            damping,
+            np.asarray(field.gravity_vector(), dtype=float),
+            frame_body,
+            _pose_array(X_BE),
+        )
+        self.kernel = self._kernel
+        """The compiled ``ArmModel`` (its ``observer_terms`` and
+        ``controller_terms`` serve the observer and the controller)."""
+        nn = n * n
+        offsets = np.cumsum([0, nn, n, n, n, n, 12, 6 * n, 6])
+        self._slices = [
+            slice(a, b) for a, b in zip(offsets[:-1], offsets[1:], strict=True)
+        ]
+
+    @property
+    def num_velocities(self) -> int:
+        """The number of velocities n."""
+        return self._n
+
+    def calc(self, q, v) -> dict[str, np.ndarray]:
+        """Every term at (q, v), by name.
+
+        Returns:
+            ``M`` (n x n, kg m^2), ``g`` (n, Nm, the torque that holds the
+            arm), ``Cv`` (C(q, v) v, Nm), ``CTv`` (C^T(q, v) v = dT/dq, Nm),
+            ``f`` (the joint damping forces d v, Nm), ``X_WE`` (3 x 4,
+            [R_WE | p_WE]), ``J`` (6 x n, E's geometric Jacobian about Eo
+            in W, angular rows first) and ``A_bias`` (6, E's bias spatial
+            acceleration, angular first; m/s^2, rad/s^2).
+        """
+        out = self._kernel.calc(q, v)
+        n = self._n
+        M, g, Cv, CTv, f, X, J, A = (out[s] for s in self._slices)
+        return {
+            "M": M.reshape(n, n),
+            "g": g,
+            "Cv": Cv,
+            "CTv": CTv,
+            "f": f,
+            "X_WE": X.reshape(3, 4),
+            "J": J.reshape(6, n),
+            "A_bias": A,
+        }
 
 
 _evaluators: "weakref.WeakKeyDictionary[MultibodyPlant, CoriolisTransposeTimesV]" = (
