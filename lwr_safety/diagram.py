@@ -82,11 +82,14 @@ def build_diagram(scenario: Scenario, meshcat=None) -> tuple[Diagram, DiagramPar
     n = arm_plant.num_velocities()
 
     x_start = initial_task_pose(arm_plant, scenario.robot.q0)
+    backend = scenario.simulator.backend
+    backend = None if backend == "auto" else backend
     trajectory = builder.AddNamedSystem(
         "trajectory", CartesianTrajectory(scenario.trajectory, x_start)
     )
     observer = builder.AddNamedSystem(
-        "observer", MomentumObserver(arm_plant, np.asarray(scenario.observer.K_I))
+        "observer",
+        MomentumObserver(arm_plant, np.asarray(scenario.observer.K_I), backend=backend),
     )
     controller = builder.AddNamedSystem(
         "controller",
@@ -94,6 +97,7 @@ def build_diagram(scenario: Scenario, meshcat=None) -> tuple[Diagram, DiagramPar
             arm_plant,
             scenario.controller,
             effort_limits=np.asarray(scenario.robot.effort_limits),
+            backend=backend,
         ),
     )
     supervisor = builder.AddNamedSystem(

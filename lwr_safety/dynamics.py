@@ -557,6 +557,57 @@ class ArmDynamics:
         }
 
 
+SYSTEM_BACKENDS = ("compiled", "drake")
+"""The backends of the observer and the controller."""
+
+
+def make_system_backend(
+    plant: MultibodyPlant, frame_E, backend: str | None, system: str
+) -> tuple[str, "ArmDynamics | None"]:
+    """Resolves a system's ``backend`` argument: its name and compiled model.
+
+    Args:
+        plant: the system's plant.
+        frame_E: the task frame, or None.
+        backend: ``"compiled"`` (the compiled :class:`ArmDynamics`),
+            ``"drake"`` (Drake's queries through pydrake), or None: compiled
+            when the kernel was built and the plant is supported, otherwise
+            drake (with a RuntimeWarning when the kernel is missing).
+        system: the system's name, for messages.
+
+    Returns:
+        (``"compiled"``, the model) or (``"drake"``, None).
+
+    Raises:
+        ValueError: an unknown backend, or ``"compiled"`` on a plant that
+            :class:`ArmDynamics` does not support.
+        ImportError: ``"compiled"`` and the kernel was not built.
+    """
+    if backend is not None and backend not in SYSTEM_BACKENDS:
+        raise ValueError(
+            f"{system}: backend must be one of "
+            f"{', '.join(map(repr, SYSTEM_BACKENDS))} or None, not {backend!r}"
+        )
+    if backend == "drake":
+        return "drake", None
+    if backend is None:
+        if _kernels is None:
+            warnings.warn(
+                f"lwr_safety's compiled kernel is missing ({_KERNELS_IMPORT_ERROR}): "
+                f"{system} uses Drake's queries through pydrake, several times "
+                f"slower, same values. Importing a checkout that was not built? "
+                f"Install it (pip install -e .) or run from another folder.",
+                RuntimeWarning,
+                stacklevel=3,
+            )
+            return "drake", None
+        try:
+            return "compiled", ArmDynamics(plant, frame_E)
+        except UnsupportedPlantError:
+            return "drake", None  # Drake's queries handle any plant.
+    return "compiled", ArmDynamics(plant, frame_E)
+
+
 _evaluators: "weakref.WeakKeyDictionary[MultibodyPlant, CoriolisTransposeTimesV]" = (
     weakref.WeakKeyDictionary()
 )

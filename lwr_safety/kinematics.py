@@ -169,24 +169,45 @@ def calc_task_kinematics(
         frame_E = end_effector_frame(plant)
     frame_W = plant.world_frame()
     X_WE = frame_E.CalcPoseInWorld(context)
-    rpy = RollPitchYaw(X_WE.rotation())
-    rpy_vector = rpy.vector()
-    x = np.concatenate((X_WE.translation(), rpy_vector))
-    _, pitch, yaw = rpy_vector.tolist()
-
     # Rows 0-2 angular, 3-5 translational.
     J_V_WE = plant.CalcJacobianSpatialVelocity(
         context, JacobianWrtVariable.kV, frame_E, _ORIGIN, frame_W, frame_W
     )
-    qdot = plant.GetVelocities(context)
     # With qddot = 0 the spatial acceleration of E is the bias term.
     A_bias = plant.CalcBiasSpatialAcceleration(
         context, JacobianWrtVariable.kV, frame_E, _ORIGIN, frame_W, frame_W
     )
+    return task_kinematics_from_frame(
+        X_WE.translation(),
+        RollPitchYaw(X_WE.rotation()),
+        J_V_WE,
+        A_bias.rotational(),
+        A_bias.translational(),
+        plant.GetVelocities(context),
+    )
+
+
+def task_kinematics_from_frame(
+    p_WE_W, rpy: RollPitchYaw, J_V_WE, alpha_bias, a_bias, qdot
+) -> TaskKinematics:
+    """x, J, Jdot qdot and xdot from the task frame's pose and velocity terms.
+
+    Args:
+        p_WE_W: E's position in W (m), 3 values.
+        rpy: E's orientation in W.
+        J_V_WE: E's geometric Jacobian about Eo in W, 6 x n, angular rows
+            first (Drake's JacobianWrtVariable.kV).
+        alpha_bias: E's bias angular acceleration in W (rad/s^2), 3 values.
+        a_bias: the bias acceleration of Eo in W (m/s^2), 3 values.
+        qdot: the joint velocities, n values.
+    """
+    rpy_vector = rpy.vector()
+    x = np.concatenate((p_WE_W, rpy_vector))
+    _, pitch, yaw = rpy_vector.tolist()
     Jw = J_V_WE[:3]
     w = Jw @ qdot
     if abs(math.cos(pitch)) > _ANALYTIC_COS_PITCH:
-        N, rpyddot = _rpy_rates(pitch, yaw, w.tolist(), A_bias.rotational().tolist())
+        N, rpyddot = _rpy_rates(pitch, yaw, w.tolist(), alpha_bias.tolist())
     else:
         # Near the representation singularity: Drake's own routines decide
         # (they refuse within 0.46 degrees of it).
@@ -194,9 +215,7 @@ def calc_task_kinematics(
             N = np.column_stack(
                 [rpy.CalcRpyDtFromAngularVelocityInParent(e) for e in np.eye(3)]
             )
-            rpyddot = rpy.CalcRpyDDtFromRpyDtAndAngularAccelInParent(
-                N @ w, A_bias.rotational()
-            )
+            rpyddot = rpy.CalcRpyDDtFromRpyDtAndAngularAccelInParent(N @ w, alpha_bias)
         except RuntimeError:
             # At the representation singularity (pitch = +-pi/2) the angle
             # rates do not exist: the orientation rows are NaN. The position
@@ -206,7 +225,7 @@ def calc_task_kinematics(
             N = np.full((3, 3), np.nan)
             rpyddot = np.full(3, np.nan)
     J = np.concatenate((J_V_WE[3:], N @ Jw))
-    Jdot_qdot = np.concatenate((A_bias.translational(), rpyddot))
+    Jdot_qdot = np.concatenate((a_bias, rpyddot))
     return TaskKinematics(x=x, J=J, Jdot_qdot=Jdot_qdot, xdot=J @ qdot)
 
 
@@ -281,6 +300,7 @@ __all__ = [
     "rpy_rate_matrix",
     "solve_task_pose",
     "task_error",
+    "task_kinematics_from_frame",
     "task_pose",
     "wrap_angle",
 ]

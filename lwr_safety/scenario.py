@@ -187,6 +187,10 @@ class SimulatorConfig:
     max_step: float = 1.0e-3
     # Period of the evenly sampled logs (s).
     logging_period: float = 1.0e-3
+    # How the observer and the controller compute their dynamics: "compiled"
+    # (one compiled call per state), "drake" (Drake's queries through
+    # pydrake), or "auto" (compiled when the kernel was built). Same values.
+    backend: str = "auto"
 
 
 @dc.dataclass
@@ -267,6 +271,7 @@ _NONNEGATIVE = {
 _CHOICES = {
     "obstacle.contact_model": ("hydroelastic", "point"),
     "supervisor.strategy": ("redundancy", "reflex"),
+    "simulator.backend": ("auto", "compiled", "drake"),
     "simulator.integrator": (
         "runge_kutta3",
         "runge_kutta5",

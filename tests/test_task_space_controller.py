@@ -61,10 +61,10 @@ def _random_states(count, seed):
             yield q, v
 
 
-def _controller(**config_changes):
+def _controller(backend=None, **config_changes):
     plant = make_arm_plant()
     config = dc.replace(ControllerConfig(), **config_changes)
-    controller = TaskSpaceController(plant, config)
+    controller = TaskSpaceController(plant, config, backend=backend)
     return plant, controller, controller.CreateDefaultContext()
 
 
@@ -360,7 +360,7 @@ def test_cache_computes_mass_matrix_once_per_state(monkeypatch):
         return original(plant, context)
 
     monkeypatch.setattr(tsc_module, "mass_matrix", counting)
-    _, controller, context = _controller()
+    _, controller, context = _controller(backend="drake")
     _fix(controller, context, Q0, np.full(N, 0.1), Mode.NOMINAL)
     for name in ("x", "task_error", "task_error_rate"):
         controller.GetOutputPort(name).Eval(context)
@@ -373,6 +373,34 @@ def test_cache_computes_mass_matrix_once_per_state(monkeypatch):
     _fix(controller, context, Q0 + 0.01, np.full(N, 0.1), Mode.NOMINAL)
     controller.GetOutputPort("actuation").Eval(context)
     assert len(calls) == 2
+
+
+def test_compiled_backend_calls_the_kernel_once_per_state_and_task():
+    _, controller, context = _controller(backend="compiled")
+    calls = []
+    kernel_call = controller._controller_terms
+
+    def counting(q, v, rows, damping):
+        calls.append(rows)
+        return kernel_call(q, v, rows, damping)
+
+    controller._controller_terms = counting
+    _fix(controller, context, Q0, np.full(N, 0.1), Mode.NOMINAL)
+    for name in ("x", "task_error", "task_error_rate", "actuation"):
+        controller.GetOutputPort(name).Eval(context)
+    assert calls == [6]
+    controller.GetInputPort("mode").FixValue(context, [float(Mode.RELAXED)])
+    controller.GetOutputPort("actuation").Eval(context)
+    assert calls == [6, 3]
+    # A new state: the last mode's task first, with the kinematics.
+    _fix(controller, context, Q0 + 0.01, np.full(N, 0.1), Mode.RELAXED)
+    controller.GetOutputPort("x").Eval(context)
+    controller.GetOutputPort("actuation").Eval(context)
+    assert calls == [6, 3, 3]
+    _fix(controller, context, Q0 + 0.02, np.full(N, 0.1), Mode.ABORTED)
+    controller.GetOutputPort("actuation").Eval(context)
+    controller.GetOutputPort("x").Eval(context)
+    assert calls == [6, 3, 3, 0]
 
 
 def test_direct_feedthrough():

@@ -67,7 +67,12 @@ class MomentumObserver(LeafSystem):
     every other force element (:func:`lwr_safety.dynamics.dissipative_forces`)
     and C^T qd (:class:`lwr_safety.dynamics.CoriolisTransposeTimesV`, exact).
     They are computed once per context per value of the ``state`` input, in a
-    cache entry that also holds the internal plant context.
+    cache entry that also holds the internal plant context. Two backends
+    compute them, with the same values to rounding: ``"compiled"``, one call
+    per state into :class:`lwr_safety.dynamics.ArmDynamics` (the plant's
+    tree, compiled; gravity and joint damping are the only force elements
+    it models), and ``"drake"``, Drake's queries on the plant through
+    pydrake (any force element).
 
     .. pydrake_system::
 
@@ -91,13 +96,18 @@ class MomentumObserver(LeafSystem):
         plant: a finalized MultibodyPlant with revolute or prismatic joints
             (num_positions == num_velocities == n), the robot model.
         K_I: the observer gain (1/s), a positive scalar or n positive values.
+        backend: ``"compiled"``, ``"drake"``, or None: compiled when the
+            kernel was built and the plant has no force element other than
+            gravity and joint damping, drake otherwise (a RuntimeWarning says
+            when the kernel is missing). The backend used is
+            :attr:`backend`.
 
     Raises:
         ValueError: if K_I is not positive and finite, or has the wrong length,
-            or the plant is not supported.
+            or the plant is not supported (by the backend asked for).
     """
 
-    def __init__(self, plant: MultibodyPlant, K_I):
+    def __init__(self, plant: MultibodyPlant, K_I, backend: str | None = None):
         super().__init__()
         if not plant.is_finalized():
             raise ValueError("MomentumObserver needs a finalized plant")
@@ -120,7 +130,14 @@ class MomentumObserver(LeafSystem):
         self._plant = plant
         self._n = n
         self._K_I = K
-        self._coriolis_transpose = dynamics.coriolis_transpose_evaluator(plant)
+        self._backend, self._model = dynamics.make_system_backend(
+            plant, None, backend, "MomentumObserver"
+        )
+        self._observer_terms = (
+            None if self._model is None else self._model.kernel.observer_terms
+        )
+        if self._model is None:
+            self._coriolis_transpose = dynamics.coriolis_transpose_evaluator(plant)
 
         self._state_port = self.DeclareVectorInputPort("state", 2 * n)
         self._actuation_port = self.DeclareVectorInputPort("actuation", n)
@@ -141,6 +158,11 @@ class MomentumObserver(LeafSystem):
             prerequisites_of_calc={state_ticket, self.xc_ticket()},
         )
         self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
+
+    @property
+    def backend(self) -> str:
+        """How the dynamic terms are computed: ``"compiled"`` or ``"drake"``."""
+        return self._backend
 
     @property
     def K_I(self) -> np.ndarray:
@@ -169,8 +191,15 @@ class MomentumObserver(LeafSystem):
             # events evaluated the residual at that very state).
             return
         scratch.state = x.copy()
+        n = self._n
+        if self._observer_terms is not None:
+            # p = M v and C^T v - g - f, one compiled call.
+            terms = self._observer_terms(x[:n], x[n:])
+            scratch.p = terms[:n]
+            scratch.terms = terms[n:]
+            return
         plant.SetPositionsAndVelocities(plant_context, x)
-        v = x[self._n :]
+        v = x[n:]
         scratch.p = plant.CalcMassMatrix(plant_context) @ v
         # -g - f: every force element (gravity, damping, ...), Drake's sign.
         forces = dynamics.force_element_forces(plant, plant_context, scratch.forces)

@@ -12,10 +12,16 @@ import math
 
 import numpy as np
 from pydrake.common.value import AbstractValue
+from pydrake.math import RollPitchYaw
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
-from lwr_safety.dynamics import coriolis_times_v, gravity, mass_matrix
+from lwr_safety.dynamics import (
+    coriolis_times_v,
+    gravity,
+    make_system_backend,
+    mass_matrix,
+)
 from lwr_safety.kinematics import (
     POSITION_TASK,
     TASK_SIZE,
@@ -23,6 +29,7 @@ from lwr_safety.kinematics import (
     calc_task_kinematics,
     end_effector_frame,
     task_error,
+    task_kinematics_from_frame,
 )
 from lwr_safety.modes import Mode
 from lwr_safety.plant import effort_limits as plant_effort_limits
@@ -204,7 +211,11 @@ class _StateTerms:
         self.plant = plant
         self.plant_context = plant.CreateDefaultContext()
         self.state = None
+        self.q = None
         self.v = None
+        # The compiled backend's guess of the task rows a new state needs:
+        # those of the last mode (6, 3, or 0 for the joint-space laws).
+        self.rows_hint = TASK_SIZE
         self.kinematics = None
         self.gravity = None
         self.dynamics = None
@@ -255,7 +266,14 @@ class TaskSpaceController(LeafSystem):
     when a mode needs it: Lambda, I - J^T H_M, J M^-1 C qdot - Jdot qdot);
     when the state input is re-evaluated to the same value (a Simulator's
     next step starts where its publish events evaluated the loop) nothing is
-    recomputed. The outputs ``x``, ``task_error`` and ``task_error_rate``
+    recomputed. With the ``"compiled"`` backend (the default when the
+    kernel was built) one call per state into
+    :class:`lwr_safety.dynamics.ArmDynamics` computes all of these, the
+    roll-pitch-yaw rates, the damped SVD and the task terms included (the
+    mode's task; Drake's RollPitchYaw routines take over within about 1.1
+    degrees of the roll-pitch-yaw singularity); with ``"drake"`` they come
+    from Drake's queries through pydrake and numpy. Both give the same
+    torques to rounding. The outputs ``x``, ``task_error`` and ``task_error_rate``
     use the kinematics only. Inputs are read only when
     the mode needs them (``residual`` is not read in NOMINAL; the desired
     task is not read in ABORTED or REFLEX); a non-finite value read raises a
@@ -292,6 +310,7 @@ class TaskSpaceController(LeafSystem):
         plant: MultibodyPlant,
         config: ControllerConfig,
         effort_limits=None,
+        backend: str | None = None,
     ):
         """Builds the controller.
 
@@ -301,6 +320,10 @@ class TaskSpaceController(LeafSystem):
             config: the scenario's controller gains and options.
             effort_limits: actuator torque limits (Nm), n values; None for the
                 limits of the plant's actuators.
+            backend: ``"compiled"``, ``"drake"``, or None: compiled when the
+                kernel was built and the plant is supported, drake otherwise
+                (a RuntimeWarning says when the kernel is missing); see
+                :attr:`backend`.
         """
         super().__init__()
         self._plant = plant
@@ -334,6 +357,19 @@ class TaskSpaceController(LeafSystem):
                 f"effort_limits: expected {n} positive values, got {effort_limits}"
             )
         self._lower_limits = -self._effort_limits
+        self._backend, self._model = make_system_backend(
+            plant, self._frame_E, backend, "TaskSpaceController"
+        )
+        if self._model is not None:
+            self._controller_terms = self._model.kernel.controller_terms
+            # Where each term sits in the kernel's flat output, by task rows.
+            self._layout = {}
+            for m in (0, 3, TASK_SIZE):
+                sizes = [6, 6 * n, 6, 6, n, m * m, n * n, m, 1, 1]
+                ends = np.cumsum(sizes).tolist()
+                self._layout[m] = [
+                    slice(a, b) for a, b in zip([0, *ends[:-1]], ends, strict=True)
+                ]
 
         self._state_port = self.DeclareVectorInputPort("state", 2 * n)
         self._x_desired_port = self.DeclareVectorInputPort("x_desired", TASK_SIZE)
@@ -434,6 +470,11 @@ class TaskSpaceController(LeafSystem):
         return self._actuation_port
 
     @property
+    def backend(self) -> str:
+        """How the state terms are computed: ``"compiled"`` or ``"drake"``."""
+        return self._backend
+
+    @property
     def effort_limits(self) -> np.ndarray:
         """The torque limits (Nm) applied when ``config.saturate``."""
         return self._effort_limits.copy()
@@ -466,8 +507,10 @@ class TaskSpaceController(LeafSystem):
         state_list = state.tolist()
         if state_list == terms.state:
             return  # The same state as last computed in this context.
-        self._plant.SetPositionsAndVelocities(terms.plant_context, state)
+        if self._model is None:
+            self._plant.SetPositionsAndVelocities(terms.plant_context, state)
         terms.state = state_list
+        terms.q = state[: self._n]
         terms.v = state[self._n :]
         terms.kinematics = None
         terms.gravity = None
@@ -479,6 +522,9 @@ class TaskSpaceController(LeafSystem):
         """x, J, Jdot qdot, xdot at the state, once per state, when first asked."""
         kin = terms.kinematics
         if kin is None:
+            if self._model is not None:
+                self._compiled_terms(terms, terms.rows_hint)
+                return terms.kinematics
             kin = terms.kinematics = calc_task_kinematics(
                 self._plant, terms.plant_context, self._frame_E
             )
@@ -488,8 +534,51 @@ class TaskSpaceController(LeafSystem):
         """g(q), once per state, when first asked (every law needs it)."""
         g = terms.gravity
         if g is None:
+            if self._model is not None:
+                # Asked for first: a joint-space law, which needs no task.
+                terms.rows_hint = 0
+                self._compiled_terms(terms, 0)
+                return terms.gravity
             g = terms.gravity = gravity(self._plant, terms.plant_context)
         return g
+
+    def _compiled_terms(self, terms: _StateTerms, rows: int) -> None:
+        """Kinematics, g and the first ``rows`` rows' task terms, one call.
+
+        Near the roll-pitch-yaw singularity the kernel leaves the angle
+        rates (and so the task terms) to Drake's routines, as the drake
+        backend does (:func:`lwr_safety.kinematics.task_kinematics_from_frame`).
+        """
+        n = self._n
+        out = self._controller_terms(terms.q, terms.v, rows, self._damping)
+        x, J, Jdot_qdot, xdot, g, Lambda, P, bias, singular, _ = (
+            out[part] for part in self._layout[rows]
+        )
+        terms.gravity = g
+        if singular[0]:
+            # J and Jdot qdot hold E's geometric Jacobian and bias acceleration.
+            terms.kinematics = task_kinematics_from_frame(
+                x[:3],
+                RollPitchYaw(x[3:]),
+                J.reshape(6, n),
+                Jdot_qdot[:3],
+                Jdot_qdot[3:],
+                terms.v,
+            )
+            return
+        J = J.reshape(TASK_SIZE, n)
+        terms.kinematics = TaskKinematics(x=x, J=J, Jdot_qdot=Jdot_qdot, xdot=xdot)
+        if rows:
+            task = _TaskTerms(
+                J=J[:rows],
+                Lambda=Lambda.reshape(rows, rows),
+                null_projector=P.reshape(n, n),
+                bias=bias,
+            )
+            if rows == TASK_SIZE:
+                terms.full_task = task
+            else:
+                terms.relaxed_task = task
 
     def _dynamics(self, terms: _StateTerms) -> _Dynamics:
         """M's Cholesky factor L, L^-1 and M^-1 C qdot, once per state.
@@ -499,13 +588,20 @@ class TaskSpaceController(LeafSystem):
         """
         dyn = terms.dynamics
         if dyn is None:
-            plant, plant_context = self._plant, terms.plant_context
-            L = np.linalg.cholesky(mass_matrix(plant, plant_context))
+            if self._model is not None:
+                # Only near the roll-pitch-yaw singularity (see _compiled_terms).
+                model_terms = self._model.calc(terms.q, terms.v)
+                M, Cv = model_terms["M"], model_terms["Cv"]
+            else:
+                plant, plant_context = self._plant, terms.plant_context
+                M = mass_matrix(plant, plant_context)
+                Cv = coriolis_times_v(plant, plant_context)
+            L = np.linalg.cholesky(M)
             L_inv = np.linalg.inv(L)
             dyn = terms.dynamics = _Dynamics(
                 L=L,
                 L_inv=L_inv,
-                Minv_Cv=L_inv.T @ (L_inv @ coriolis_times_v(plant, plant_context)),
+                Minv_Cv=L_inv.T @ (L_inv @ Cv),
             )
         return dyn
 
@@ -513,6 +609,11 @@ class TaskSpaceController(LeafSystem):
         """The mode's (full or position-only) task terms, once per state."""
         relaxed = mode == Mode.RELAXED
         task = terms.relaxed_task if relaxed else terms.full_task
+        if task is None and self._model is not None:
+            rows = 3 if relaxed else TASK_SIZE
+            terms.rows_hint = rows
+            self._compiled_terms(terms, rows)
+            task = terms.relaxed_task if relaxed else terms.full_task
         if task is None:
             kin, dyn = self._kinematics(terms), self._dynamics(terms)
             if not relaxed and not _all_finite(kin.J):
