@@ -895,6 +895,113 @@ class ArmModel {
   Pose X_BE_;
 };
 
+// numpy's float remainder a % b (floored, the sign of b), as
+// lwr_safety.kinematics.wrap_angle computes it.
+inline double FlooredMod(double a, double b) {
+  double mod = std::fmod(a, b);
+  if (mod != 0.0) {
+    if ((b < 0) != (mod < 0)) mod += b;
+  } else {
+    mod = std::copysign(0.0, b);
+  }
+  return mod;
+}
+
+// The torque laws of lwr_safety.systems.TaskSpaceController, from the terms
+// of ArmModel::ControllerTerms at one state and the inputs.
+class TaskSpaceLaw {
+ public:
+  TaskSpaceLaw(const Array& K_P, const Array& K_D, const Array& K_V0,
+               const Array& K_R0, const Array& K_R, const Array& K_V,
+               const Array& effort_limits) {
+    n_ = K_V0.shape(0);
+    CheckShape(K_P, {6}, "K_P");
+    CheckShape(K_D, {6}, "K_D");
+    for (const auto* gain : {&K_V0, &K_R0, &K_R, &K_V, &effort_limits}) {
+      CheckShape(*gain, {n_}, "gains");
+    }
+    K_P_.assign(K_P.data(), K_P.data() + 6);
+    K_D_.assign(K_D.data(), K_D.data() + 6);
+    K_V0_.assign(K_V0.data(), K_V0.data() + n_);
+    K_R0_.assign(K_R0.data(), K_R0.data() + n_);
+    K_R_.assign(K_R.data(), K_R.data() + n_);
+    K_V_.assign(K_V.data(), K_V.data() + n_);
+    limits_.assign(effort_limits.data(), effort_limits.data() + n_);
+  }
+
+  // [tau; tau clipped at the effort limits] (2n). mode: the Mode code
+  // (0 NOMINAL, 1 REACTING, 2 RELAXED, 3 ABORTED, 4 REFLEX); rows: the
+  // task rows the terms were computed for (6 for modes 0 and 1, 3 for 2).
+  py::array_t<double> Torque(const Array& terms, int rows, int mode,
+                             const Array& x_d, const Array& xdot_d,
+                             const Array& xddot_d, const Array& r,
+                             const Array& v) const {
+    const py::ssize_t n = n_;
+    const int m = rows;
+    CheckShape(terms, {6 + 6 * n + 6 + 6 + n + m * m + n * n + m + 2}, "terms");
+    CheckShape(r, {n}, "r");
+    CheckShape(v, {n}, "v");
+    const double* x = terms.data();
+    const double* J = x + 6;
+    const double* xdot = J + 6 * n + 6;
+    const double* g = xdot + 6;
+    const double* Lambda = g + n;
+    const double* P = Lambda + m * m;
+    const double* bias = P + n * n;
+    const double* rr = r.data();
+    const double* qd = v.data();
+    py::array_t<double> result(2 * n);
+    double* tau = result.mutable_data();
+    if (mode == 3) {  // ABORTED, eq. (26).
+      for (py::ssize_t i = 0; i < n; ++i) {
+        tau[i] = K_R_[i] * rr[i] - K_V_[i] * qd[i] + g[i];
+      }
+    } else if (mode == 4) {  // REFLEX, eq. (9).
+      for (py::ssize_t i = 0; i < n; ++i) tau[i] = g[i] + K_R_[i] * rr[i];
+    } else {
+      const int expected = mode == 2 ? 3 : 6;
+      if (m != expected) throw std::invalid_argument("rows do not fit the mode");
+      CheckShape(x_d, {6}, "x_d");
+      CheckShape(xdot_d, {6}, "xdot_d");
+      CheckShape(xddot_d, {6}, "xddot_d");
+      // F = Lambda (xddot_d + K_P e + K_D edot + bias), angle errors wrapped.
+      double a[6];
+      for (int i = 0; i < m; ++i) {
+        double e = x_d.data()[i] - x[i];
+        if (i >= 3) e = FlooredMod(e + M_PI, 2.0 * M_PI) - M_PI;
+        a[i] = xddot_d.data()[i] + K_P_[i] * e +
+               K_D_[i] * (xdot_d.data()[i] - xdot[i]) + bias[i];
+      }
+      double F[6];
+      for (int i = 0; i < m; ++i) {
+        double sum = 0.0;
+        for (int j = 0; j < m; ++j) sum += Lambda[m * i + j] * a[j];
+        F[i] = sum;
+      }
+      // tau_0 = -K_V0 qd (+ K_R0 r when reacting), eqs. (20), (24).
+      std::vector<double> tau_0(n);
+      for (py::ssize_t i = 0; i < n; ++i) {
+        tau_0[i] = -K_V0_[i] * qd[i];
+        if (mode != 0) tau_0[i] += K_R0_[i] * rr[i];
+      }
+      for (py::ssize_t i = 0; i < n; ++i) {
+        double sum = g[i];
+        for (int k = 0; k < m; ++k) sum += J[n * k + i] * F[k];
+        for (py::ssize_t j = 0; j < n; ++j) sum += P[n * i + j] * tau_0[j];
+        tau[i] = sum;
+      }
+    }
+    for (py::ssize_t i = 0; i < n; ++i) {
+      tau[n + i] = std::min(std::max(tau[i], -limits_[i]), limits_[i]);
+    }
+    return result;
+  }
+
+ private:
+  py::ssize_t n_{};
+  std::vector<double> K_P_, K_D_, K_V0_, K_R0_, K_R_, K_V_, limits_;
+};
+
 }  // namespace
 
 PYBIND11_MODULE(_dynamics_kernels, m) {
@@ -928,4 +1035,16 @@ PYBIND11_MODULE(_dynamics_kernels, m) {
       .def("controller_terms", &ArmModel::ControllerTerms, py::arg("q"),
            py::arg("v"), py::arg("rows"), py::arg("singularity_damping"),
            "The task-space controller's terms at (q, v), flat.");
+
+  py::class_<TaskSpaceLaw>(m, "TaskSpaceLaw")
+      .def(py::init<const Array&, const Array&, const Array&, const Array&,
+                    const Array&, const Array&, const Array&>(),
+           py::arg("K_P"), py::arg("K_D"), py::arg("K_V0"), py::arg("K_R0"),
+           py::arg("K_R"), py::arg("K_V"), py::arg("effort_limits"),
+           "The controller's gains and effort limits.")
+      .def("torque", &TaskSpaceLaw::Torque, py::arg("terms"), py::arg("rows"),
+           py::arg("mode"), py::arg("x_d"), py::arg("xdot_d"),
+           py::arg("xddot_d"), py::arg("r"), py::arg("v"),
+           "[tau; tau clipped at the effort limits] (2n) from "
+           "ArmModel.controller_terms and the inputs.");
 }

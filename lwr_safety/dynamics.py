@@ -608,6 +608,17 @@ def make_system_backend(
     return "compiled", ArmDynamics(plant, frame_E)
 
 
+def compiled_task_space_law(K_P, K_D, K_V0, K_R0, K_R, K_V, effort_limits):
+    """The compiled torque laws of the task-space controller, for its gains.
+
+    Its ``torque(terms, rows, mode, x_d, xdot_d, xddot_d, r, v)`` returns
+    [tau; tau clipped at the effort limits] from the terms of
+    ``ArmDynamics.kernel.controller_terms`` (see
+    :class:`lwr_safety.systems.TaskSpaceController` for the laws).
+    """
+    return _kernels.TaskSpaceLaw(K_P, K_D, K_V0, K_R0, K_R, K_V, effort_limits)
+
+
 _evaluators: "weakref.WeakKeyDictionary[MultibodyPlant, CoriolisTransposeTimesV]" = (
     weakref.WeakKeyDictionary()
 )

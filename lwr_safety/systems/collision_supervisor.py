@@ -1,6 +1,7 @@
 """CollisionSupervisor: the discrete block that decides the reaction mode."""
 
 import dataclasses as dc
+import math
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -106,6 +107,7 @@ class CollisionSupervisor(LeafSystem):
             )
         if np.any(self._r_low <= 0) or config.period <= 0:
             raise ValueError("CollisionSupervisor: r_low and period must be > 0")
+        self._r_low_list = self._r_low.tolist()
         self._residual_port = self.DeclareVectorInputPort("residual", n)
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(_State()))
         self.DeclarePeriodicUnrestrictedUpdateEvent(
@@ -119,14 +121,14 @@ class CollisionSupervisor(LeafSystem):
             "collision_index",
             1,
             lambda context, out: out.SetAtIndex(
-                0, collision_index(self._residual(context), self._r_low)[0]
+                0, self._indices(self._residual(context))[0]
             ),
         )
         self.DeclareVectorOutputPort(
             "residual_max",
             1,
             lambda context, out: out.SetAtIndex(
-                0, residual_max(self._residual(context))[0]
+                0, self._indices(self._residual(context))[2]
             ),
         )
 
@@ -152,11 +154,24 @@ class CollisionSupervisor(LeafSystem):
             context.get_abstract_state(self._state_index).get_value().transitions
         )
 
+    def _indices(self, r: np.ndarray) -> tuple[float, int, float, int]:
+        """CD and its joint (eq. 23), r_CD and its joint (eq. 25).
+
+        collision_index and residual_max on Python floats (the thresholds
+        were checked once): a few microseconds per update.
+        """
+        magnitudes = [abs(x) for x in r.tolist()]
+        if not math.isfinite(sum(magnitudes)):
+            return (*collision_index(r, self._r_low), *residual_max(r))
+        ratios = [x / low for x, low in zip(magnitudes, self._r_low_list, strict=True)]
+        cd = max(ratios)
+        r_cd = max(magnitudes)
+        return cd, ratios.index(cd), r_cd, magnitudes.index(r_cd)
+
     def _level(self, r: np.ndarray) -> tuple[Mode, int, str]:
         """The mode that the residual alone asks for, its joint and cause."""
         config = self._config
-        cd, cd_joint = collision_index(r, self._r_low)
-        r_cd, r_joint = residual_max(r)
+        cd, cd_joint, r_cd, r_joint = self._indices(r)
         if config.strategy == "reflex":
             if cd > 1.0:
                 return Mode.REFLEX, cd_joint, "CD > 1"

@@ -185,12 +185,14 @@ class MomentumObserver(LeafSystem):
         scratch = abstract_value.get_mutable_value()
         plant, plant_context = scratch.plant, scratch.plant_context
         x = self._state_port.Eval(context)
-        if scratch.state is not None and np.array_equal(x, scratch.state):
+        # A list compares faster than an array, with the same value semantics.
+        x_list = x.tolist()
+        if x_list == scratch.state:
             # The same state as last computed in this context (a Simulator
             # invalidates the state at every step start, after the publish
             # events evaluated the residual at that very state).
             return
-        scratch.state = x.copy()
+        scratch.state = x_list
         n = self._n
         if self._observer_terms is not None:
             # p = M v and C^T v - g - f, one compiled call.

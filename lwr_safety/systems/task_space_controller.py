@@ -17,6 +17,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 from lwr_safety.dynamics import (
+    compiled_task_space_law,
     coriolis_times_v,
     gravity,
     make_system_backend,
@@ -216,6 +217,7 @@ class _StateTerms:
         # The compiled backend's guess of the task rows a new state needs:
         # those of the last mode (6, 3, or 0 for the joint-space laws).
         self.rows_hint = TASK_SIZE
+        self.compiled = {}  # The kernel's terms at the state, by task rows.
         self.kinematics = None
         self.gravity = None
         self.dynamics = None
@@ -226,6 +228,7 @@ class _StateTerms:
         # Every cache entry value gets its own plant context.
         other = copy.copy(self)
         other.plant_context = self.plant_context.Clone()
+        other.compiled = dict(self.compiled)
         return other
 
 
@@ -360,8 +363,19 @@ class TaskSpaceController(LeafSystem):
         self._backend, self._model = make_system_backend(
             plant, self._frame_E, backend, "TaskSpaceController"
         )
+        self._zeros_n = np.zeros(n)
+        self._zeros_n.flags.writeable = False
         if self._model is not None:
             self._controller_terms = self._model.kernel.controller_terms
+            self._torque_law = compiled_task_space_law(
+                self._K_P,
+                self._K_D,
+                self._K_V0,
+                self._K_R0,
+                self._K_R,
+                self._K_V,
+                self._effort_limits,
+            ).torque
             # Where each term sits in the kernel's flat output, by task rows.
             self._layout = {}
             for m in (0, 3, TASK_SIZE):
@@ -398,9 +412,9 @@ class TaskSpaceController(LeafSystem):
         )
         terms_ticket = self._terms_cache.ticket()
         self._torque_cache = self.DeclareCacheEntry(
-            "unsaturated torque",
+            "the torque, then the torque clipped at the effort limits",
             ValueProducer(
-                allocate=lambda: AbstractValue.Make(np.zeros(n)),
+                allocate=lambda: AbstractValue.Make(np.zeros(2 * n)),
                 calc=lambda context, value: value.set_value(self._calc_torque(context)),
             ),
             {terms_ticket}
@@ -419,7 +433,7 @@ class TaskSpaceController(LeafSystem):
             "actuation_unsaturated",
             BasicVector(n),
             lambda context, output: output.SetFromVector(
-                self._torque_cache.Eval(context)
+                self._torque_cache.Eval(context)[:n]
             ),
             {self._torque_cache.ticket()},
         )
@@ -512,6 +526,7 @@ class TaskSpaceController(LeafSystem):
         terms.state = state_list
         terms.q = state[: self._n]
         terms.v = state[self._n :]
+        terms.compiled = {}
         terms.kinematics = None
         terms.gravity = None
         terms.dynamics = None
@@ -523,8 +538,31 @@ class TaskSpaceController(LeafSystem):
         kin = terms.kinematics
         if kin is None:
             if self._model is not None:
-                self._compiled_terms(terms, terms.rows_hint)
-                return terms.kinematics
+                rows, out = self._any_compiled_terms(terms)
+                layout = self._layout[rows]
+                n = self._n
+                x, J, Jdot_qdot = out[layout[0]], out[layout[1]], out[layout[2]]
+                if out[layout[8]][0]:
+                    # Near the roll-pitch-yaw singularity the kernel leaves the
+                    # angle rates to Drake's routines: J and Jdot qdot hold
+                    # E's geometric Jacobian and bias acceleration.
+                    kin = task_kinematics_from_frame(
+                        x[:3],
+                        RollPitchYaw(x[3:]),
+                        J.reshape(TASK_SIZE, n),
+                        Jdot_qdot[:3],
+                        Jdot_qdot[3:],
+                        terms.v,
+                    )
+                else:
+                    kin = TaskKinematics(
+                        x=x,
+                        J=J.reshape(TASK_SIZE, n),
+                        Jdot_qdot=Jdot_qdot,
+                        xdot=out[layout[3]],
+                    )
+                terms.kinematics = kin
+                return kin
             kin = terms.kinematics = calc_task_kinematics(
                 self._plant, terms.plant_context, self._frame_E
             )
@@ -535,50 +573,35 @@ class TaskSpaceController(LeafSystem):
         g = terms.gravity
         if g is None:
             if self._model is not None:
-                # Asked for first: a joint-space law, which needs no task.
-                terms.rows_hint = 0
-                self._compiled_terms(terms, 0)
-                return terms.gravity
+                rows, out = self._any_compiled_terms(terms)
+                g = terms.gravity = out[self._layout[rows][4]]
+                return g
             g = terms.gravity = gravity(self._plant, terms.plant_context)
         return g
 
-    def _compiled_terms(self, terms: _StateTerms, rows: int) -> None:
-        """Kinematics, g and the first ``rows`` rows' task terms, one call.
+    def _compiled_terms(self, terms: _StateTerms, rows: int) -> np.ndarray:
+        """The kernel's terms for the first ``rows`` task rows, once per state.
 
-        Near the roll-pitch-yaw singularity the kernel leaves the angle
-        rates (and so the task terms) to Drake's routines, as the drake
-        backend does (:func:`lwr_safety.kinematics.task_kinematics_from_frame`).
+        One call computes the kinematics, g and, for rows 3 or 6, that
+        task's Lambda, I - J^T H_M and bias (see ArmModel.controller_terms).
         """
-        n = self._n
-        out = self._controller_terms(terms.q, terms.v, rows, self._damping)
-        x, J, Jdot_qdot, xdot, g, Lambda, P, bias, singular, _ = (
-            out[part] for part in self._layout[rows]
-        )
-        terms.gravity = g
-        if singular[0]:
-            # J and Jdot qdot hold E's geometric Jacobian and bias acceleration.
-            terms.kinematics = task_kinematics_from_frame(
-                x[:3],
-                RollPitchYaw(x[3:]),
-                J.reshape(6, n),
-                Jdot_qdot[:3],
-                Jdot_qdot[3:],
-                terms.v,
-            )
-            return
-        J = J.reshape(TASK_SIZE, n)
-        terms.kinematics = TaskKinematics(x=x, J=J, Jdot_qdot=Jdot_qdot, xdot=xdot)
-        if rows:
-            task = _TaskTerms(
-                J=J[:rows],
-                Lambda=Lambda.reshape(rows, rows),
-                null_projector=P.reshape(n, n),
-                bias=bias,
-            )
-            if rows == TASK_SIZE:
-                terms.full_task = task
-            else:
-                terms.relaxed_task = task
+        out = terms.compiled.get(rows)
+        if out is None:
+            out = self._controller_terms(terms.q, terms.v, rows, self._damping)
+            terms.compiled[rows] = out
+            terms.rows_hint = rows
+        return out
+
+    def _any_compiled_terms(self, terms: _StateTerms) -> tuple[int, np.ndarray]:
+        """Any terms already computed at the state, else the likeliest ones.
+
+        The kinematic outputs and g are in every one; a new state gets the
+        rows of the last law computed in this context.
+        """
+        for rows, out in terms.compiled.items():
+            return rows, out
+        rows = terms.rows_hint
+        return rows, self._compiled_terms(terms, rows)
 
     def _dynamics(self, terms: _StateTerms) -> _Dynamics:
         """M's Cholesky factor L, L^-1 and M^-1 C qdot, once per state.
@@ -589,7 +612,7 @@ class TaskSpaceController(LeafSystem):
         dyn = terms.dynamics
         if dyn is None:
             if self._model is not None:
-                # Only near the roll-pitch-yaw singularity (see _compiled_terms).
+                # Only near the roll-pitch-yaw singularity (see _kinematics).
                 model_terms = self._model.calc(terms.q, terms.v)
                 M, Cv = model_terms["M"], model_terms["Cv"]
             else:
@@ -609,11 +632,6 @@ class TaskSpaceController(LeafSystem):
         """The mode's (full or position-only) task terms, once per state."""
         relaxed = mode == Mode.RELAXED
         task = terms.relaxed_task if relaxed else terms.full_task
-        if task is None and self._model is not None:
-            rows = 3 if relaxed else TASK_SIZE
-            terms.rows_hint = rows
-            self._compiled_terms(terms, rows)
-            task = terms.relaxed_task if relaxed else terms.full_task
         if task is None:
             kin, dyn = self._kinematics(terms), self._dynamics(terms)
             if not relaxed and not _all_finite(kin.J):
@@ -640,8 +658,47 @@ class TaskSpaceController(LeafSystem):
         return task
 
     def _calc_torque(self, context) -> np.ndarray:
+        """[tau; tau clipped at the effort limits] (2n), by the mode's law."""
         mode = self._read_mode(context)
         terms = self._terms_cache.Eval(context)
+        if self._model is not None:
+            tau = self._compiled_torque(context, mode, terms)
+            if tau is not None:
+                return tau
+        return self._numpy_torque(context, mode, terms)
+
+    def _compiled_torque(self, context, mode: Mode, terms: _StateTerms):
+        """The compiled law, or None (a task mode near the rpy singularity).
+
+        Near the roll-pitch-yaw singularity the task modes use the numpy law
+        on Drake's angle rates.
+        """
+        rows = _TASK_ROWS[mode]
+        if rows:
+            out = self._compiled_terms(terms, rows)
+            if out[-2]:
+                return None  # Near the singularity: Drake's angle rates.
+            x_d, xdot_d, xddot_d = (port.Eval(context) for port in self._desired_ports)
+        else:
+            # A joint-space law needs only g: any terms at the state, else
+            # those without a task.
+            rows, out = next(iter(terms.compiled.items()), (0, None))
+            if out is None:
+                out = self._compiled_terms(terms, 0)
+            x_d = xdot_d = xddot_d = _ZEROS_6
+        r = self._zeros_n if mode == Mode.NOMINAL else self._residual_port.Eval(context)
+        tau = self._torque_law(out, rows, int(mode), x_d, xdot_d, xddot_d, r, terms.v)
+        if not math.isfinite(tau.sum()):
+            # Name the non-finite input, if one is (only those read count).
+            ports = [] if mode == Mode.NOMINAL else [self._residual_port]
+            if _TASK_ROWS[mode]:
+                ports += self._desired_ports
+            for port in ports:
+                self._read(context, port)
+            self._raise_non_finite(context, mode, tau[: self._n])
+        return tau
+
+    def _numpy_torque(self, context, mode: Mode, terms: _StateTerms) -> np.ndarray:
         if mode == Mode.ABORTED:
             r = self._read(context, self._residual_port)
             tau = self._K_R * r - self._K_V * terms.v + self._gravity(terms)
@@ -667,18 +724,34 @@ class TaskSpaceController(LeafSystem):
             F = task.Lambda @ (accel[rows] + task.bias)
             tau = task.J.T @ F + self._gravity(terms) + task.null_projector @ tau_0
         if not _all_finite(tau):
-            raise RuntimeError(
-                f"TaskSpaceController: non-finite torque {tau} in mode {mode.name} "
-                f"at t = {context.get_time()}"
-            )
-        return tau
+            self._raise_non_finite(context, mode, tau)
+        # np.clip's values, with less call overhead.
+        clipped = np.minimum(np.maximum(tau, self._lower_limits), self._effort_limits)
+        return np.concatenate((tau, clipped))
+
+    def _raise_non_finite(self, context, mode: Mode, tau) -> None:
+        raise RuntimeError(
+            f"TaskSpaceController: non-finite torque {tau} in mode {mode.name} "
+            f"at t = {context.get_time()}"
+        )
 
     def _calc_actuation(self, context, output):
         tau = self._torque_cache.Eval(context)
-        if self._config.saturate:
-            # np.clip's values, with less call overhead.
-            tau = np.minimum(np.maximum(tau, self._lower_limits), self._effort_limits)
-        output.SetFromVector(tau)
+        n = self._n
+        output.SetFromVector(tau[n:] if self._config.saturate else tau[:n])
+
+
+_TASK_ROWS = {
+    Mode.NOMINAL: TASK_SIZE,
+    Mode.REACTING: TASK_SIZE,
+    Mode.RELAXED: 3,
+    Mode.ABORTED: 0,
+    Mode.REFLEX: 0,
+}
+"""The task rows each mode's law uses (0: a joint-space law)."""
+
+_ZEROS_6 = np.zeros(TASK_SIZE)
+_ZEROS_6.flags.writeable = False
 
 
 __all__ = ["TaskDynamics", "TaskSpaceController", "dynamically_consistent_terms"]
