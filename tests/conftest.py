@@ -5,6 +5,22 @@ import pytest
 from lwr_safety.scenario import load_scenario
 
 
+def pytest_report_header(config):
+    """Which lwr_safety is tested, and the backend its systems use by default."""
+    from lwr_safety import dynamics
+
+    if dynamics._kernels is None:
+        kernel = f"missing ({dynamics._KERNELS_IMPORT_ERROR})"
+        backend = "drake"
+    else:
+        kernel = f"built from source sha256 {dynamics._kernels.source_sha256[:12]}"
+        backend = "compiled"
+    return (
+        f"lwr_safety: {dynamics.__file__}; compiled kernel {kernel}; default "
+        f"backend of the observer and the controller: {backend}"
+    )
+
+
 @pytest.fixture
 def default_scenario():
     """The shipped ``no_relaxation`` scenario, freshly loaded."""
