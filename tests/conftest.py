@@ -5,7 +5,7 @@ import pytest
 from lwr_safety.scenario import load_scenario
 
 
-def pytest_report_header(config):
+def _backend_line() -> str:
     """Which lwr_safety is tested, and the backend its systems use by default."""
     from lwr_safety import dynamics
 
@@ -19,6 +19,16 @@ def pytest_report_header(config):
         f"lwr_safety: {dynamics.__file__}; compiled kernel {kernel}; default "
         f"backend of the observer and the controller: {backend}"
     )
+
+
+def pytest_report_header(config):
+    """The backend line at the top of the report (hidden by -q)."""
+    return _backend_line()
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    """The backend line at the end of the report, -q included."""
+    terminalreporter.write_line(_backend_line())
 
 
 @pytest.fixture

@@ -172,3 +172,35 @@ def test_scenario_effort_limits_are_the_plants():
     )
     net = plant.get_net_actuation_output_port(parts.arm_instance).Eval(plant_context)
     np.testing.assert_array_equal(net, limits)
+
+
+def test_contact_monitor_and_supervisor_run_only_at_their_samples(monkeypatch):
+    # Instrumentation costs nothing between logging samples: the monitor is
+    # evaluated by its logger only (never by a derivative evaluation), and
+    # the supervisor's update runs once per period.
+    from lwr_safety.systems.collision_supervisor import CollisionSupervisor
+    from lwr_safety.systems.contact_monitor import ContactMonitor
+
+    counts = {"monitor": 0, "supervisor": 0}
+    monitor_calc, supervisor_next = ContactMonitor._calc, CollisionSupervisor._next
+
+    def counting_calc(self, context, output):
+        counts["monitor"] += 1
+        monitor_calc(self, context, output)
+
+    def counting_next(self, state, t, r):
+        counts["supervisor"] += 1
+        return supervisor_next(self, state, t, r)
+
+    monkeypatch.setattr(ContactMonitor, "_calc", counting_calc)
+    monkeypatch.setattr(CollisionSupervisor, "_next", counting_next)
+    scenario = apply_overrides(
+        load_scenario("no_relaxation"), ["simulator.duration=0.42"]
+    )
+    result = simulate(scenario)
+    samples = len(result.logs["time"])
+    assert result.logs["contact_force"].max() > 1.0  # In contact by the end.
+    assert result.stats["derivative_evaluations"] > 2 * samples
+    assert counts["monitor"] == samples
+    # Updates at t = 0, 1 ms, ..., before the final time (not at it).
+    assert counts["supervisor"] == round(0.42 / scenario.supervisor.period)
