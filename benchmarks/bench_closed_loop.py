@@ -22,11 +22,18 @@ Prints, for each paper scenario, measured in one run on this machine:
    task_abort, whose radau3 reference at 1e-6 did not finish within 15
    minutes on the 2-core machine).
 
+With ``--backends compiled drake`` (the default) the closed loop runs on
+each backend of the observer and the controller (``simulator.backend``),
+the runs alternating so that both see the same load, and the summary gives
+their ratio; the leaf costs are measured on each backend too.
+
 The machine is shared and noisy: compare figures from the same run.
 
-    /work/venv/bin/python benchmarks/bench_closed_loop.py
-    /work/venv/bin/python benchmarks/bench_closed_loop.py --repeats 3 \\
+    python benchmarks/bench_closed_loop.py
+    python benchmarks/bench_closed_loop.py --repeats 3 \\
         --scenarios no_relaxation --no-reference
+    python benchmarks/bench_closed_loop.py --repeats 3 --no-reference \\
+        --set "robot.reflected_inertia=[3.18, 3.28, 2.01, 1.92, 0.776, 0.391, 0.399]"
 """
 
 import argparse
@@ -70,14 +77,22 @@ def _metrics(result) -> dict:
     }
 
 
-def closed_loop(scenario, repeats: int):
-    """Median stats of ``repeats`` runs after a warm-up, and the last result."""
-    result = simulate(scenario)  # warm-up
-    walls = []
+def closed_loop(scenario, repeats: int, backends=("compiled",)):
+    """Median wall time of ``repeats`` runs after a warm-up, per backend.
+
+    The backends alternate, run by run. Returns {backend: (median wall time,
+    the last result)}.
+    """
+    variants = {
+        b: apply_overrides(scenario, [f"simulator.backend={b}"]) for b in backends
+    }
+    results = {b: simulate(variant) for b, variant in variants.items()}  # warm-up
+    walls = {b: [] for b in backends}
     for _ in range(repeats):
-        result = simulate(scenario)
-        walls.append(result.stats["wall_time"])
-    return statistics.median(walls), result
+        for b, variant in variants.items():
+            results[b] = simulate(variant)
+            walls[b].append(results[b].stats["wall_time"])
+    return {b: (statistics.median(walls[b]), results[b]) for b in backends}
 
 
 def plant_alone(scenario, result, repeats: int) -> dict:
@@ -142,9 +157,11 @@ def _fixed_context(system, root_context):
     return context
 
 
-def leaf_costs(scenario_name: str = "no_relaxation", t_contact=None) -> dict:
+def leaf_costs(
+    scenario_name: str = "no_relaxation", t_contact=None, overrides=()
+) -> dict:
     """Cost of one evaluation of each LeafSystem / one CalcMassMatrix (s)."""
-    scenario = load_scenario(scenario_name)
+    scenario = apply_overrides(load_scenario(scenario_name), list(overrides))
     diagram, parts = build_diagram(scenario)
     simulator = Simulator(diagram)
     root = simulator.get_mutable_context()
@@ -260,35 +277,54 @@ def main(argv=None):
         "runge_kutta3 for task_abort, whose radau3 at 1e-6 does not finish",
     )
     parser.add_argument("--no-leaf-costs", action="store_true")
+    parser.add_argument(
+        "--backends",
+        nargs="+",
+        default=["compiled", "drake"],
+        choices=["compiled", "drake"],
+        help="the observer's and the controller's backends to compare",
+    )
     args = parser.parse_args(argv)
 
     print(
         f"lwr_safety closed-loop benchmark, {time.strftime('%Y-%m-%d %H:%M')}, "
         f"nproc {os.cpu_count()}, Drake {importlib.metadata.version('drake')}"
     )
+    if args.set:
+        print(f"overrides: {' '.join(args.set)}")
     rows = []
     for name in args.scenarios:
         scenario = apply_overrides(load_scenario(name), args.set)
         sim_config = scenario.simulator
-        wall, result = closed_loop(scenario, args.repeats)
+        runs = closed_loop(scenario, args.repeats, args.backends)
         print(
             f"\n== {name}: {sim_config.integrator}, accuracy {sim_config.accuracy:g}, "
             f"max_step {sim_config.max_step:g} s, {sim_config.duration:g} s simulated"
         )
-        print(
-            f"  closed loop: {wall:.3f} s wall (median of {args.repeats}), "
-            f"real-time factor {sim_config.duration / wall:.3f}"
-        )
-        print(f"    {_format_stats(result.stats)}")
+        for backend, (wall, result) in runs.items():
+            print(
+                f"  closed loop, {backend}: {wall:.3f} s wall (median of "
+                f"{args.repeats}), real-time factor {sim_config.duration / wall:.3f}"
+            )
+            print(f"    {_format_stats(result.stats)}")
+        wall, result = runs[args.backends[0]]
         alone = plant_alone(scenario, result, args.repeats)
         print(
             f"  plant alone replaying the torque: {alone['wall']:.3f} s wall, steps "
             f"{alone['steps']}, derivative evaluations "
             f"{alone['derivative_evaluations']}"
         )
-        print(f"  Python overhead: {wall / alone['wall']:.2f}x the plant alone")
-        row = {"name": name, "wall": wall, "rtf": sim_config.duration / wall}
-        row["overhead"] = wall / alone["wall"]
+        row = {"name": name, "alone": alone["wall"], "backends": {}}
+        for backend, (wall, _) in runs.items():
+            print(
+                f"  Python overhead, {backend}: {wall / alone['wall']:.2f}x the "
+                "plant alone"
+            )
+            row["backends"][backend] = {
+                "wall": wall,
+                "rtf": sim_config.duration / wall,
+                "overhead": wall / alone["wall"],
+            }
         if not args.no_reference:
             tight_overrides = [
                 f"simulator.accuracy={sim_config.accuracy / args.reference_factor}"
@@ -319,14 +355,17 @@ def main(argv=None):
         rows.append(row)
 
     if not args.no_leaf_costs:
-        costs = leaf_costs(t_contact=0.42)
-        base = costs["CalcMassMatrix"]
-        print(
-            "\n== one evaluation of each LeafSystem (no_relaxation, t = 0.42 s, "
-            "in contact), fresh input state each call"
-        )
-        for key, value in costs.items():
-            print(f"  {key:38s} {1e6 * value:8.1f} us  {value / base:7.1f}x M(q)")
+        for backend in args.backends:
+            costs = leaf_costs(
+                t_contact=0.42, overrides=[*args.set, f"simulator.backend={backend}"]
+            )
+            base = costs["CalcMassMatrix"]
+            print(
+                f"\n== one evaluation of each LeafSystem, {backend} backend "
+                "(no_relaxation, t = 0.42 s, in contact), fresh input state each call"
+            )
+            for key, value in costs.items():
+                print(f"  {key:38s} {1e6 * value:8.1f} us  {value / base:7.1f}x M(q)")
 
     print("\n== summary")
     for row in rows:
@@ -335,9 +374,15 @@ def main(argv=None):
             if "worst_metric_rel" in row
             else ""
         )
+        parts = [
+            f"{b} {v['wall']:.3f} s, RTF {v['rtf']:.2f}, overhead {v['overhead']:.1f}x"
+            for b, v in row["backends"].items()
+        ]
+        walls = [v["wall"] for v in row["backends"].values()]
+        ratio = f", {args.backends[-1]}/{args.backends[0]} {walls[-1] / walls[0]:.2f}"
         print(
-            f"  {row['name']:24s} {row['wall']:7.3f} s wall, RTF {row['rtf']:.3f}, "
-            f"overhead {row['overhead']:.2f}x{extra}"
+            f"  {row['name']:24s} plant alone {row['alone']:.3f} s; "
+            f"{'; '.join(parts)}{ratio if len(walls) > 1 else ''}{extra}"
         )
 
 

@@ -10,8 +10,8 @@ errors, largest peak residual) from a reference run of the scenario as it
 is, at 100x tighter accuracy. Also measured: the supervisor's period and
 the logging period, which put a step boundary every millisecond.
 
-    /work/venv/bin/python benchmarks/bench_integrators.py
-    /work/venv/bin/python benchmarks/bench_integrators.py --scenarios task_abort \\
+    python benchmarks/bench_integrators.py
+    python benchmarks/bench_integrators.py --scenarios task_abort \\
         --integrators radau3 implicit_euler --set robot.reflected_inertia=[...]
 """
 

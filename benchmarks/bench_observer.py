@@ -9,13 +9,17 @@ evaluation of
   direct baseline (AutoDiff of M(q) along qd, the issue's reference), the
   AutoDiff gradient of the kinetic energy (n derivative directions), and
   Pinocchio's computeCoriolisMatrix(...).T @ v (C++, an external reference);
+- one call of the compiled model of the whole arm
+  (lwr_safety.dynamics.ArmDynamics: M, g, C qd, C^T qd, X_WE, J, Jdot qd)
+  and of its observer and controller terms;
 - one observer derivative (EvalTimeDerivatives on fresh state input, so the
-  cached dynamic terms are recomputed), with the fast route, and with the
-  AutoDiff baseline and Pinocchio's C^T qd swapped in;
+  cached dynamic terms are recomputed) on the compiled backend (one kernel
+  call per state), and on the drake backend with the fast route, the
+  AutoDiff baseline and Pinocchio's C^T qd;
 
 as ratios. Each figure is the best of several repeats (the machine is shared).
 
-    /work/venv/bin/python benchmarks/bench_observer.py
+    python benchmarks/bench_observer.py
 """
 
 from pathlib import Path
@@ -82,6 +86,17 @@ def main():
             lambda: pin.computeCoriolisMatrix(model, data, q, v).T @ v, 2000
         ),
     }
+    model = dynamics.ArmDynamics(plant, plant.GetBodyByName("lwr_link_7").body_frame())
+    kernel = model.kernel
+    times["ArmDynamics.calc (everything, compiled)"] = best_time(
+        lambda: model.calc(q, v), 2000
+    )
+    times["ArmDynamics kernel.observer_terms"] = best_time(
+        lambda: kernel.observer_terms(q, v), 2000
+    )
+    times["ArmDynamics kernel.controller_terms (6 rows)"] = best_time(
+        lambda: kernel.controller_terms(q, v, 6, 1e-6), 2000
+    )
     baseline = times["AutoDiff of M(q) along qd (direct baseline)"]
     print(f"C^T(q, qd) qd on the LWR (n = {n}), one evaluation:")
     for name, seconds in times.items():
@@ -115,26 +130,31 @@ def main():
 
         return best_time(evaluate, number), best_time(fix_only, number)
 
-    fast_observer = MomentumObserver(make_arm_plant(), 100.0)
+    compiled_observer = MomentumObserver(make_arm_plant(), 100.0, backend="compiled")
+    fast_observer = MomentumObserver(make_arm_plant(), 100.0, backend="drake")
     slow_plant = make_arm_plant()
-    slow_observer = MomentumObserver(slow_plant, 100.0)
+    slow_observer = MomentumObserver(slow_plant, 100.0, backend="drake")
     # The same system with the AutoDiff baseline for C^T qd.
     slow_observer._coriolis_transpose = lambda context, v_: (
         dynamics.coriolis_transpose_times_v_autodiff(slow_plant, context)
     )
     # And with Pinocchio's C^T qd (C++ throughout) as the external reference.
-    pin_observer = MomentumObserver(make_arm_plant(), 100.0)
+    pin_observer = MomentumObserver(make_arm_plant(), 100.0, backend="drake")
     pin_observer._coriolis_transpose = lambda context, v_: (
         pin.computeCoriolisMatrix(model, data, q, v_).T @ v_
     )
+    compiled_eval, _ = observer_cost(compiled_observer, 1000)
     fast_eval, fix_cost = observer_cost(fast_observer, 1000)
     slow_eval, _ = observer_cost(slow_observer, 200)
     pin_eval, _ = observer_cost(pin_observer, 1000)
     print("MomentumObserver, one EvalTimeDerivatives on a new state input:")
+    print(f"  compiled backend            {compiled_eval * 1e6:8.1f} us")
+    print("  drake backend:")
     print(f"  with the fast C^T qd        {fast_eval * 1e6:8.1f} us")
     print(f"  with the AutoDiff baseline  {slow_eval * 1e6:8.1f} us")
     print(f"  with Pinocchio's C^T qd     {pin_eval * 1e6:8.1f} us")
     print(f"  (setting the input alone    {fix_cost * 1e6:8.1f} us)")
+    print(f"  drake/compiled = {fast_eval / compiled_eval:.2f}")
     print(f"  baseline/fast = {slow_eval / fast_eval:.1f}")
     print(f"  fast/Pinocchio = {fast_eval / pin_eval:.2f}")
     print(

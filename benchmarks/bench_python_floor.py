@@ -28,7 +28,7 @@ context, so (3) is close to a lower bound of any Python implementation of
 the controller and the observer that uses Drake for its dynamics (sharing
 one context between the two saves about 0.3x of the plant alone).
 
-    /work/venv/bin/python benchmarks/bench_python_floor.py --repeats 5
+    python benchmarks/bench_python_floor.py --repeats 5
 """
 
 import argparse

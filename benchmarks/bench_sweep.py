@@ -5,7 +5,7 @@ four values by default) sequentially and with ``--jobs`` worker processes,
 alternately, and prints the wall time of each and their ratio, and checks
 that both give the same rows (all but the wall times).
 
-    /work/venv/bin/python benchmarks/bench_sweep.py --jobs 2
+    python benchmarks/bench_sweep.py --jobs 2
 """
 
 import argparse
