@@ -86,10 +86,10 @@ def main():
             lambda: pin.computeCoriolisMatrix(model, data, q, v).T @ v, 2000
         ),
     }
-    model = dynamics.ArmDynamics(plant, plant.GetBodyByName("lwr_link_7").body_frame())
-    kernel = model.kernel
+    arm = dynamics.ArmDynamics(plant, plant.GetBodyByName("lwr_link_7").body_frame())
+    kernel = arm.kernel
     times["ArmDynamics.calc (everything, compiled)"] = best_time(
-        lambda: model.calc(q, v), 2000
+        lambda: arm.calc(q, v), 2000
     )
     times["ArmDynamics kernel.observer_terms"] = best_time(
         lambda: kernel.observer_terms(q, v), 2000
