@@ -12,6 +12,10 @@ compiled; see its docstring for the derivation); :func:`coriolis_transpose_times
 is the (plant, context) form with the evaluator cached per plant, and
 :func:`coriolis_transpose_times_v_autodiff` the direct baseline (AutoDiff of
 M(q) along qd) used by tests and benchmarks.
+
+:class:`ArmDynamics` is the compiled model of the plant's own tree that the
+observer and the controller use by default: every term above, and the task
+frame's pose, Jacobian and bias acceleration, from (q, qd) in one call.
 """
 
 import warnings
