@@ -12,10 +12,17 @@ import math
 
 import numpy as np
 from pydrake.common.value import AbstractValue
+from pydrake.math import RollPitchYaw
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
-from lwr_safety.dynamics import coriolis_times_v, gravity, mass_matrix
+from lwr_safety.dynamics import (
+    compiled_task_space_law,
+    coriolis_times_v,
+    gravity,
+    make_system_backend,
+    mass_matrix,
+)
 from lwr_safety.kinematics import (
     POSITION_TASK,
     TASK_SIZE,
@@ -23,6 +30,7 @@ from lwr_safety.kinematics import (
     calc_task_kinematics,
     end_effector_frame,
     task_error,
+    task_kinematics_from_frame,
 )
 from lwr_safety.modes import Mode
 from lwr_safety.plant import effort_limits as plant_effort_limits
@@ -204,7 +212,12 @@ class _StateTerms:
         self.plant = plant
         self.plant_context = plant.CreateDefaultContext()
         self.state = None
+        self.q = None
         self.v = None
+        # The compiled backend's guess of the task rows a new state needs:
+        # those of the last mode (6, 3, or 0 for the joint-space laws).
+        self.rows_hint = TASK_SIZE
+        self.compiled = {}  # The kernel's terms at the state, by task rows.
         self.kinematics = None
         self.gravity = None
         self.dynamics = None
@@ -215,6 +228,7 @@ class _StateTerms:
         # Every cache entry value gets its own plant context.
         other = copy.copy(self)
         other.plant_context = self.plant_context.Clone()
+        other.compiled = dict(self.compiled)
         return other
 
 
@@ -255,7 +269,14 @@ class TaskSpaceController(LeafSystem):
     when a mode needs it: Lambda, I - J^T H_M, J M^-1 C qdot - Jdot qdot);
     when the state input is re-evaluated to the same value (a Simulator's
     next step starts where its publish events evaluated the loop) nothing is
-    recomputed. The outputs ``x``, ``task_error`` and ``task_error_rate``
+    recomputed. With the ``"compiled"`` backend (the default when the
+    kernel was built) one call per state into
+    :class:`lwr_safety.dynamics.ArmDynamics` computes all of these, the
+    roll-pitch-yaw rates, the damped SVD and the task terms included (the
+    mode's task; Drake's RollPitchYaw routines take over within about 1.1
+    degrees of the roll-pitch-yaw singularity); with ``"drake"`` they come
+    from Drake's queries through pydrake and numpy. Both give the same
+    torques to rounding. The outputs ``x``, ``task_error`` and ``task_error_rate``
     use the kinematics only. Inputs are read only when
     the mode needs them (``residual`` is not read in NOMINAL; the desired
     task is not read in ABORTED or REFLEX); a non-finite value read raises a
@@ -292,6 +313,7 @@ class TaskSpaceController(LeafSystem):
         plant: MultibodyPlant,
         config: ControllerConfig,
         effort_limits=None,
+        backend: str | None = None,
     ):
         """Builds the controller.
 
@@ -301,6 +323,10 @@ class TaskSpaceController(LeafSystem):
             config: the scenario's controller gains and options.
             effort_limits: actuator torque limits (Nm), n values; None for the
                 limits of the plant's actuators.
+            backend: ``"compiled"``, ``"drake"``, or None: compiled when the
+                kernel was built and the plant is supported, drake otherwise
+                (a RuntimeWarning says when the kernel is missing); see
+                :attr:`backend`.
         """
         super().__init__()
         self._plant = plant
@@ -334,6 +360,30 @@ class TaskSpaceController(LeafSystem):
                 f"effort_limits: expected {n} positive values, got {effort_limits}"
             )
         self._lower_limits = -self._effort_limits
+        self._backend, self._model = make_system_backend(
+            plant, self._frame_E, backend, "TaskSpaceController"
+        )
+        self._zeros_n = np.zeros(n)
+        self._zeros_n.flags.writeable = False
+        if self._model is not None:
+            self._controller_terms = self._model.kernel.controller_terms
+            self._torque_law = compiled_task_space_law(
+                self._K_P,
+                self._K_D,
+                self._K_V0,
+                self._K_R0,
+                self._K_R,
+                self._K_V,
+                self._effort_limits,
+            ).torque
+            # Where each term sits in the kernel's flat output, by task rows.
+            self._layout = {}
+            for m in (0, 3, TASK_SIZE):
+                sizes = [6, 6 * n, 6, 6, n, m * m, n * n, m, 1, 1]
+                ends = np.cumsum(sizes).tolist()
+                self._layout[m] = [
+                    slice(a, b) for a, b in zip([0, *ends[:-1]], ends, strict=True)
+                ]
 
         self._state_port = self.DeclareVectorInputPort("state", 2 * n)
         self._x_desired_port = self.DeclareVectorInputPort("x_desired", TASK_SIZE)
@@ -362,9 +412,9 @@ class TaskSpaceController(LeafSystem):
         )
         terms_ticket = self._terms_cache.ticket()
         self._torque_cache = self.DeclareCacheEntry(
-            "unsaturated torque",
+            "the torque, then the torque clipped at the effort limits",
             ValueProducer(
-                allocate=lambda: AbstractValue.Make(np.zeros(n)),
+                allocate=lambda: AbstractValue.Make(np.zeros(2 * n)),
                 calc=lambda context, value: value.set_value(self._calc_torque(context)),
             ),
             {terms_ticket}
@@ -383,7 +433,7 @@ class TaskSpaceController(LeafSystem):
             "actuation_unsaturated",
             BasicVector(n),
             lambda context, output: output.SetFromVector(
-                self._torque_cache.Eval(context)
+                self._torque_cache.Eval(context)[:n]
             ),
             {self._torque_cache.ticket()},
         )
@@ -434,6 +484,11 @@ class TaskSpaceController(LeafSystem):
         return self._actuation_port
 
     @property
+    def backend(self) -> str:
+        """How the state terms are computed: ``"compiled"`` or ``"drake"``."""
+        return self._backend
+
+    @property
     def effort_limits(self) -> np.ndarray:
         """The torque limits (Nm) applied when ``config.saturate``."""
         return self._effort_limits.copy()
@@ -466,9 +521,12 @@ class TaskSpaceController(LeafSystem):
         state_list = state.tolist()
         if state_list == terms.state:
             return  # The same state as last computed in this context.
-        self._plant.SetPositionsAndVelocities(terms.plant_context, state)
+        if self._model is None:
+            self._plant.SetPositionsAndVelocities(terms.plant_context, state)
         terms.state = state_list
+        terms.q = state[: self._n]
         terms.v = state[self._n :]
+        terms.compiled = {}
         terms.kinematics = None
         terms.gravity = None
         terms.dynamics = None
@@ -479,6 +537,32 @@ class TaskSpaceController(LeafSystem):
         """x, J, Jdot qdot, xdot at the state, once per state, when first asked."""
         kin = terms.kinematics
         if kin is None:
+            if self._model is not None:
+                rows, out = self._any_compiled_terms(terms)
+                layout = self._layout[rows]
+                n = self._n
+                x, J, Jdot_qdot = out[layout[0]], out[layout[1]], out[layout[2]]
+                if out[layout[8]][0]:
+                    # Near the roll-pitch-yaw singularity the kernel leaves the
+                    # angle rates to Drake's routines: J and Jdot qdot hold
+                    # E's geometric Jacobian and bias acceleration.
+                    kin = task_kinematics_from_frame(
+                        x[:3],
+                        RollPitchYaw(x[3:]),
+                        J.reshape(TASK_SIZE, n),
+                        Jdot_qdot[:3],
+                        Jdot_qdot[3:],
+                        terms.v,
+                    )
+                else:
+                    kin = TaskKinematics(
+                        x=x,
+                        J=J.reshape(TASK_SIZE, n),
+                        Jdot_qdot=Jdot_qdot,
+                        xdot=out[layout[3]],
+                    )
+                terms.kinematics = kin
+                return kin
             kin = terms.kinematics = calc_task_kinematics(
                 self._plant, terms.plant_context, self._frame_E
             )
@@ -488,8 +572,36 @@ class TaskSpaceController(LeafSystem):
         """g(q), once per state, when first asked (every law needs it)."""
         g = terms.gravity
         if g is None:
+            if self._model is not None:
+                rows, out = self._any_compiled_terms(terms)
+                g = terms.gravity = out[self._layout[rows][4]]
+                return g
             g = terms.gravity = gravity(self._plant, terms.plant_context)
         return g
+
+    def _compiled_terms(self, terms: _StateTerms, rows: int) -> np.ndarray:
+        """The kernel's terms for the first ``rows`` task rows, once per state.
+
+        One call computes the kinematics, g and, for rows 3 or 6, that
+        task's Lambda, I - J^T H_M and bias (see ArmModel.controller_terms).
+        """
+        out = terms.compiled.get(rows)
+        if out is None:
+            out = self._controller_terms(terms.q, terms.v, rows, self._damping)
+            terms.compiled[rows] = out
+            terms.rows_hint = rows
+        return out
+
+    def _any_compiled_terms(self, terms: _StateTerms) -> tuple[int, np.ndarray]:
+        """Any terms already computed at the state, else the likeliest ones.
+
+        The kinematic outputs and g are in every one; a new state gets the
+        rows of the last law computed in this context.
+        """
+        for rows, out in terms.compiled.items():
+            return rows, out
+        rows = terms.rows_hint
+        return rows, self._compiled_terms(terms, rows)
 
     def _dynamics(self, terms: _StateTerms) -> _Dynamics:
         """M's Cholesky factor L, L^-1 and M^-1 C qdot, once per state.
@@ -499,13 +611,20 @@ class TaskSpaceController(LeafSystem):
         """
         dyn = terms.dynamics
         if dyn is None:
-            plant, plant_context = self._plant, terms.plant_context
-            L = np.linalg.cholesky(mass_matrix(plant, plant_context))
+            if self._model is not None:
+                # Only near the roll-pitch-yaw singularity (see _kinematics).
+                model_terms = self._model.calc(terms.q, terms.v)
+                M, Cv = model_terms["M"], model_terms["Cv"]
+            else:
+                plant, plant_context = self._plant, terms.plant_context
+                M = mass_matrix(plant, plant_context)
+                Cv = coriolis_times_v(plant, plant_context)
+            L = np.linalg.cholesky(M)
             L_inv = np.linalg.inv(L)
             dyn = terms.dynamics = _Dynamics(
                 L=L,
                 L_inv=L_inv,
-                Minv_Cv=L_inv.T @ (L_inv @ coriolis_times_v(plant, plant_context)),
+                Minv_Cv=L_inv.T @ (L_inv @ Cv),
             )
         return dyn
 
@@ -539,8 +658,47 @@ class TaskSpaceController(LeafSystem):
         return task
 
     def _calc_torque(self, context) -> np.ndarray:
+        """[tau; tau clipped at the effort limits] (2n), by the mode's law."""
         mode = self._read_mode(context)
         terms = self._terms_cache.Eval(context)
+        if self._model is not None:
+            tau = self._compiled_torque(context, mode, terms)
+            if tau is not None:
+                return tau
+        return self._numpy_torque(context, mode, terms)
+
+    def _compiled_torque(self, context, mode: Mode, terms: _StateTerms):
+        """The compiled law, or None (a task mode near the rpy singularity).
+
+        Near the roll-pitch-yaw singularity the task modes use the numpy law
+        on Drake's angle rates.
+        """
+        rows = _TASK_ROWS[mode]
+        if rows:
+            out = self._compiled_terms(terms, rows)
+            if out[-2]:
+                return None  # Near the singularity: Drake's angle rates.
+            x_d, xdot_d, xddot_d = (port.Eval(context) for port in self._desired_ports)
+        else:
+            # A joint-space law needs only g: any terms at the state, else
+            # those without a task.
+            rows, out = next(iter(terms.compiled.items()), (0, None))
+            if out is None:
+                out = self._compiled_terms(terms, 0)
+            x_d = xdot_d = xddot_d = _ZEROS_6
+        r = self._zeros_n if mode == Mode.NOMINAL else self._residual_port.Eval(context)
+        tau = self._torque_law(out, rows, int(mode), x_d, xdot_d, xddot_d, r, terms.v)
+        if not math.isfinite(tau.sum()):
+            # Name the non-finite input, if one is (only those read count).
+            ports = [] if mode == Mode.NOMINAL else [self._residual_port]
+            if _TASK_ROWS[mode]:
+                ports += self._desired_ports
+            for port in ports:
+                self._read(context, port)
+            self._raise_non_finite(context, mode, tau[: self._n])
+        return tau
+
+    def _numpy_torque(self, context, mode: Mode, terms: _StateTerms) -> np.ndarray:
         if mode == Mode.ABORTED:
             r = self._read(context, self._residual_port)
             tau = self._K_R * r - self._K_V * terms.v + self._gravity(terms)
@@ -566,18 +724,34 @@ class TaskSpaceController(LeafSystem):
             F = task.Lambda @ (accel[rows] + task.bias)
             tau = task.J.T @ F + self._gravity(terms) + task.null_projector @ tau_0
         if not _all_finite(tau):
-            raise RuntimeError(
-                f"TaskSpaceController: non-finite torque {tau} in mode {mode.name} "
-                f"at t = {context.get_time()}"
-            )
-        return tau
+            self._raise_non_finite(context, mode, tau)
+        # np.clip's values, with less call overhead.
+        clipped = np.minimum(np.maximum(tau, self._lower_limits), self._effort_limits)
+        return np.concatenate((tau, clipped))
+
+    def _raise_non_finite(self, context, mode: Mode, tau) -> None:
+        raise RuntimeError(
+            f"TaskSpaceController: non-finite torque {tau} in mode {mode.name} "
+            f"at t = {context.get_time()}"
+        )
 
     def _calc_actuation(self, context, output):
         tau = self._torque_cache.Eval(context)
-        if self._config.saturate:
-            # np.clip's values, with less call overhead.
-            tau = np.minimum(np.maximum(tau, self._lower_limits), self._effort_limits)
-        output.SetFromVector(tau)
+        n = self._n
+        output.SetFromVector(tau[n:] if self._config.saturate else tau[:n])
+
+
+_TASK_ROWS = {
+    Mode.NOMINAL: TASK_SIZE,
+    Mode.REACTING: TASK_SIZE,
+    Mode.RELAXED: 3,
+    Mode.ABORTED: 0,
+    Mode.REFLEX: 0,
+}
+"""The task rows each mode's law uses (0: a joint-space law)."""
+
+_ZEROS_6 = np.zeros(TASK_SIZE)
+_ZEROS_6.flags.writeable = False
 
 
 __all__ = ["TaskDynamics", "TaskSpaceController", "dynamically_consistent_terms"]
