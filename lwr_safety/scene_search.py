@@ -21,7 +21,9 @@ The search, for a seed:
 2. **Sphere placements.** From the free motion's joint trajectory, sphere
    centres are drawn next to the link-4 capsule at an instant in
    [:data:`SPHERE_TIME_LOW`, :data:`SPHERE_TIME_HIGH`], overlapping it by
-   :data:`DEPTH_LOW` to :data:`DEPTH_HIGH` there, and kept if, swept against
+   :data:`DEPTH_LOW` to :data:`DEPTH_HIGH` there, most often
+   (:data:`SELF_MOTION_FRACTION`) on the side the elbow's self-motion moves
+   it to, and kept if, swept against
    the free motion, the sphere is first touched by link 4 between 0.2 and
    0.3 s, by no other link before 0.6 s, and lies above the line (higher
    than the end effector).
@@ -93,6 +95,8 @@ MAX_LIMIT_FRACTION = 0.95
 DEPTH_LOW, DEPTH_HIGH = 0.002, 0.06
 """How deep the free-moving link 4 would sink into a drawn sphere (m)."""
 SPHERE_TIME_LOW, SPHERE_TIME_HIGH = 0.24, 0.40
+SELF_MOTION_FRACTION = 0.7
+"""The fraction of sphere placements drawn on the elbow's self-motion side."""
 MIN_LINK4_SPEED = 0.0
 """Smallest peak speed of link 4's capsule axis end points over the major
 impacts' window in free motion (m/s) for a start pose to be kept: the
@@ -103,6 +107,9 @@ MAX_RUN_WALL_TIME = 20.0
 path, near a singularity, is not a scene to keep."""
 REFINE_STEP = 0.005
 """Standard deviation of a refinement step of the sphere centre (m)."""
+REFINE_Q_STEP = 0.02
+"""Standard deviation of a refinement step of q0 and of the line's azimuth
+(rad)."""
 
 PAPER_TEST1 = {
     "first_contact_time": (0.25, 0.05),  # s, target and band
@@ -342,7 +349,28 @@ def _link4_peak_speed(geometry, segments, time) -> float:
     return float(np.max(speed[window])) if np.any(window) else 0.0
 
 
-def _draw_spheres(rng, geometry, segments, time, z_line, radius, count):
+def _arm_plane_normals(arm_plant, q: np.ndarray) -> np.ndarray:
+    """Unit normals of the shoulder-elbow-wrist plane along q, (T, 3).
+
+    Each points the way the elbow moves (the sign of its velocity along the
+    normal), so that a sphere on that side lies in the elbow's way.
+    """
+    context = arm_plant.CreateDefaultContext()
+    names = ("lwr_link_2", "lwr_link_4", "lwr_link_6")
+    bodies = [arm_plant.GetBodyByName(name) for name in names]
+    points = np.empty((len(q), 3, 3))
+    for t, q_t in enumerate(q):
+        arm_plant.SetPositions(context, q_t)
+        for k, body in enumerate(bodies):
+            points[t, k] = arm_plant.EvalBodyPoseInWorld(context, body).translation()
+    n = np.cross(points[:, 1] - points[:, 0], points[:, 2] - points[:, 0])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    elbow_velocity = np.gradient(points[:, 1], axis=0)
+    sign = np.where(np.sum(n * elbow_velocity, axis=1) < 0, -1.0, 1.0)
+    return n * sign[:, None]
+
+
+def _draw_spheres(rng, geometry, segments, plane_normals, time, z_line, radius, count):
     """Sphere centres beside link 4, swept against the free motion."""
     link4 = np.flatnonzero(geometry.slot == 4)[0]
     chosen = []
@@ -354,8 +382,14 @@ def _draw_spheres(rng, geometry, segments, time, z_line, radius, count):
         k = int(np.argmin(np.abs(time - t_m)))
         a, b = segments[k, link4]
         axis = (b - a) / np.linalg.norm(b - a)
-        # A random direction normal to the capsule axis.
-        n = rng.normal(size=3)
+        # A direction normal to the capsule axis: most often near the normal
+        # of the arm's plane (shoulder, elbow, wrist) on the side the elbow
+        # moves to, the direction of the elbow's self-motion, where the
+        # null-space reflex can push it away; otherwise at random.
+        if rng.uniform() < SELF_MOTION_FRACTION:
+            n = plane_normals[k] + rng.normal(scale=0.3, size=3)
+        else:
+            n = rng.normal(size=3)
         n -= axis * (n @ axis)
         n /= np.linalg.norm(n)
         depth = rng.uniform(DEPTH_LOW, DEPTH_HIGH)
@@ -409,6 +443,7 @@ def search(
     refine: int = 40,
     keep: int = 3,
     min_link4_speed: float = MIN_LINK4_SPEED,
+    start_from: list | tuple = (),
     base: Scenario | None = None,
     progress=None,
     on_record=None,
@@ -423,6 +458,8 @@ def search(
             ``keep`` scenes.
         keep: how many of the best scenes are refined.
         min_link4_speed: see :data:`MIN_LINK4_SPEED`.
+        start_from: records of an earlier search, refined with this one's
+            (``--start-from FILE``).
         base: the test-1 scenario to start from (``no_relaxation``).
         progress: a callable receiving one line of text per run, or None.
         on_record: a callable receiving each record as soon as it is made
@@ -482,8 +519,9 @@ def search(
             "limit_fraction": fraction,
             "speed_fraction": _speed_fraction(arm_plant, free.logs["v"]),
         }
+        plane_normals = _arm_plane_normals(arm_plant, q)
         for sphere in _draw_spheres(
-            rng, geometry, segments, time, z_line, radius, spheres
+            rng, geometry, segments, plane_normals, time, z_line, radius, spheres
         ):
             result = _run(_scene(base, q0, direction, sphere))
             if result is None:
@@ -501,27 +539,33 @@ def search(
                 f"{result.metrics['peak_contact_force']:6.1f} N, "
                 f"{result.metrics['num_impacts']} impacts"
             )
-    best = sorted(records, key=lambda r: r["score"])[:keep]
+    pool = records + list(start_from)
+    best = sorted(pool, key=lambda r: r["score"])[:keep]
     for k in range(refine):
         parent = best[k % len(best)] if best else None
         if parent is None:
             break
+        # A local step of the whole scene: the sphere, the start pose and the
+        # line's azimuth (kept horizontal).
         sphere = np.array(parent["sphere"]) + rng.normal(scale=REFINE_STEP, size=3)
-        result = _run(_scene(base, parent["q0"], parent["direction"], sphere))
+        q0 = np.array(parent["q0"]) + rng.normal(scale=REFINE_Q_STEP, size=7)
+        azimuth = math.atan2(parent["direction"][1], parent["direction"][0])
+        azimuth += rng.normal(scale=REFINE_Q_STEP)
+        direction = [math.cos(azimuth), math.sin(azimuth), 0.0]
+        result = _run(_scene(base, q0, direction, sphere))
         if result is None:
             continue
-        score, terms = objective(
-            result.metrics, _limit_fraction(arm_plant, result.logs["q"])
-        )
+        fraction = _limit_fraction(arm_plant, result.logs["q"])
+        score, terms = objective(result.metrics, fraction)
         record = _record(
             "refine",
-            parent["q0"],
-            parent["direction"],
+            q0,
+            direction,
             sphere,
             result,
             score,
             terms,
-            parent["free_motion"],
+            {"limit_fraction": fraction},
         )
         records.append(record)
         if on_record is not None:
@@ -532,7 +576,8 @@ def search(
             f"refine {k + 1}/{refine}: score {score:7.2f} "
             f"(parent {parent['score']:.2f})"
         )
-    overall = min(records, key=lambda r: r["score"]) if records else None
+    candidates = records + list(start_from)
+    overall = min(candidates, key=lambda r: r["score"]) if candidates else None
     return {
         "seed": seed,
         "bounds": {
@@ -545,8 +590,10 @@ def search(
             "max_limit_fraction": MAX_LIMIT_FRACTION,
             "sphere_time_window": [SPHERE_TIME_LOW, SPHERE_TIME_HIGH],
             "sphere_depth": [DEPTH_LOW, DEPTH_HIGH],
+            "self_motion_fraction": SELF_MOTION_FRACTION,
             "min_link4_speed": min_link4_speed,
             "refine_step": REFINE_STEP,
+            "refine_q_step": REFINE_Q_STEP,
         },
         "targets": PAPER_TEST1,
         "attempts": attempts,
@@ -577,6 +624,14 @@ def main(argv=None) -> int:
         default=MIN_LINK4_SPEED,
         help="keep start poses whose link 4 reaches this speed in 0.25-0.5 s (m/s)",
     )
+    parser.add_argument(
+        "--start-from",
+        metavar="FILE",
+        action="append",
+        default=[],
+        help="a scene_search.json or .jsonl of an earlier search whose best "
+        "records are refined too (repeatable)",
+    )
     parser.add_argument("--out", required=True, help="output folder")
     args = parser.parse_args(argv)
     out = Path(args.out)
@@ -589,12 +644,20 @@ def main(argv=None) -> int:
         with stream.open("a") as f:
             f.write(json.dumps(record) + "\n")
 
+    earlier = []
+    for name in args.start_from:
+        text = Path(name).read_text()
+        if name.endswith(".jsonl"):
+            earlier += [json.loads(line) for line in text.splitlines() if line]
+        else:
+            earlier += json.loads(text)["records"]
     report = search(
         seed=args.seed,
         poses=args.poses,
         spheres=args.spheres,
         refine=args.refine,
         min_link4_speed=args.min_link4_speed,
+        start_from=earlier,
         progress=lambda line: print(
             f"[{wall_clock.perf_counter() - start:7.1f} s] {line}", flush=True
         ),
