@@ -382,7 +382,9 @@ def _contact_run(law):
     Returns (residual, filtered tau_K, tau_K), each n x samples.
     """
     n = 7
-    model = make_arm_plant()
+    scenario = Scenario()  # The default contact model of the sphere.
+    # The robot's model is the simulated arm's (reflected inertias included).
+    model = make_arm_plant(scenario.robot)
     # Place the sphere between links 4 and 5 halfway along joint 1's swing.
     context = model.CreateDefaultContext()
     q_mid = Q0.copy()
@@ -394,7 +396,6 @@ def _contact_run(law):
     p_W5 = model.EvalBodyPoseInWorld(
         context, model.GetBodyByName("lwr_link_5")
     ).translation()
-    scenario = Scenario()  # The default contact model of the sphere.
     scenario.obstacle.position = list(0.5 * (p_W4 + p_W5))
     q_goal = Q0.copy()
     q_goal[0] = 0.6

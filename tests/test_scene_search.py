@@ -113,34 +113,50 @@ def test_objective_is_small_for_the_papers_test_1_and_grows_off_it():
     assert terms["joint_limits"] == 1.0
 
 
-def test_a_tiny_search_writes_a_loadable_best_scene(tmp_path):
-    """One start pose, one sphere, one refinement: the files are written,
-    and the best scene, loaded back, scores what the search recorded."""
-    assert ss.main(
-        [
-            "--seed",
-            "3",
-            "--poses",
-            "1",
-            "--spheres",
-            "1",
-            "--refine",
-            "1",
-            "--out",
-            str(tmp_path),
-        ]
-    ) in (0, 1)
-    report = json.loads((tmp_path / "scene_search.json").read_text())
-    lines = (tmp_path / "scene_search.jsonl").read_text().splitlines()
-    assert len(lines) == len(report["records"])
-    assert report["seed"] == 3
-    if report["best"] is None:
-        pytest.fail("the tiny search found no scene at seed 3")
-    scenario = load_scenario(tmp_path / "best_scene.yaml")
+def test_a_refinement_from_a_record_writes_a_loadable_best_scene(tmp_path):
+    """One refinement step from a record of the shipped test-1 scene: the
+    files are written, and the best scene, loaded back and run, scores what
+    the search recorded."""
     from lwr_safety import simulate
 
-    result = simulate(scenario)
-    score, _ = ss.objective(
-        result.metrics, ss._limit_fraction(make_arm_plant(), result.logs["q"])
+    shipped = load_scenario("no_relaxation")
+    arm = make_arm_plant(shipped.robot)
+    result = simulate(shipped)
+    score, terms = ss.objective(
+        result.metrics, ss._limit_fraction(arm, result.logs["q"])
     )
-    assert score == pytest.approx(report["best"]["score"], rel=1e-9)
+    record = {
+        "kind": "given",
+        "q0": shipped.robot.q0,
+        "direction": shipped.trajectory.direction,
+        "sphere": shipped.obstacle.position,
+        "score": score,
+        "terms": terms,
+        "free_motion": {},
+    }
+    earlier = tmp_path / "earlier.jsonl"
+    earlier.write_text(json.dumps(record) + "\n")
+    out = tmp_path / "out"
+    code = ss.main(
+        [
+            "--seed",
+            "1",
+            "--poses",
+            "0",
+            "--refine",
+            "1",
+            "--start-from",
+            str(earlier),
+            "--out",
+            str(out),
+        ]
+    )
+    assert code == 0
+    report = json.loads((out / "scene_search.json").read_text())
+    lines = (out / "scene_search.jsonl").read_text().splitlines()
+    assert len(lines) == len(report["records"]) == 1
+    assert report["records"][0]["kind"] == "refine"
+    assert report["best"]["score"] == min(score, report["records"][0]["score"])
+    best = simulate(load_scenario(out / "best_scene.yaml"))
+    again, _ = ss.objective(best.metrics, ss._limit_fraction(arm, best.logs["q"]))
+    assert again == pytest.approx(report["best"]["score"], rel=1e-9)
