@@ -29,8 +29,10 @@ The search, for a seed:
    than the end effector).
 3. **Test 1 runs.** Each kept placement is simulated with the full test-1
    scenario; its :func:`objective` scores the paper's test-1 observables.
-4. **Refinement.** The best placements are perturbed (sphere centre, seeded
-   normal steps of :data:`REFINE_STEP`) and kept when they score better.
+4. **Refinement.** The best scenes are perturbed (seeded normal steps of
+   the sphere centre, :data:`REFINE_STEP`, and of q0 and the line's azimuth,
+   :data:`REFINE_Q_STEP`, scaled by a factor drawn log-uniformly in
+   [0.1, 1]) and a step is kept when it scores better.
 
 The objective (:func:`objective`, smaller is better) is a sum of one term per
 test-1 observable, each the deviation divided by its band: inside the band a
@@ -546,11 +548,16 @@ def search(
         if parent is None:
             break
         # A local step of the whole scene: the sphere, the start pose and the
-        # line's azimuth (kept horizontal).
-        sphere = np.array(parent["sphere"]) + rng.normal(scale=REFINE_STEP, size=3)
-        q0 = np.array(parent["q0"]) + rng.normal(scale=REFINE_Q_STEP, size=7)
+        # line's azimuth (kept horizontal), its size drawn log-uniformly
+        # between 1/10 and 1 of the standard deviations, so that the search
+        # tries both fine and coarse steps.
+        scale = 10.0 ** rng.uniform(-1.0, 0.0)
+        sphere = np.array(parent["sphere"]) + rng.normal(
+            scale=scale * REFINE_STEP, size=3
+        )
+        q0 = np.array(parent["q0"]) + rng.normal(scale=scale * REFINE_Q_STEP, size=7)
         azimuth = math.atan2(parent["direction"][1], parent["direction"][0])
-        azimuth += rng.normal(scale=REFINE_Q_STEP)
+        azimuth += rng.normal(scale=scale * REFINE_Q_STEP)
         direction = [math.cos(azimuth), math.sin(azimuth), 0.0]
         result = _run(_scene(base, q0, direction, sphere))
         if result is None:
