@@ -11,6 +11,16 @@
 The plant (arm + sphere) is simulated; the observer, the controller and the
 contact monitor get their own arm-only plant (the robot does not know where
 the sphere is). Loggers sample every signal at the scenario's logging period.
+
+With ``controller.period`` > 0 the controller is sampled: Drake
+ZeroOrderHolds between its ``actuation`` (and ``actuation_unsaturated``)
+and the plant (and the loggers) latch the torque computed at each sample
+instant t_k and hold it until t_k + period. At t_k the supervisor's
+(unrestricted) update runs before the holds' and the observer's (discrete)
+updates, so the held torque uses the mode decided at t_k from r_k. A sampled
+observer (``observer.period`` = ``controller.period``) then reads the
+controller's torque at t_k, clamped at the effort limits as the plant clamps
+it: the torque the plant applies over the coming period.
 """
 
 import dataclasses as dc
@@ -18,7 +28,12 @@ import dataclasses as dc
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
+from pydrake.systems.primitives import (
+    LogVectorOutput,
+    Saturation,
+    VectorLogSink,
+    ZeroOrderHold,
+)
 
 from lwr_safety.kinematics import task_pose
 from lwr_safety.plant import add_scene_plant, make_arm_plant
@@ -42,6 +57,9 @@ class DiagramParts:
         trajectory, observer, controller, supervisor, monitor: the blocks.
         loggers: the VectorLogSinks, by log name (see :data:`LOGGED`).
         meshcat: the Meshcat instance, when visualization was asked for.
+        holds: with a sampled controller, the ZeroOrderHolds of its
+            ``actuation`` and ``actuation_unsaturated`` outputs, by output
+            name; empty otherwise.
     """
 
     plant: MultibodyPlant
@@ -55,6 +73,7 @@ class DiagramParts:
     monitor: ContactMonitor
     loggers: dict[str, VectorLogSink]
     meshcat: object = None
+    holds: dict[str, ZeroOrderHold] = dc.field(default_factory=dict)
 
 
 def initial_task_pose(arm_plant: MultibodyPlant, q0) -> np.ndarray:
@@ -89,7 +108,12 @@ def build_diagram(scenario: Scenario, meshcat=None) -> tuple[Diagram, DiagramPar
     )
     observer = builder.AddNamedSystem(
         "observer",
-        MomentumObserver(arm_plant, np.asarray(scenario.observer.K_I), backend=backend),
+        MomentumObserver(
+            arm_plant,
+            np.asarray(scenario.observer.K_I),
+            backend=backend,
+            period=scenario.observer.period,
+        ),
     )
     controller = builder.AddNamedSystem(
         "controller",
@@ -110,7 +134,34 @@ def build_diagram(scenario: Scenario, meshcat=None) -> tuple[Diagram, DiagramPar
 
     state = plant.get_state_output_port(arm)
     actuation = controller.GetOutputPort("actuation")
+    actuation_unsaturated = controller.GetOutputPort("actuation_unsaturated")
     residual = observer.GetOutputPort("residual")
+    # The observer reads the torque the plant actually applies (the plant
+    # clamps its input at the effort limits too), so the residual stays right
+    # even with controller.saturate = false.
+    applied = plant.get_net_actuation_output_port(arm)
+    holds = {}
+    period = scenario.controller.period
+    if period > 0:
+        for name, port in (
+            ("actuation", actuation),
+            ("actuation_unsaturated", actuation_unsaturated),
+        ):
+            hold = builder.AddNamedSystem(f"{name}_hold", ZeroOrderHold(period, n))
+            builder.Connect(port, hold.get_input_port())
+            holds[name] = hold
+        if scenario.observer.period > 0:
+            # The plant's net actuation still holds the previous sample's
+            # torque at t_k: the observer takes the new one, clamped as the
+            # plant clamps it.
+            limits = np.asarray(scenario.robot.effort_limits, dtype=float)
+            clamp = builder.AddNamedSystem(
+                "applied_actuation", Saturation(-limits, limits)
+            )
+            builder.Connect(actuation, clamp.get_input_port())
+            applied = clamp.get_output_port()
+        actuation = holds["actuation"].get_output_port()
+        actuation_unsaturated = holds["actuation_unsaturated"].get_output_port()
     for port_name in ("x_desired", "xdot_desired", "xddot_desired"):
         builder.Connect(
             trajectory.GetOutputPort(port_name), controller.GetInputPort(port_name)
@@ -119,12 +170,7 @@ def build_diagram(scenario: Scenario, meshcat=None) -> tuple[Diagram, DiagramPar
     builder.Connect(state, observer.GetInputPort("state"))
     builder.Connect(state, monitor.GetInputPort("state"))
     builder.Connect(actuation, plant.get_actuation_input_port(arm))
-    # The observer reads the torque the plant actually applies (the plant
-    # clamps its input at the effort limits too), so the residual stays right
-    # even with controller.saturate = false.
-    builder.Connect(
-        plant.get_net_actuation_output_port(arm), observer.GetInputPort("actuation")
-    )
+    builder.Connect(applied, observer.GetInputPort("actuation"))
     builder.Connect(residual, controller.GetInputPort("residual"))
     builder.Connect(residual, supervisor.GetInputPort("residual"))
     builder.Connect(supervisor.GetOutputPort("mode"), controller.GetInputPort("mode"))
@@ -137,7 +183,7 @@ def build_diagram(scenario: Scenario, meshcat=None) -> tuple[Diagram, DiagramPar
     sources = {
         "state": state,
         "tau": actuation,
-        "tau_unsaturated": controller.GetOutputPort("actuation_unsaturated"),
+        "tau_unsaturated": actuation_unsaturated,
         "residual": residual,
         "tau_contact": plant.get_generalized_contact_forces_output_port(arm),
         "contact": monitor.GetOutputPort("contact"),
@@ -187,5 +233,6 @@ def build_diagram(scenario: Scenario, meshcat=None) -> tuple[Diagram, DiagramPar
         monitor=monitor,
         loggers=loggers,
         meshcat=meshcat,
+        holds=holds,
     )
     return diagram, parts

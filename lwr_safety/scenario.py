@@ -129,6 +129,11 @@ class ObserverConfig:
 
     # Observer gain K_I (1/s), 7 values. The paper: 100.
     K_I: list[float] = _vec(*[100.0] * NUM_JOINTS)
+    # Sampling period of the observer (s): 0 = the continuous-state observer
+    # (the paper's); > 0 = the discrete-time residual updated at this period,
+    # e.g. 1e-3 for the real LWR's 1 kHz (see MomentumObserver). With a
+    # sampled controller it must equal controller.period.
+    period: float = 0.0
 
 
 @dc.dataclass
@@ -156,6 +161,10 @@ class ControllerConfig:
     singularity_damping: float = 1.0e-6
     # Whether the commanded torque is clipped at the robot's effort limits.
     saturate: bool = True
+    # Sampling period of the controller (s): 0 = continuous (the paper's);
+    # > 0 = a zero-order hold, e.g. 1e-3 for the real LWR's 1 kHz: the torque
+    # is computed from the state sampled every period and held until the next.
+    period: float = 0.0
 
 
 @dc.dataclass
@@ -193,7 +202,9 @@ class SimulatorConfig:
     integrator: str = "runge_kutta3"
     # Target accuracy of the error-controlled integrator (dimensionless).
     accuracy: float = 1.0e-4
-    # Largest step the integrator may take (s).
+    # Largest step the integrator may take (s). It also stops exactly at
+    # every sample time (supervisor, loggers, a sampled controller or
+    # observer), where the held torque may jump.
     max_step: float = 1.0e-3
     # Period of the evenly sampled logs (s).
     logging_period: float = 1.0e-3
@@ -277,6 +288,8 @@ _NONNEGATIVE = {
     "trajectory.rest_before",
     "trajectory.rest_after",
     "supervisor.hold_time",
+    "observer.period",
+    "controller.period",
 }
 _CHOICES = {
     "obstacle.contact_model": ("hydroelastic", "point"),
@@ -530,6 +543,18 @@ def validate_scenario(scenario: Scenario) -> Scenario:
         raise ScenarioError(
             "scenario field 'supervisor.period': must not exceed "
             f"simulator.duration ({sim.duration} s), got {sup.period}"
+        )
+    for name in ("controller.period", "observer.period"):
+        if _get(scenario, name) > sim.duration:
+            raise ScenarioError(
+                f"scenario field '{name}': must not exceed simulator.duration "
+                f"({sim.duration} s), got {_get(scenario, name)}"
+            )
+    sampled = (scenario.controller.period, scenario.observer.period)
+    if min(sampled) > 0 and sampled[0] != sampled[1]:
+        raise ScenarioError(
+            "scenario field 'observer.period': with a sampled controller it must "
+            f"be 0 or equal controller.period ({sampled[0]} s), got {sampled[1]}"
         )
     if sim.logging_period > sim.duration:
         raise ScenarioError(

@@ -20,7 +20,11 @@ from lwr_safety.systems import contact_monitor as cm
 def set_initial_state(
     diagram: Diagram, parts: DiagramParts, context: Context, scenario
 ):
-    """Puts the arm at (q0, v0) and starts the observer from there (r(0) = 0)."""
+    """Puts the arm at (q0, v0) and starts the observer from there (r(0) = 0).
+
+    A sampled controller's holds start at the torque it computes there (the
+    torque it latches at t = 0), so that the logs at t = 0 show it too.
+    """
     plant_context = parts.plant.GetMyMutableContextFromRoot(context)
     q0 = np.asarray(scenario.robot.q0, dtype=float)
     v0 = np.asarray(scenario.robot.v0, dtype=float)
@@ -28,6 +32,9 @@ def set_initial_state(
     parts.plant.SetVelocities(plant_context, parts.arm_instance, v0)
     observer_context = parts.observer.GetMyMutableContextFromRoot(context)
     parts.observer.set_initial_state(observer_context, q0, v0)
+    for hold in parts.holds.values():
+        hold_context = hold.GetMyMutableContextFromRoot(context)
+        hold_context.SetDiscreteState(0, hold.get_input_port().Eval(hold_context))
 
 
 def _logs(parts: DiagramParts, context: Context) -> dict[str, np.ndarray]:

@@ -44,7 +44,7 @@ class _Scratch:
 
 
 class MomentumObserver(LeafSystem):
-    r"""The momentum-based residual r of eq. (7), as a continuous-state system.
+    r"""The momentum-based residual r of eq. (7), continuous or sampled.
 
     .. math::
         r(t) = K_I \left[p(t) - p(0) - \int_0^t (\tau + C^T(q, \dot q)\dot q
@@ -61,6 +61,36 @@ class MomentumObserver(LeafSystem):
     Simulator is initialized, and :meth:`set_initial_state` does the same by
     hand (for a context that is not run by a Simulator, or to restart). A
     context's default state is z = 0, correct only for a robot at rest.
+
+    With ``period`` T > 0 the observer is the discrete-time residual that a
+    1 kHz robot controller runs: n discrete states z_k, updated at t_k = k T
+    (periodic discrete update) by
+
+    .. math::
+        z_{k+1} = z_k + T\,(\tau_k + C^T \dot q_k - g_k - f_k + r_k),\quad
+        r_k = K_T\,(p_k - z_k),\quad K_T = (1 - e^{-K_I T}) / T,
+
+    the terms at the state and torque sampled at t_k. Since p_{k+1} - p_k is
+    the integral of tau + C^T qd - g - f + tau_K over the period, this gives
+
+    .. math::
+        r_{k+1} = e^{-K_I T} r_k + (1 - e^{-K_I T})\,\bar\tau_{K,k}
+                  + (1 - e^{-K_I T})\,(\bar\tau_k - \tau_k
+                  + \bar\beta_k - \beta_k),
+
+    bars denoting means over [t_k, t_{k+1}] and beta = C^T qd - g - f: the
+    exact discretization of eq. (8)'s filter K_I / (s + K_I) for a
+    piecewise-constant tau_K (its step response at the samples is the
+    continuous one, 1 - e^{-K_I t_k}), stable for any K_I T, with the error
+    of the rectangle rule on beta (and on tau, unless tau is held over the
+    period, as by a sampled controller). The gain K_T replaces K_I of the
+    standard Euler discretization (K_I T = 0.1 at 1 kHz: K_T = 0.952 K_I).
+    The ``residual`` output is K_T (p - z) with p from the ``state`` input:
+    at each sample instant it is r_k, which systems updated at t_k (the
+    supervisor, a sampled controller) read before z moves on to z_{k+1};
+    between samples it follows p(t) (log it at the period to see r_k only).
+    The ``actuation`` input is read at the sample instants only and must then
+    be the torque applied over the coming period.
 
     The dynamic terms come from the plant it is given (the arm-only model,
     never the simulated scene): M(q), g(q) = gravity, f = joint damping and
@@ -96,6 +126,8 @@ class MomentumObserver(LeafSystem):
         plant: a finalized MultibodyPlant with revolute or prismatic joints
             (num_positions == num_velocities == n), the robot model.
         K_I: the observer gain (1/s), a positive scalar or n positive values.
+        period: the sampling period T (s); 0 (the default) for the
+            continuous-state observer.
         backend: ``"compiled"``, ``"drake"``, or None: compiled when the
             kernel was built and the plant has no force element other than
             gravity and joint damping, drake otherwise (a RuntimeWarning says
@@ -104,10 +136,17 @@ class MomentumObserver(LeafSystem):
 
     Raises:
         ValueError: if K_I is not positive and finite, or has the wrong length,
-            or the plant is not supported (by the backend asked for).
+            the period is negative or not finite, or the plant is not
+            supported (by the backend asked for).
     """
 
-    def __init__(self, plant: MultibodyPlant, K_I, backend: str | None = None):
+    def __init__(
+        self,
+        plant: MultibodyPlant,
+        K_I,
+        backend: str | None = None,
+        period: float = 0.0,
+    ):
         super().__init__()
         if not plant.is_finalized():
             raise ValueError("MomentumObserver needs a finalized plant")
@@ -127,9 +166,15 @@ class MomentumObserver(LeafSystem):
             )
         if not np.all(np.isfinite(K)) or np.any(K <= 0):
             raise ValueError(f"K_I must be positive and finite, got {K.tolist()}")
+        period = float(period)
+        if not np.isfinite(period) or period < 0:
+            raise ValueError(f"period must be >= 0 and finite, got {period}")
         self._plant = plant
         self._n = n
         self._K_I = K
+        self._period = period
+        # The gain of the residual: K_I, or K_T of the exact discretization.
+        self._K = K if period == 0 else -np.expm1(-K * period) / period
         self._backend, self._model = dynamics.make_system_backend(
             plant, None, backend, "MomentumObserver"
         )
@@ -141,7 +186,15 @@ class MomentumObserver(LeafSystem):
 
         self._state_port = self.DeclareVectorInputPort("state", 2 * n)
         self._actuation_port = self.DeclareVectorInputPort("actuation", n)
-        self.DeclareContinuousState(n)
+        if period == 0:
+            self.DeclareContinuousState(n)
+            z_ticket = self.xc_ticket()
+        else:
+            self.DeclareDiscreteState(n)
+            self.DeclarePeriodicDiscreteUpdateEvent(
+                period_sec=period, offset_sec=0.0, update=self._discrete_update
+            )
+            z_ticket = self.xd_ticket()
         state_ticket = self.input_port_ticket(self._state_port.get_index())
         self._scratch = self.DeclareCacheEntry(
             description="plant context and dynamic terms",
@@ -155,7 +208,7 @@ class MomentumObserver(LeafSystem):
             "residual",
             BasicVector(n),
             self._calc_residual,
-            prerequisites_of_calc={state_ticket, self.xc_ticket()},
+            prerequisites_of_calc={state_ticket, z_ticket},
         )
         self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
 
@@ -163,6 +216,11 @@ class MomentumObserver(LeafSystem):
     def backend(self) -> str:
         """How the dynamic terms are computed: ``"compiled"`` or ``"drake"``."""
         return self._backend
+
+    @property
+    def period(self) -> float:
+        """The sampling period T (s); 0 for the continuous-state observer."""
+        return self._period
 
     @property
     def K_I(self) -> np.ndarray:
@@ -210,25 +268,43 @@ class MomentumObserver(LeafSystem):
     def _eval_scratch(self, context) -> _Scratch:
         return self._scratch.Eval(context)
 
+    def _z(self, context) -> np.ndarray:
+        if self._period == 0:
+            return context.get_continuous_state_vector().CopyToVector()
+        return context.get_discrete_state(0).CopyToVector()
+
     def _residual(self, context) -> np.ndarray:
-        z = context.get_continuous_state_vector().CopyToVector()
-        return self._K_I * (self._eval_scratch(context).p - z)
+        return self._K * (self._eval_scratch(context).p - self._z(context))
 
     def _calc_residual(self, context, output):
         output.SetFromVector(self._residual(context))
 
     def DoCalcTimeDerivatives(self, context, derivatives):
-        """dz/dt = tau + C^T qd - g - f + r."""
+        """dz/dt = tau + C^T qd - g - f + r (continuous-state observer only)."""
+        if self._period > 0:
+            return  # No continuous state: nothing to evaluate.
         scratch = self._eval_scratch(context)
         z = context.get_continuous_state_vector().CopyToVector()
         r = self._K_I * (scratch.p - z)
         tau = self._actuation_port.Eval(context)
         derivatives.get_mutable_vector().SetFromVector(tau + scratch.terms + r)
 
-    def _initialize(self, context, state):
-        state.get_mutable_continuous_state().get_mutable_vector().SetFromVector(
-            self._eval_scratch(context).p
+    def _discrete_update(self, context, discrete_state):
+        """z_{k+1} = z_k + T (tau_k + C^T qd_k - g_k - f_k + r_k)."""
+        scratch = self._eval_scratch(context)
+        z = context.get_discrete_state(0).CopyToVector()
+        r = self._K * (scratch.p - z)
+        tau = self._actuation_port.Eval(context)
+        discrete_state.get_mutable_vector(0).SetFromVector(
+            z + self._period * (tau + scratch.terms + r)
         )
+
+    def _initialize(self, context, state):
+        p = self._eval_scratch(context).p
+        if self._period == 0:
+            state.get_mutable_continuous_state().get_mutable_vector().SetFromVector(p)
+        else:
+            state.get_mutable_discrete_state(0).SetFromVector(p)
 
     def set_initial_state(self, context, q0, v0) -> None:
         """Sets z = p(q0, v0) in ``context``, so that r = 0 at q0, v0.
@@ -242,7 +318,10 @@ class MomentumObserver(LeafSystem):
         plant = self._plant
         plant.SetPositionsAndVelocities(scratch.plant_context, np.r_[q0, v0])
         p0 = plant.CalcMassMatrix(scratch.plant_context) @ np.asarray(v0, float)
-        context.SetContinuousState(p0)
+        if self._period == 0:
+            context.SetContinuousState(p0)
+        else:
+            context.SetDiscreteState(0, p0)
 
 
 def collision_index(r, r_low) -> tuple[float, int]:
