@@ -18,9 +18,10 @@ and the plant (and the loggers) latch the torque computed at each sample
 instant t_k and hold it until t_k + period. At t_k the supervisor's
 (unrestricted) update runs before the holds' and the observer's (discrete)
 updates, so the held torque uses the mode decided at t_k from r_k. A sampled
-observer (``observer.period`` = ``controller.period``) then reads the
-controller's torque at t_k, clamped at the effort limits as the plant clamps
-it: the torque the plant applies over the coming period.
+observer (``observer.period`` = ``controller.period``; the scenario allows no
+other sampled observer) then reads the controller's torque at t_k, clamped at
+the effort limits as the plant clamps it: the torque the plant applies over
+the coming period (the plant's net actuation still holds the previous one).
 """
 
 import dataclasses as dc

@@ -131,8 +131,9 @@ class ObserverConfig:
     K_I: list[float] = _vec(*[100.0] * NUM_JOINTS)
     # Sampling period of the observer (s): 0 = the continuous-state observer
     # (the paper's); > 0 = the discrete-time residual updated at this period,
-    # e.g. 1e-3 for the real LWR's 1 kHz (see MomentumObserver). With a
-    # sampled controller it must equal controller.period.
+    # e.g. 1e-3 for the real LWR's 1 kHz (see MomentumObserver). It must
+    # then equal controller.period, as the observer integrates the torque
+    # held over each period.
     period: float = 0.0
 
 
@@ -551,10 +552,13 @@ def validate_scenario(scenario: Scenario) -> Scenario:
                 f"({sim.duration} s), got {_get(scenario, name)}"
             )
     sampled = (scenario.controller.period, scenario.observer.period)
-    if min(sampled) > 0 and sampled[0] != sampled[1]:
+    if sampled[1] > 0 and sampled[0] != sampled[1]:
+        # The discrete observer integrates the torque of each period as held
+        # at its start: a continuous controller's is not.
         raise ScenarioError(
-            "scenario field 'observer.period': with a sampled controller it must "
-            f"be 0 or equal controller.period ({sampled[0]} s), got {sampled[1]}"
+            "scenario field 'observer.period': must be 0 or equal "
+            f"controller.period ({sampled[0]} s), the discrete observer needing "
+            f"the torque held over its period; got {sampled[1]}"
         )
     if sim.logging_period > sim.duration:
         raise ScenarioError(

@@ -90,7 +90,9 @@ class MomentumObserver(LeafSystem):
     supervisor, a sampled controller) read before z moves on to z_{k+1};
     between samples it follows p(t) (log it at the period to see r_k only).
     The ``actuation`` input is read at the sample instants only and must then
-    be the torque applied over the coming period.
+    be the torque applied over the coming period: in a closed loop, that of a
+    controller sampled at the same instants (a continuous controller reacting
+    to r would feed the rectangle rule's error on tau back into r).
 
     The dynamic terms come from the plant it is given (the arm-only model,
     never the simulated scene): M(q), g(q) = gravity, f = joint damping and
