@@ -27,6 +27,12 @@ each backend of the observer and the controller (``simulator.backend``),
 the runs alternating so that both see the same load, and the summary gives
 their ratio; the leaf costs are measured on each backend too.
 
+With ``--sampled PERIOD`` it instead compares, per scenario, the continuous
+loop with the controller and the observer sampled at PERIOD (a zero-order
+hold and the discrete residual, ``controller.period`` and
+``observer.period``): the real-time factors (the variants alternating) and
+every paper metric of both.
+
 The machine is shared and noisy: compare figures from the same run.
 
     python benchmarks/bench_closed_loop.py
@@ -34,6 +40,8 @@ The machine is shared and noisy: compare figures from the same run.
         --scenarios no_relaxation --no-reference
     python benchmarks/bench_closed_loop.py --repeats 3 --no-reference \\
         --set "robot.reflected_inertia=[3.18, 3.28, 2.01, 1.92, 0.776, 0.391, 0.399]"
+    python benchmarks/bench_closed_loop.py --sampled 1e-3 --repeats 3 \\
+        --set simulator.integrator=runge_kutta3
 """
 
 import argparse
@@ -93,6 +101,77 @@ def closed_loop(scenario, repeats: int, backends=("compiled",)):
             results[b] = simulate(variant)
             walls[b].append(results[b].stats["wall_time"])
     return {b: (statistics.median(walls[b]), results[b]) for b in backends}
+
+
+SAMPLED_METRICS = (
+    "peak_contact_force",
+    "contact_speed_at_peak_impact",
+    "max_contact_speed",
+    "num_impacts",
+    "links_hit",
+    "modes_visited",
+    "first_detection_time",
+    "max_detection_delay",
+    "peak_position_error",
+    "final_position_error",
+    "peak_orientation_error_deg",
+    "final_orientation_error_deg",
+    "abort_time",
+    "rest_time",
+)
+
+
+def sampled_comparison(scenarios, overrides, period: float, repeats: int) -> None:
+    """Continuous loop vs the controller and the observer sampled at ``period``.
+
+    Per scenario, the two variants alternate run by run (median wall time of
+    ``repeats`` runs after a warm-up of each); then every paper metric of
+    the sampled loop beside the continuous one.
+    """
+    sampled_overrides = [f"controller.period={period}", f"observer.period={period}"]
+    rows = []
+    for name in scenarios:
+        scenario = apply_overrides(load_scenario(name), overrides)
+        variants = {
+            "continuous": scenario,
+            "sampled": apply_overrides(scenario, sampled_overrides),
+        }
+        results = {k: simulate(v) for k, v in variants.items()}  # warm-up
+        walls = {k: [] for k in variants}
+        for _ in range(repeats):
+            for k, variant in variants.items():
+                results[k] = simulate(variant)
+                walls[k].append(results[k].stats["wall_time"])
+        duration = scenario.simulator.duration
+        print(f"\n== {name}: {scenario.simulator.integrator}, {duration:g} s simulated")
+        for k in variants:
+            wall = statistics.median(walls[k])
+            print(
+                f"  {k:10s} {wall:.3f} s wall (median of {repeats}), RTF "
+                f"{duration / wall:.2f}; {_format_stats(results[k].stats)}"
+            )
+        c, s = results["continuous"].metrics, results["sampled"].metrics
+        print(f"  {'metric':30s} {'continuous':>14s} {'sampled':>14s}  change")
+        for key in SAMPLED_METRICS:
+            a, b = c[key], s[key]
+            if isinstance(a, float) and isinstance(b, float):
+                change = f"{b - a:+.4g} ({100 * (b - a) / abs(a):+.2f} %)" if a else ""
+                print(f"  {key:30s} {a:14.6g} {b:14.6g}  {change}")
+            else:
+                print(f"  {key:30s} {a!s:>14s} {b!s:>14s}  {'same' if a == b else ''}")
+        a = float(np.max(c["peak_residual"]))
+        b = float(np.max(s["peak_residual"]))
+        print(
+            f"  {'peak_residual_max':30s} {a:14.6g} {b:14.6g}  "
+            f"{b - a:+.4g} ({100 * (b - a) / a:+.2f} %)"
+        )
+        rows.append((name, *(duration / statistics.median(walls[k]) for k in variants)))
+    print("\n== summary: real-time factors")
+    for name, rtf_c, rtf_s in rows:
+        print(
+            f"  {name:24s} continuous {rtf_c:.2f}, sampled {rtf_s:.2f} "
+            f"({rtf_s / rtf_c:.2f}x)"
+        )
 
 
 def plant_alone(scenario, result, repeats: int) -> dict:
@@ -284,6 +363,14 @@ def main(argv=None):
         choices=["compiled", "drake"],
         help="the observer's and the controller's backends to compare",
     )
+    parser.add_argument(
+        "--sampled",
+        type=float,
+        default=None,
+        metavar="PERIOD",
+        help="instead: the continuous loop against the controller and the "
+        "observer sampled at PERIOD s (e.g. 1e-3), speed and every metric",
+    )
     args = parser.parse_args(argv)
 
     print(
@@ -292,6 +379,9 @@ def main(argv=None):
     )
     if args.set:
         print(f"overrides: {' '.join(args.set)}")
+    if args.sampled is not None:
+        sampled_comparison(args.scenarios, args.set, args.sampled, args.repeats)
+        return
     rows = []
     for name in args.scenarios:
         scenario = apply_overrides(load_scenario(name), args.set)
