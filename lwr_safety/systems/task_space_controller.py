@@ -259,7 +259,10 @@ class TaskSpaceController(LeafSystem):
     clipping (log both to see the saturation). Note that Drake's continuous
     MultibodyPlant itself clamps its actuation input at the actuators' effort
     limits, so with the default limits the plant applies exactly
-    ``actuation`` either way.
+    ``actuation`` either way. The block itself is continuous (its outputs
+    follow its inputs): ``config.period`` is applied by
+    :func:`lwr_safety.diagram.build_diagram`, which holds ``actuation`` and
+    ``actuation_unsaturated`` with Drake ZeroOrderHolds.
 
     Every heavy term is computed once per state, in one cache entry that
     depends on the ``state`` input only and holds the internal plant
