@@ -39,12 +39,14 @@ test-1 observable, each the deviation divided by its band: inside the band a
 term is below 1 (quadratic), outside it grows linearly with slope 10:
 
 - first contact on link 4 at 0.25 +- 0.05 s;
-- three impacts on link 4 between 0.25 and 0.5 s (a term per missing or
-  extra impact), no impact on any other link before 0.6 s;
+- three impacts on link 4 starting between 0.2 and 0.5 s (5 per missing
+  or extra impact), the peak force in one of them (else 5), no further
+  link-4 impact before 0.8 s (2 each), no impact on any other link before
+  0.6 s (5 each);
 - peak contact force 55 N +- 25 %;
-- contact-point speed 2.3 m/s +- 25 %, for the best-matching of three
-  definitions (at the start of the peak impact, at its peak force, the
-  largest during it);
+- contact-point speed 2.3 m/s +- 25 %, at the instant of the peak force
+  (:data:`CONTACT_SPEED`; the speeds at the start of that impact and the
+  largest during it are recorded too);
 - a bonus of -0.5 for a last isolated impact on link 5 between 0.6 and
   0.8 s, and 1 per joint that leaves its position limits.
 
@@ -123,12 +125,17 @@ PAPER_TEST1 = {
 }
 """The paper's test-1 observables the objective scores (Sect. VI)."""
 
+CONTACT_SPEED = "contact_speed_at_peak_force"
+"""The metric scored against the paper's "speed of 2.3 m/s at the contact
+point" that comes with its peak force: the arm's contact-point speed at the
+instant of the peak force."""
+
 SPEED_DEFINITIONS = {
     "contact_speed_at_peak_impact": "at the start of the peak impact",
     "contact_speed_at_peak_force": "at the peak force",
     "max_contact_speed_at_peak_impact": "the largest during the peak impact",
 }
-"""The three contact-speed metrics compared with the paper's 2.3 m/s."""
+"""The three contact-speed metrics recorded beside the paper's 2.3 m/s."""
 
 
 class _TooSlowError(RuntimeError):
@@ -179,10 +186,14 @@ def objective(metrics: dict, limit_fraction: float = 0.0) -> tuple[float, dict]:
     # slack at its start) counts towards the three.
     slack = target["first_contact_time"][1]
     window = [i for i in on4 if low - slack <= i["start"] <= high]
-    terms["num_impacts"] = 2.0 * abs(len(window) - target["num_impacts"])
-    others = [
-        i for i in impacts if i["links"] != ["link 4"] and i["start"] < low + 0.35
-    ]
+    terms["num_impacts"] = 5.0 * abs(len(window) - target["num_impacts"])
+    # The peak force is that of one of the major impacts.
+    peak = max(impacts, key=lambda i: i["peak_force"]) if impacts else None
+    terms["peak_in_window"] = 0.0 if peak is not None and peak in window else 5.0
+    low5 = target["link5_window"][0]
+    late = [i for i in on4 if high < i["start"] < low5 + 0.2]
+    terms["late_link4"] = 2.0 * len(late)
+    others = [i for i in impacts if i["links"] != ["link 4"] and i["start"] < low5]
     terms["other_links"] = 5.0 * len(others)
     force, rel = target["peak_contact_force"]
     terms["peak_force"] = _term(
@@ -191,10 +202,9 @@ def objective(metrics: dict, limit_fraction: float = 0.0) -> tuple[float, dict]:
         else 10.0
     )
     speed, rel = target["contact_speed"]
-    speeds = [metrics[k] for k in SPEED_DEFINITIONS if metrics.get(k)]
-    terms["contact_speed"] = min(
-        (_term(math.log(v / speed) / math.log(1.0 + rel)) for v in speeds if v > 0),
-        default=20.0,
+    v = metrics.get(CONTACT_SPEED)
+    terms["contact_speed"] = (
+        _term(math.log(v / speed) / math.log(1.0 + rel)) if v else 20.0
     )
     low5, high5 = target["link5_window"]
     link5 = [i for i in impacts if "link 5" in i["links"] and low5 <= i["start"]]
@@ -419,8 +429,9 @@ def _draw_spheres(rng, geometry, segments, plane_normals, time, z_line, radius, 
     return chosen
 
 
-def _record(kind, q0, direction, sphere, result, score, terms, free) -> dict:
+def _record(kind, q0, direction, sphere, result, fraction, free) -> dict:
     m = result.metrics
+    score, terms = objective(m, fraction)
     return {
         "kind": kind,
         "q0": [float(v) for v in q0],
@@ -428,6 +439,7 @@ def _record(kind, q0, direction, sphere, result, score, terms, free) -> dict:
         "sphere": [float(v) for v in sphere],
         "score": score,
         "terms": terms,
+        "limit_fraction": fraction,
         "peak_contact_force": m["peak_contact_force"],
         "speeds": {k: m.get(k) for k in SPEED_DEFINITIONS},
         "impacts": [
@@ -460,8 +472,9 @@ def search(
             ``keep`` scenes.
         keep: how many of the best scenes are refined.
         min_link4_speed: see :data:`MIN_LINK4_SPEED`.
-        start_from: records of an earlier search, refined with this one's
-            (``--start-from FILE``).
+        start_from: records of an earlier search, scored again with
+            :func:`rescore` and refined with this one's (``--start-from
+            FILE``).
         base: the test-1 scenario to start from (``no_relaxation``).
         progress: a callable receiving one line of text per run, or None.
         on_record: a callable receiving each record as soon as it is made
@@ -481,6 +494,18 @@ def search(
     radius = base.obstacle.radius
     length = base.trajectory.length
     records = []
+
+    def evaluate(kind, q0, direction, sphere, free):
+        result = _run(_scene(base, q0, direction, sphere))
+        if result is None:
+            return None
+        fraction = _limit_fraction(arm_plant, result.logs["q"])
+        record = _record(kind, q0, direction, sphere, result, fraction, free)
+        records.append(record)
+        if on_record is not None:
+            on_record(record)
+        return record
+
     free_motions = []  # every start pose that passed step 1
     found = attempts = 0
     while found < poses and attempts < 50 * poses:
@@ -525,23 +550,16 @@ def search(
         for sphere in _draw_spheres(
             rng, geometry, segments, plane_normals, time, z_line, radius, spheres
         ):
-            result = _run(_scene(base, q0, direction, sphere))
-            if result is None:
-                continue
-            score, terms = objective(
-                result.metrics, _limit_fraction(arm_plant, result.logs["q"])
-            )
-            records.append(
-                _record("draw", q0, direction, sphere, result, score, terms, free_info)
-            )
-            if on_record is not None:
-                on_record(records[-1])
-            say(
-                f"pose {found}/{poses} ({attempts} drawn): score {score:7.2f}, peak "
-                f"{result.metrics['peak_contact_force']:6.1f} N, "
-                f"{result.metrics['num_impacts']} impacts"
-            )
-    pool = records + list(start_from)
+            record = evaluate("draw", q0, direction, sphere, free_info)
+            if record is not None:
+                say(
+                    f"pose {found}/{poses} ({attempts} drawn): score "
+                    f"{record['score']:7.2f}, peak "
+                    f"{record['peak_contact_force']:6.1f} N, "
+                    f"{len(record['impacts'])} impacts"
+                )
+    start_from = [rescore(r) for r in start_from]
+    pool = records + start_from
     best = sorted(pool, key=lambda r: r["score"])[:keep]
     for k in range(refine):
         parent = best[k % len(best)] if best else None
@@ -559,31 +577,16 @@ def search(
         azimuth = math.atan2(parent["direction"][1], parent["direction"][0])
         azimuth += rng.normal(scale=scale * REFINE_Q_STEP)
         direction = [math.cos(azimuth), math.sin(azimuth), 0.0]
-        result = _run(_scene(base, q0, direction, sphere))
-        if result is None:
+        record = evaluate("refine", q0, direction, sphere, {})
+        if record is None:
             continue
-        fraction = _limit_fraction(arm_plant, result.logs["q"])
-        score, terms = objective(result.metrics, fraction)
-        record = _record(
-            "refine",
-            q0,
-            direction,
-            sphere,
-            result,
-            score,
-            terms,
-            {"limit_fraction": fraction},
-        )
-        records.append(record)
-        if on_record is not None:
-            on_record(record)
-        if score < parent["score"]:
+        if record["score"] < parent["score"]:
             best[k % len(best)] = record
         say(
-            f"refine {k + 1}/{refine}: score {score:7.2f} "
+            f"refine {k + 1}/{refine}: score {record['score']:7.2f} "
             f"(parent {parent['score']:.2f})"
         )
-    candidates = records + list(start_from)
+    candidates = records + start_from
     overall = min(candidates, key=lambda r: r["score"]) if candidates else None
     return {
         "seed": seed,
@@ -608,6 +611,25 @@ def search(
         "records": records,
         "best": overall,
     }
+
+
+def rescore(record: dict) -> dict:
+    """The record with its score and terms recomputed by :func:`objective`.
+
+    A record keeps what the objective reads (the impacts, the peak force,
+    the speeds, the joint-limit fraction), so records of an earlier search
+    are scored again without a run.
+    """
+    metrics = {
+        "impacts": record["impacts"],
+        "peak_contact_force": record["peak_contact_force"],
+        **record["speeds"],
+    }
+    fraction = record.get(
+        "limit_fraction", record.get("free_motion", {}).get("limit_fraction", 0.0)
+    )
+    score, terms = objective(metrics, fraction)
+    return {**record, "score": score, "terms": terms}
 
 
 def best_scenario(record: dict, base: Scenario | None = None) -> Scenario:

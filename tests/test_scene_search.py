@@ -68,24 +68,26 @@ def test_self_contact_pairs_finds_a_folded_arm():
     assert pairs and all(abs(i - j) >= 3 and overlap > 0 for i, j, overlap in pairs)
 
 
-def _metrics(impacts, peak, speed):
+def _metrics(impacts, speed):
     return {
         "impacts": impacts,
-        "peak_contact_force": peak,
-        "contact_speed_at_peak_impact": speed,
+        "peak_contact_force": max(i["peak_force"] for i in impacts),
         "contact_speed_at_peak_force": speed,
-        "max_contact_speed_at_peak_impact": speed,
     }
 
 
-def _impact(start, links=("link 4",)):
-    return {"start": start, "links": list(links)}
+def _impact(start, force=30.0, links=("link 4",)):
+    return {"start": start, "peak_force": force, "links": list(links)}
 
 
 def test_objective_is_small_for_the_papers_test_1_and_grows_off_it():
     papers = _metrics(
-        [_impact(0.25), _impact(0.35), _impact(0.45), _impact(0.7, ["link 5"])],
-        55.0,
+        [
+            _impact(0.25),
+            _impact(0.35, 55.0),
+            _impact(0.45),
+            _impact(0.7, 5.0, ["link 5"]),
+        ],
         2.3,
     )
     score, terms = ss.objective(papers)
@@ -93,20 +95,24 @@ def test_objective_is_small_for_the_papers_test_1_and_grows_off_it():
     assert terms["link5_bonus"] == -0.5
     # At the edge of every band each term is 1.
     edge = _metrics(
-        [_impact(0.30), _impact(0.35), _impact(0.45)], 55 * 1.25, 2.3 / 1.25
+        [_impact(0.30), _impact(0.35, 55 * 1.25), _impact(0.45)], 2.3 / 1.25
     )
     score, terms = ss.objective(edge)
     assert terms["first_contact"] == pytest.approx(1.0)
     assert terms["peak_force"] == pytest.approx(1.0)
     assert terms["contact_speed"] == pytest.approx(1.0)
-    # Twice the band: linear growth with slope 10.
-    off = _metrics([_impact(0.35)], 55 * 1.25**2, 2.3)
+    assert score == pytest.approx(3.0)
+    # Twice the band: linear growth with slope 10; two impacts missing; the
+    # peak in a late impact on link 4.
+    off = _metrics([_impact(0.35), _impact(0.65, 55 * 1.25**2)], 2.3)
     score, terms = ss.objective(off)
     assert terms["peak_force"] == pytest.approx(11.0)
     assert terms["first_contact"] == pytest.approx(11.0)
-    assert terms["num_impacts"] == 4.0
-    # A first contact on another link, an early one elsewhere, joint limits.
-    bad = _metrics([_impact(0.25, ["link 3"]), _impact(0.3)], 55.0, 2.3)
+    assert terms["num_impacts"] == 10.0
+    assert terms["peak_in_window"] == 5.0
+    assert terms["late_link4"] == 2.0
+    # A first contact on another link, joint limits left.
+    bad = _metrics([_impact(0.25, links=["link 3"]), _impact(0.3)], 2.3)
     score, terms = ss.objective(bad, limit_fraction=1.1)
     assert terms["first_contact"] == 20.0
     assert terms["other_links"] == 5.0
@@ -122,18 +128,17 @@ def test_a_refinement_from_a_record_writes_a_loadable_best_scene(tmp_path):
     shipped = load_scenario("no_relaxation")
     arm = make_arm_plant(shipped.robot)
     result = simulate(shipped)
-    score, terms = ss.objective(
-        result.metrics, ss._limit_fraction(arm, result.logs["q"])
+    record = ss._record(
+        "given",
+        shipped.robot.q0,
+        shipped.trajectory.direction,
+        shipped.obstacle.position,
+        result,
+        ss._limit_fraction(arm, result.logs["q"]),
+        {},
     )
-    record = {
-        "kind": "given",
-        "q0": shipped.robot.q0,
-        "direction": shipped.trajectory.direction,
-        "sphere": shipped.obstacle.position,
-        "score": score,
-        "terms": terms,
-        "free_motion": {},
-    }
+    score = record["score"]
+    assert ss.rescore(record)["score"] == score  # the record holds what it needs
     earlier = tmp_path / "earlier.jsonl"
     earlier.write_text(json.dumps(record) + "\n")
     out = tmp_path / "out"
