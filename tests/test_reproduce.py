@@ -194,3 +194,26 @@ def test_verdicts_follow_each_band():
     for claim in paper.CLAIMS:
         if isinstance(claim.paper, int | float):
             assert claim.band is not None or claim.key == "rest_time", claim.key
+
+
+def test_short_reproduce_with_the_hydroelastic_sphere_adds_its_columns(tmp_path):
+    """The hydroelastic runs are the same scenarios with the other contact
+    model, saved apart, and the table gains their value and verdict."""
+    results = reproduce.reproduce(
+        tmp_path,
+        names=["no_relaxation"],
+        overrides=["simulator.duration=0.05"],
+        html=False,
+        progress=False,
+        log=lambda message: None,
+        hydroelastic=True,
+    )
+    saved = SimulationResult.load(tmp_path / "hydroelastic" / "no_relaxation")
+    assert saved.scenario.obstacle.contact_model == "hydroelastic"
+    assert results["no_relaxation"].scenario.obstacle.contact_model == "point"
+    table = (tmp_path / "comparison.md").read_text()
+    header = next(line for line in table.splitlines() if line.startswith("| test |"))
+    assert "ours, hydroelastic" in header and "verdict, hydroelastic" in header
+    payload = json.loads((tmp_path / "metrics.json").read_text())
+    assert set(payload["hydroelastic"]) == {"no_relaxation"}
+    assert all("second_verdict" in row for row in payload["comparison"])
