@@ -48,7 +48,7 @@ term is below 1 (quadratic), outside it grows linearly with slope 10:
   (:data:`CONTACT_SPEED`; the speeds at the start of that impact and the
   largest during it are recorded too);
 - a bonus of -0.5 for a last isolated impact on link 5 between 0.6 and
-  0.8 s, and 1 per joint that leaves its position limits.
+  0.8 s, and 10 if a joint leaves its position limits.
 
 Run it with ``python -m lwr_safety.scene_search --seed 0 --out DIR``: it
 writes ``scene_search.jsonl`` (each test-1 run as it ends, so an interrupted
@@ -209,7 +209,7 @@ def objective(metrics: dict, limit_fraction: float = 0.0) -> tuple[float, dict]:
     low5, high5 = target["link5_window"]
     link5 = [i for i in impacts if "link 5" in i["links"] and low5 <= i["start"]]
     terms["link5_bonus"] = -0.5 if any(i["start"] <= high5 for i in link5) else 0.0
-    terms["joint_limits"] = 1.0 if limit_fraction > 1.0 else 0.0
+    terms["joint_limits"] = 10.0 if limit_fraction > 1.0 else 0.0
     return float(sum(terms.values())), terms
 
 
@@ -506,6 +506,18 @@ def search(
             on_record(record)
         return record
 
+    def _free_motion(q0, direction):
+        """Test 1 without the sphere, or None if it fails step 1."""
+        free = _run(_scene(base, q0, direction))
+        if free is None:
+            return None
+        if (
+            free.metrics["peak_position_error"] > MAX_FREE_ERROR
+            or _limit_fraction(arm_plant, free.logs["q"]) > MAX_LIMIT_FRACTION
+        ):
+            return None
+        return free
+
     free_motions = []  # every start pose that passed step 1
     found = attempts = 0
     while found < poses and attempts < 50 * poses:
@@ -518,16 +530,11 @@ def search(
         segments0 = geometry.world_segments(arm_plant, q0[None, :])[0]
         if self_contact_pairs(geometry, segments0):
             continue
-        free = _run(_scene(base, q0, direction))
+        free = _free_motion(q0, direction)
         if free is None:
             continue
         q = free.logs["q"]
         fraction = _limit_fraction(arm_plant, q)
-        if (
-            free.metrics["peak_position_error"] > MAX_FREE_ERROR
-            or fraction > MAX_LIMIT_FRACTION
-        ):
-            continue
         time = free.logs["time"]
         segments = geometry.world_segments(arm_plant, q)
         link4_speed = _link4_peak_speed(geometry, segments, time)
@@ -581,12 +588,25 @@ def search(
         if record is None:
             continue
         if record["score"] < parent["score"]:
+            # Kept only if its start pose passes step 1 too (checked for the
+            # improvements alone: a free motion costs as much as a run).
+            free = _free_motion(q0, direction)
+            if free is None:
+                record["free_motion"] = {"rejected": True}
+                continue
+            record["free_motion"] = {
+                "limit_fraction": _limit_fraction(arm_plant, free.logs["q"]),
+                "speed_fraction": _speed_fraction(arm_plant, free.logs["v"]),
+            }
             best[k % len(best)] = record
         say(
             f"refine {k + 1}/{refine}: score {record['score']:7.2f} "
             f"(parent {parent['score']:.2f})"
         )
-    candidates = records + start_from
+    # The best among scenes whose start pose passed step 1.
+    candidates = [
+        r for r in records + start_from if "limit_fraction" in r["free_motion"]
+    ]
     overall = min(candidates, key=lambda r: r["score"]) if candidates else None
     return {
         "seed": seed,

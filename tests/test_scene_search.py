@@ -116,7 +116,7 @@ def test_objective_is_small_for_the_papers_test_1_and_grows_off_it():
     score, terms = ss.objective(bad, limit_fraction=1.1)
     assert terms["first_contact"] == 20.0
     assert terms["other_links"] == 5.0
-    assert terms["joint_limits"] == 1.0
+    assert terms["joint_limits"] == 10.0
 
 
 def test_a_refinement_from_a_record_writes_a_loadable_best_scene(tmp_path):
@@ -135,7 +135,7 @@ def test_a_refinement_from_a_record_writes_a_loadable_best_scene(tmp_path):
         shipped.obstacle.position,
         result,
         ss._limit_fraction(arm, result.logs["q"]),
-        {},
+        {"limit_fraction": 0.5},  # as if its start pose had passed step 1
     )
     score = record["score"]
     assert ss.rescore(record)["score"] == score  # the record holds what it needs
