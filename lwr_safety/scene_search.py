@@ -652,6 +652,48 @@ def rescore(record: dict) -> dict:
     return {**record, "score": score, "terms": terms}
 
 
+def scene_facts(scenario: Scenario) -> dict:
+    """What a scene is, measured on its free motion and its sphere.
+
+    The free motion against the arm's limits, and where the sphere sits
+    relative to the line.
+
+    Returns:
+        A JSON-ready dict: ``limit_fraction`` (per joint, the largest
+        fraction of its position limit reached in free motion),
+        ``speed_fraction`` (per joint, its peak speed over the LWR's
+        velocity limit), ``peak_joint_speed`` (rad/s, per joint),
+        ``sphere_along_line`` (the sphere centre's projection on the line,
+        as a fraction of its length), ``sphere_above_line`` (m, height of the
+        centre above the line's plane), ``sphere_from_line`` (m, horizontal
+        distance of the centre from the line).
+    """
+    arm_plant = make_arm_plant(scenario.robot)
+    free = simulate(
+        dc.replace(scenario, obstacle=dc.replace(scenario.obstacle, enabled=False))
+    )
+    q, v = free.logs["q"], free.logs["v"]
+    upper = arm_plant.GetPositionUpperLimits()
+    lower = arm_plant.GetPositionLowerLimits()
+    start = free.logs["x_desired"][0, :3]
+    end = free.logs["x_desired"][-1, :3]
+    line = end - start
+    length = float(np.linalg.norm(line))
+    offset = np.asarray(scenario.obstacle.position) - start
+    along = float(offset @ line / length**2)
+    horizontal = offset - along * line
+    horizontal[2] = 0.0
+    return {
+        "limit_fraction": np.max(np.maximum(q / upper, q / lower), axis=0).tolist(),
+        "speed_fraction": _speed_fraction(arm_plant, v),
+        "peak_joint_speed": np.max(np.abs(v), axis=0).tolist(),
+        "free_peak_position_error": free.metrics["peak_position_error"],
+        "sphere_along_line": along,
+        "sphere_above_line": float(offset[2]),
+        "sphere_from_line": float(np.linalg.norm(horizontal)),
+    }
+
+
 def best_scenario(record: dict, base: Scenario | None = None) -> Scenario:
     """The test-1 scenario holding the scene of a search record."""
     base = load_scenario("no_relaxation") if base is None else base
@@ -717,6 +759,8 @@ def main(argv=None) -> int:
         print("no scene found", file=sys.stderr)
         return 1
     scenario = best_scenario(report["best"])
+    report["best_facts"] = scene_facts(scenario)
+    (out / "scene_search.json").write_text(json.dumps(report, indent=1))
     (out / "best_scene.yaml").write_text(scenario_to_yaml(scenario))
     print(f"best score {report['best']['score']:.3f}: {out / 'best_scene.yaml'}")
     return 0
