@@ -3,20 +3,28 @@
 ::
 
     lwr-safety list
-    lwr-safety simulate SCENARIO [--set FIELD=VALUE ...] [--out DIR]
+    lwr-safety simulate SCENARIO [--set FIELD=VALUE ...] [--out DIR] [--force]
                         [--meshcat] [--html FILE]
-    lwr-safety reproduce [--out DIR] [--no-html] [--no-hydroelastic]
+    lwr-safety reproduce [--out DIR] [--force] [--no-html] [--no-hydroelastic]
                          [--set FIELD=VALUE ...]
     lwr-safety sweep SCENARIO FIELD VALUE [VALUE ...] [--set FIELD=VALUE ...]
-                     [--out DIR] [--jobs N]
+                     [--out DIR] [--force] [--jobs N]
     lwr-safety compare [--base SCENARIO] [--set FIELD=VALUE ...] [--out DIR]
-                       [--jobs N]
+                       [--force] [--jobs N]
 
 SCENARIO is a shipped scenario's name (``lwr-safety list``) or a path to a
-YAML file. An error in the input (unknown scenario, bad override, bad YAML,
-an output folder that cannot be written) is reported as one line on stderr
-with exit status 2; a simulation that fails reports one line with status 1
-(``--debug`` shows the traceback instead).
+YAML file: text with a folder separator or ending in ``.yaml``/``.yml`` is a
+path, any other text a shipped name (:func:`lwr_safety.scenario.load_scenario`).
+
+Output folders are written atomically (:mod:`lwr_safety.output`): into a
+temporary folder renamed at the end, refused while another run writes the
+same folder, and never replacing an existing result unless ``--force`` is
+given. An error in the input (unknown scenario, bad override, bad YAML, an
+output folder that cannot be written or holds a result) is reported as one
+line on stderr with exit status 2, before any simulation; a simulation that
+fails reports one line with status 1 and saves what it computed, marked
+partial (``--debug``, accepted before or after the command, shows the
+traceback instead).
 """
 
 import argparse
@@ -25,6 +33,7 @@ import sys
 import threading
 from pathlib import Path
 
+from lwr_safety.output import atomic_folder, check_writable_target, safe_name
 from lwr_safety.scenario import (
     ScenarioError,
     apply_overrides,
@@ -133,15 +142,15 @@ def _cmd_simulate(args) -> int:
     from lwr_safety.reproduce import ensure_writable_dir
 
     scenario = apply_overrides(load_scenario(args.scenario), args.overrides)
-    out = Path(args.out) if args.out else Path("results") / scenario.name
+    out = Path(args.out) if args.out else Path("results") / safe_name(scenario.name)
     html = Path(args.html) if args.html else None
     if html is not None and html.is_dir():
         raise ScenarioError(f"--html {html}: is a folder; give a file name")
-    ensure_writable_dir(out)
+    check_writable_target(out, force=args.force)
     if html is not None:
         ensure_writable_dir(html.parent if str(html.parent) else Path("."))
     # Imported only now: a bad input is reported before Drake's diagram loads.
-    from lwr_safety.simulation import simulate
+    from lwr_safety.simulation import SimulationFailedError, simulate
 
     meshcat = None
     if args.meshcat:
@@ -152,10 +161,20 @@ def _cmd_simulate(args) -> int:
         if html is None:
             meshcat.StartRecording(frames_per_second=100.0)
     print(f"{scenario.name}: {scenario.description}", file=sys.stderr, flush=True)
-    result = simulate(
-        scenario, progress=not args.quiet, meshcat=meshcat, html_path=html
-    )
-    folder = result.save(out)
+    try:
+        result = simulate(
+            scenario, progress=not args.quiet, meshcat=meshcat, html_path=html
+        )
+    except SimulationFailedError as e:
+        if args.debug or e.result is None:
+            raise
+        folder = e.result.save(out, force=args.force)
+        _error(
+            f"simulation failed {e} (partial result in {folder}; run with --debug "
+            "for the traceback)"
+        )
+        return EXIT_FAILURE
+    folder = result.save(out, force=args.force)
     print(f"scenario {scenario.name}: metrics")
     print(format_metrics(result.metrics))
     print("\n  supervisor transitions:")
@@ -191,45 +210,44 @@ def _cmd_reproduce(args) -> int:
         html=not args.no_html,
         progress=not args.quiet,
         hydroelastic=not args.no_hydroelastic,
+        force=args.force,
     )
     print(f"reproduced in {args.out}: see {Path(args.out) / 'comparison.md'}")
     return 0
 
 
-def _write_study(rows, out: Path, stem: str) -> None:
+def _write_study(rows, out: Path, stem: str, force: bool) -> None:
     from lwr_safety.study import format_table, plot_sweep, write_table
 
     print(format_table(rows))
-    table = write_table(rows, out / f"{stem}.csv")
-    figure = out / f"{stem}.png"
-    plot_sweep(rows, "value").savefig(figure, dpi=110)
-    print(f"table in {table}, figure in {figure}")
+    with atomic_folder(out, force=force) as tmp:
+        write_table(rows, tmp / f"{stem}.csv")
+        plot_sweep(rows, "value").savefig(tmp / f"{stem}.png", dpi=110)
+    print(f"table in {out / f'{stem}.csv'}, figure in {out / f'{stem}.png'}")
 
 
 def _cmd_sweep(args) -> int:
-    from lwr_safety.reproduce import ensure_writable_dir
     from lwr_safety.study import sweep, sweep_scenarios
 
     scenario = apply_overrides(load_scenario(args.scenario), args.overrides)
     sweep_scenarios(scenario, args.field, args.values)  # validates every value
-    default = Path("results") / f"sweep_{scenario.name}_{args.field}"
-    out = ensure_writable_dir(Path(args.out) if args.out else default)
+    default = Path("results") / safe_name(f"sweep_{scenario.name}_{args.field}")
+    out = check_writable_target(args.out or default, force=args.force)
     rows = sweep(
         scenario, args.field, args.values, progress=not args.quiet, jobs=args.jobs
     )
-    _write_study(rows, out, "sweep")
+    _write_study(rows, out, "sweep", args.force)
     return 0
 
 
 def _cmd_compare(args) -> int:
-    from lwr_safety.reproduce import ensure_writable_dir
     from lwr_safety.study import compare_strategies, strategy_scenarios
 
     base = apply_overrides(load_scenario(args.base), args.overrides)
     strategy_scenarios(base)  # validates every strategy on this base
-    out = ensure_writable_dir(Path(args.out) if args.out else Path("results/compare"))
+    out = check_writable_target(args.out or "results/compare", force=args.force)
     rows = compare_strategies(base, progress=not args.quiet, jobs=args.jobs)
-    _write_study(rows, out, "compare")
+    _write_study(rows, out, "compare", args.force)
     return 0
 
 
@@ -269,6 +287,31 @@ def _add_set_option(parser: argparse.ArgumentParser, help_text: str) -> None:
     )
 
 
+def _add_force_option(parser: argparse.ArgumentParser) -> None:
+    """The ``--force`` option of the verbs that write a folder."""
+    parser.add_argument(
+        "--force",
+        action="store_true",
+        help="replace the result already in the output folder",
+    )
+
+
+def _global_options(default) -> argparse.ArgumentParser:
+    """The options accepted before and after the command (``--debug``).
+
+    The command's copy defaults to SUPPRESS, so that it keeps the value given
+    before the command when it is not repeated after it.
+    """
+    parent = argparse.ArgumentParser(add_help=False)
+    parent.add_argument(
+        "--debug",
+        action="store_true",
+        default=default,
+        help="show tracebacks instead of one-line errors",
+    )
+    return parent
+
+
 def make_parser() -> argparse.ArgumentParser:
     """The argument parser of ``lwr-safety``."""
     parser = argparse.ArgumentParser(
@@ -277,22 +320,21 @@ def make_parser() -> argparse.ArgumentParser:
             "Sensorless collision detection and redundancy-based reaction on a "
             "7-dof KUKA/DLR LWR (De Luca and Ferrajoli, IROS 2008), on Drake."
         ),
-    )
-    parser.add_argument(
-        "--debug",
-        action="store_true",
-        help="show tracebacks instead of one-line errors",
+        parents=[_global_options(False)],
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    common = [_global_options(argparse.SUPPRESS)]
 
-    p_list = sub.add_parser("list", help="list the shipped scenarios")
+    p_list = sub.add_parser("list", help="list the shipped scenarios", parents=common)
     p_list.set_defaults(func=_cmd_list)
 
     override_help = (
         "override one scenario field, e.g. --set supervisor.r_relax=3 "
         "(a YAML value; repeatable)"
     )
-    p_sim = sub.add_parser("simulate", help="run one scenario and print its metrics")
+    p_sim = sub.add_parser(
+        "simulate", help="run one scenario and print its metrics", parents=common
+    )
     p_sim.add_argument(
         "scenario", metavar="SCENARIO", help="a shipped name or a YAML path"
     )
@@ -306,12 +348,14 @@ def make_parser() -> argparse.ArgumentParser:
     p_sim.add_argument(
         "--html", metavar="FILE", help="write a self-contained HTML animation"
     )
+    _add_force_option(p_sim)
     p_sim.add_argument("--quiet", action="store_true", help="no progress bar")
     p_sim.set_defaults(func=_cmd_simulate)
 
     p_rep = sub.add_parser(
         "reproduce",
         help="run the paper's three tests; write Figs. 2-12 and the comparison",
+        parents=common,
     )
     p_rep.add_argument(
         "--out",
@@ -336,12 +380,14 @@ def make_parser() -> argparse.ArgumentParser:
         metavar="SCENARIO",
         help="run only this scenario (repeatable; default the paper's three)",
     )
+    _add_force_option(p_rep)
     p_rep.add_argument("--quiet", action="store_true", help="no progress bars")
     p_rep.set_defaults(func=_cmd_reproduce)
 
     p_sweep = sub.add_parser(
         "sweep",
         help="run a scenario once per value of one field; tabulate and plot",
+        parents=common,
     )
     p_sweep.add_argument(
         "scenario", metavar="SCENARIO", help="a shipped name or a YAML path"
@@ -361,6 +407,7 @@ def make_parser() -> argparse.ArgumentParser:
         metavar="DIR",
         help="where sweep.csv and sweep.png go (default results/sweep_<name>_<field>)",
     )
+    _add_force_option(p_sweep)
     p_sweep.add_argument("--quiet", action="store_true", help="no progress lines")
     _add_jobs_option(p_sweep)
     p_sweep.set_defaults(func=_cmd_sweep)
@@ -368,6 +415,7 @@ def make_parser() -> argparse.ArgumentParser:
     p_cmp = sub.add_parser(
         "compare",
         help="the paper's three reactions and the reflex baseline on one geometry",
+        parents=common,
     )
     p_cmp.add_argument(
         "--base",
@@ -381,6 +429,7 @@ def make_parser() -> argparse.ArgumentParser:
         metavar="DIR",
         help="where compare.csv and compare.png go (default results/compare)",
     )
+    _add_force_option(p_cmp)
     p_cmp.add_argument("--quiet", action="store_true", help="no progress lines")
     _add_jobs_option(p_cmp)
     p_cmp.set_defaults(func=_cmd_compare)
@@ -419,6 +468,10 @@ def main(argv=None) -> int:
         _error(f"{detail}{name}")
         return EXIT_USAGE
     except KeyboardInterrupt:
+        # A progress bar may have left its line open: the message gets its own.
+        simulation = sys.modules.get("lwr_safety.simulation")
+        if simulation is not None:
+            simulation.finish_progress_line()
         _error("interrupted")
         return 130
     except (RuntimeError, ValueError) as e:

@@ -38,7 +38,7 @@ from pydrake.systems.primitives import (
 
 from lwr_safety.kinematics import task_pose
 from lwr_safety.plant import add_scene_plant, make_arm_plant
-from lwr_safety.scenario import Scenario
+from lwr_safety.scenario import Scenario, as_scenario
 from lwr_safety.systems.cartesian_trajectory import CartesianTrajectory
 from lwr_safety.systems.collision_supervisor import CollisionSupervisor
 from lwr_safety.systems.contact_monitor import ContactMonitor
@@ -88,14 +88,28 @@ def build_diagram(scenario: Scenario, meshcat=None) -> tuple[Diagram, DiagramPar
     """Builds the closed loop of the scenario.
 
     Args:
-        scenario: a validated :class:`lwr_safety.scenario.Scenario`.
+        scenario: a :class:`lwr_safety.scenario.Scenario` (validated here), a
+            shipped scenario's name or a path to a YAML file.
         meshcat: a ``pydrake.geometry.Meshcat`` to draw the arm, the sphere
             and the contact forces in; None for no visualization.
 
     Returns:
         (diagram, parts). Set the initial state with
         :func:`lwr_safety.simulation.set_initial_state`.
+
+    Raises:
+        ScenarioError: an invalid scenario (naming the field).
+        TypeError: ``meshcat`` is not a Meshcat.
     """
+    scenario = as_scenario(scenario)
+    if meshcat is not None:
+        from pydrake.geometry import Meshcat
+
+        if not isinstance(meshcat, Meshcat):
+            raise TypeError(
+                "build_diagram: meshcat must be None or a "
+                f"pydrake.geometry.Meshcat, got {meshcat!r}"
+            )
     builder = DiagramBuilder()
     plant, scene_graph, arm = add_scene_plant(builder, scenario)
     arm_plant = make_arm_plant(scenario.robot)

@@ -2,16 +2,27 @@
 
 import dataclasses as dc
 import json
+import zipfile
 from pathlib import Path
 
 import numpy as np
-from pydrake.common.yaml import yaml_load_typed
 
-from lwr_safety.scenario import Scenario, scenario_to_yaml
+from lwr_safety.output import atomic_folder
+from lwr_safety.scenario import (
+    Scenario,
+    ScenarioError,
+    _parse,
+    scenario_to_yaml,
+    validate_scenario,
+)
 
 LOGS_FILE = "logs.npz"
 SCENARIO_FILE = "scenario.yaml"
 RESULT_FILE = "result.json"
+
+
+class ResultFileError(ValueError):
+    """A result folder that cannot be read: the message names the file."""
 
 
 @dc.dataclass
@@ -30,6 +41,9 @@ class SimulationResult:
             :func:`lwr_safety.metrics.compute_metrics`).
         stats: how the run went: wall time (s), real-time factor, integrator
             steps and derivative evaluations.
+        partial: True for a run that stopped before ``simulator.duration``
+            (the logs end where it stopped; see ``error``).
+        error: for a partial run, why it stopped (one line); None otherwise.
     """
 
     scenario: Scenario
@@ -37,44 +51,135 @@ class SimulationResult:
     transitions: list[dict]
     metrics: dict
     stats: dict
+    partial: bool = False
+    error: str | None = None
 
-    def save(self, path) -> Path:
-        """Writes the result into the folder ``path`` (created if needed).
+    def save(self, path, force: bool = False) -> Path:
+        """Writes the result into the folder ``path``, atomically.
 
         The folder holds ``logs.npz`` (numpy arrays), ``result.json``
-        (metrics, transitions, stats) and ``scenario.yaml`` (the scenario that
-        made it): all readable without this package.
+        (metrics, transitions, stats, and ``partial`` and ``error``) and
+        ``scenario.yaml`` (the scenario that made it): all readable without
+        this package. The files are written into a temporary folder beside
+        ``path``, renamed to ``path`` at the end (see
+        :func:`lwr_safety.output.atomic_folder`): an interrupted save leaves
+        no folder at ``path``.
+
+        Args:
+            path: the result folder (its parents are created).
+            force: replace a result already at ``path``.
 
         Returns:
             The folder.
+
+        Raises:
+            lwr_safety.output.OutputExistsError: ``path`` holds a result and
+                ``force`` is False.
+            OSError: ``path`` cannot be written, or is a non-empty folder
+                that holds no result; another process is writing it.
         """
         folder = Path(path)
-        folder.mkdir(parents=True, exist_ok=True)
-        np.savez_compressed(folder / LOGS_FILE, **self.logs)
-        (folder / SCENARIO_FILE).write_text(scenario_to_yaml(self.scenario))
         payload = {
             "scenario": self.scenario.name,
+            "partial": bool(self.partial),
+            "error": self.error,
             "metrics": self.metrics,
             "transitions": self.transitions,
             "stats": self.stats,
         }
-        (folder / RESULT_FILE).write_text(json.dumps(payload, indent=2) + "\n")
+        with atomic_folder(folder, force=force) as tmp:
+            np.savez_compressed(tmp / LOGS_FILE, **self.logs)
+            (tmp / SCENARIO_FILE).write_text(scenario_to_yaml(self.scenario))
+            (tmp / RESULT_FILE).write_text(json.dumps(payload, indent=2) + "\n")
         return folder
 
     @classmethod
     def load(cls, path) -> "SimulationResult":
-        """Reads a result written by :meth:`save`."""
+        """Reads a result written by :meth:`save`; never unpickles.
+
+        Raises:
+            ResultFileError: a missing, truncated or malformed file, or an
+                invalid saved scenario, naming the file and the problem.
+        """
         folder = Path(path)
-        with np.load(folder / LOGS_FILE) as data:
-            logs = {key: data[key] for key in data.files}
-        scenario = yaml_load_typed(
-            schema=Scenario, data=(folder / SCENARIO_FILE).read_text()
-        )
-        payload = json.loads((folder / RESULT_FILE).read_text())
+        if not folder.is_dir():
+            what = "is not a folder" if folder.exists() else "not found"
+            raise ResultFileError(f"result folder '{folder}': {what}")
+        logs = _load_logs(folder / LOGS_FILE)
+        scenario = _load_scenario_file(folder / SCENARIO_FILE)
+        payload = _load_payload(folder / RESULT_FILE)
         return cls(
             scenario=scenario,
             logs=logs,
             transitions=payload["transitions"],
             metrics=payload["metrics"],
             stats=payload["stats"],
+            partial=payload.get("partial", False),
+            error=payload.get("error"),
         )
+
+
+def _load_logs(path: Path) -> dict[str, np.ndarray]:
+    if not path.is_file():
+        raise ResultFileError(f"result file '{path}': not found")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            logs = {key: data[key] for key in data.files}
+    except ValueError as e:
+        # numpy refuses object arrays without allow_pickle: never allowed.
+        raise ResultFileError(
+            f"result file '{path}': holds Python objects, which are not read "
+            f"(only plain numeric arrays are): {e}"
+        ) from None
+    except (OSError, EOFError, zipfile.BadZipFile, KeyError) as e:
+        raise ResultFileError(
+            f"result file '{path}': not a readable .npz archive (truncated or "
+            f"corrupt?): {type(e).__name__}: {e}"
+        ) from None
+    if not logs or "time" not in logs:
+        raise ResultFileError(f"result file '{path}': holds no 'time' array")
+    return logs
+
+
+def _load_scenario_file(path: Path) -> Scenario:
+    if not path.is_file():
+        raise ResultFileError(f"result file '{path}': not found")
+    try:
+        return validate_scenario(_parse(path.read_text(), str(path), Scenario()))
+    except ScenarioError as e:
+        message = str(e)
+        prefix = "" if message.startswith(str(path)) else f"result file '{path}': "
+        raise ResultFileError(f"{prefix}{message}") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise ResultFileError(f"result file '{path}': cannot read: {e}") from None
+
+
+_PAYLOAD_KEYS = {"metrics": dict, "transitions": list, "stats": dict}
+
+
+def _load_payload(path: Path) -> dict:
+    if not path.is_file():
+        raise ResultFileError(f"result file '{path}': not found")
+    try:
+        payload = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise ResultFileError(f"result file '{path}': not valid JSON: {e}") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise ResultFileError(f"result file '{path}': cannot read: {e}") from None
+    if not isinstance(payload, dict):
+        raise ResultFileError(
+            f"result file '{path}': expected a JSON object, got "
+            f"{type(payload).__name__}"
+        )
+    for key, kind in _PAYLOAD_KEYS.items():
+        if key not in payload:
+            raise ResultFileError(f"result file '{path}': no '{key}' entry")
+        if not isinstance(payload[key], kind):
+            raise ResultFileError(
+                f"result file '{path}': '{key}' must be a JSON "
+                f"{'object' if kind is dict else 'array'}, got "
+                f"{type(payload[key]).__name__}"
+            )
+    if not isinstance(payload.get("partial", False), bool):
+        raise ResultFileError(f"result file '{path}': 'partial' must be true or false")
+    return payload

@@ -14,6 +14,7 @@ with a :class:`ScenarioError` naming the field, the value and what is allowed.
 
 import dataclasses as dc
 import math
+import os
 import types
 import typing
 from importlib import resources
@@ -595,7 +596,23 @@ def _parse(text: str, source: str, defaults: Scenario) -> Scenario:
     return scenario
 
 
-def load_scenario(name_or_path: str | Path = "no_relaxation") -> Scenario:
+def is_scenario_path(name_or_path) -> bool:
+    """Whether ``name_or_path`` is taken as a path rather than a shipped name.
+
+    A ``pathlib.Path`` (any ``os.PathLike``) is a path; text is a path when
+    it contains a folder separator or ends in ``.yaml`` or ``.yml``. Any
+    other text is a shipped scenario's name, whatever files the current
+    folder holds: ``task_abort`` is the shipped scenario even beside a
+    ``task_abort/`` result folder, and ``./task_abort.yaml`` is the file.
+    """
+    if isinstance(name_or_path, os.PathLike):
+        return True
+    text = str(name_or_path)
+    separators = [os.sep] + ([os.altsep] if os.altsep else [])
+    return any(s in text for s in separators) or text.endswith((".yaml", ".yml"))
+
+
+def load_scenario(name_or_path: str | os.PathLike = "no_relaxation") -> Scenario:
     """Loads a shipped scenario by name, or a YAML file by path.
 
     A YAML file holds only the fields it changes; the others keep the
@@ -603,34 +620,85 @@ def load_scenario(name_or_path: str | Path = "no_relaxation") -> Scenario:
     scenario, copy its file (``lwr-safety list`` shows where they are) or
     use :func:`apply_overrides`.
 
+    Names and paths never shadow each other (:func:`is_scenario_path`): a
+    ``Path``, or text with a folder separator or ending in ``.yaml``/``.yml``,
+    is a file; other text is a shipped name. To load a local file named
+    like a shipped scenario, write it as a path (``./task_abort.yaml``).
+
     Args:
-        name_or_path: a name from :func:`scenario_names` or a path to a
-            ``.yaml`` file.
+        name_or_path: a name from :func:`scenario_names`, or a path to a
+            YAML file (text or ``os.PathLike``).
 
     Returns:
         The validated scenario.
 
     Raises:
-        ScenarioError: unknown name, missing file, or an invalid field.
+        ScenarioError: an argument that is neither text nor a path, an
+            unknown name, a missing file, or an invalid field.
     """
-    text_name = str(name_or_path)
-    path = Path(text_name)
-    if path.suffix in (".yaml", ".yml") or path.exists():
+    if not isinstance(name_or_path, (str, os.PathLike)):
+        raise ScenarioError(
+            "load_scenario: name_or_path must be a shipped scenario's name or "
+            f"a path to a YAML file, got {name_or_path!r} "
+            f"({type(name_or_path).__name__})"
+        )
+    if is_scenario_path(name_or_path):
+        path = Path(name_or_path)
         if not path.is_file():
-            raise ScenarioError(f"scenario file not found: {path}")
-        text = path.read_text()
+            what = "is a folder" if path.is_dir() else "not found"
+            raise ScenarioError(f"scenario file {what}: {path}")
+        try:
+            text = path.read_text()
+        except (OSError, UnicodeDecodeError) as e:
+            reason = getattr(e, "strerror", None) or str(e)
+            raise ScenarioError(
+                f"scenario file {path}: cannot read: {reason}"
+            ) from None
         source = str(path)
     else:
-        candidate = scenario_dir() / f"{text_name}.yaml"
-        if not candidate.is_file():
+        name = str(name_or_path)
+        candidate = scenario_dir() / f"{name}.yaml"
+        if not name or not candidate.is_file():
+            local = Path(name) if name else None
+            hint = (
+                f"; the file '{name}' here is read as a path when written ./{name}"
+                if local is not None and local.is_file()
+                else ""
+            )
             raise ScenarioError(
-                f"unknown scenario {text_name!r}; shipped scenarios: "
-                f"{', '.join(scenario_names())} (or give a path to a .yaml file)"
+                f"unknown scenario {name!r}; shipped scenarios: "
+                f"{', '.join(scenario_names())} (or give a path to a .yaml "
+                f"file){hint}"
             )
         text = candidate.read_text()
-        source = f"scenario {text_name!r}"
+        source = f"scenario {name!r}"
     scenario = _parse(text, source, Scenario())
-    return validate_scenario(scenario)
+    try:
+        return validate_scenario(scenario)
+    except ScenarioError as e:
+        raise ScenarioError(f"{source}: {e}") from None
+
+
+def as_scenario(scenario, argument: str = "scenario") -> Scenario:
+    """``scenario`` as a validated :class:`Scenario`.
+
+    Args:
+        scenario: a :class:`Scenario` (validated, in place), a shipped
+            scenario's name or a path to a YAML file (:func:`load_scenario`).
+        argument: the argument's name, for the error message.
+
+    Raises:
+        ScenarioError: anything else (naming ``argument``, the value and
+            what is allowed), or an invalid scenario.
+    """
+    if isinstance(scenario, Scenario):
+        return validate_scenario(scenario)
+    if isinstance(scenario, (str, os.PathLike)):
+        return load_scenario(scenario)
+    raise ScenarioError(
+        f"{argument} must be a Scenario, a shipped scenario's name or a path to "
+        f"a YAML file, got {scenario!r} ({type(scenario).__name__})"
+    )
 
 
 def apply_overrides(scenario: Scenario, overrides: list[str]) -> Scenario:

@@ -1,5 +1,6 @@
 """simulate: run a scenario with an error-controlled integrator."""
 
+import os
 import sys
 import time as wall_clock
 from collections.abc import Callable
@@ -13,8 +14,25 @@ from lwr_safety import dynamics
 from lwr_safety.diagram import DiagramParts, build_diagram
 from lwr_safety.metrics import compute_metrics
 from lwr_safety.results import SimulationResult
-from lwr_safety.scenario import Scenario, validate_scenario
+from lwr_safety.scenario import Scenario, ScenarioError, as_scenario
 from lwr_safety.systems import contact_monitor as cm
+
+
+class SimulationFailedError(RuntimeError):
+    """A run that stopped before its end; it keeps what was computed.
+
+    Attributes:
+        time: the simulated time reached (s).
+        result: the partial :class:`SimulationResult` (``partial`` True), its
+            logs up to ``time``; None when not even the logs could be read.
+        cause: one line: what went wrong and the likely reason.
+    """
+
+    def __init__(self, message: str, time: float, result, cause: str):
+        super().__init__(message)
+        self.time = time
+        self.result = result
+        self.cause = cause
 
 
 def set_initial_state(
@@ -86,6 +104,19 @@ def _stats(simulator: Simulator, wall: float, duration: float) -> dict:
     }
 
 
+_open_line = {"stream": None}
+"""The stream on which a progress bar has drawn an unfinished line, if any."""
+
+
+def finish_progress_line() -> None:
+    """Ends a progress bar's unfinished line, so that a message starts anew."""
+    stream = _open_line["stream"]
+    if stream is not None:
+        stream.write("\n")
+        stream.flush()
+        _open_line["stream"] = None
+
+
 def progress_printer(duration: float, stream=None, width: int = 30) -> Callable:
     """A progress callback that draws a bar of simulated time on ``stream``."""
     stream = sys.stderr if stream is None else stream
@@ -103,38 +134,150 @@ def progress_printer(duration: float, stream=None, width: int = 30) -> Callable:
             f"\r  [{'#' * filled}{'.' * (width - filled)}] t = {t:6.3f} / "
             f"{duration:.3f} s  ({elapsed:5.1f} s wall)"
         )
+        _open_line["stream"] = stream
         if t >= duration:
             stream.write("\n")
+            _open_line["stream"] = None
         stream.flush()
 
     return report
 
 
+def _shoulder_and_reach(arm_plant) -> tuple[np.ndarray, float]:
+    """The shoulder (joint 2's origin, fixed in W) and the flange's reach (m).
+
+    The reach is the shoulder-to-flange distance with every joint at zero
+    (the arm stretched straight up): no flange point lies farther.
+    """
+    context = arm_plant.CreateDefaultContext()
+    arm_plant.SetPositions(context, np.zeros(arm_plant.num_positions()))
+    shoulder = arm_plant.GetBodyByName("lwr_link_2").EvalPoseInWorld(context)
+    flange = arm_plant.GetBodyByName("lwr_link_7").EvalPoseInWorld(context)
+    p_shoulder = shoulder.translation()
+    return p_shoulder, float(np.linalg.norm(flange.translation() - p_shoulder))
+
+
+REACH_MARGIN = 0.98
+"""A line point farther from the shoulder than this fraction of the reach
+is refused: there the arm is stretched, at its elbow singularity."""
+
+STRETCHED_ELBOW = 0.05
+"""|q_4| below this (rad): the arm is stretched (elbow singularity)."""
+
+
+def check_reach(scenario: Scenario, parts: DiagramParts) -> None:
+    """Refuses a line that leaves the arm's reachable workspace.
+
+    The distance from the fixed shoulder is largest at one end of a straight
+    line, so checking both ends checks the whole line.
+
+    Raises:
+        ScenarioError: naming the end, its distance and the reach.
+    """
+    p_shoulder, reach = _shoulder_and_reach(parts.arm_plant)
+    trajectory = parts.trajectory
+    for which, point in (
+        ("start", trajectory.start_position),
+        ("end", trajectory.end_position),
+    ):
+        distance = float(np.linalg.norm(point - p_shoulder))
+        if distance > REACH_MARGIN * reach:
+            raise ScenarioError(
+                f"scenario field 'trajectory.length': the line's {which} "
+                f"{np.round(point, 3).tolist()} m is {distance:.3f} m from the "
+                f"shoulder, beyond the arm's reach ({reach:.3f} m, stretched); "
+                "shorten trajectory.length or move trajectory.start"
+            )
+
+
+def _likely_cause(parts: DiagramParts, logs, error: str) -> str:
+    """What most likely made the run fail, from its last logged state."""
+    if logs is None or len(logs["time"]) == 0:
+        return error
+    q = logs["q"][-1]
+    if abs(q[3]) < STRETCHED_ELBOW:
+        return (
+            f"the arm is stretched (joint 4 at {q[3]:.3g} rad, the elbow "
+            "singularity): the task asks for more than the arm reaches; "
+            "shorten trajectory.length or move trajectory.start"
+        )
+    return error
+
+
+def _check_progress(progress):
+    if progress is None or isinstance(progress, bool) or callable(progress):
+        return progress
+    raise TypeError(
+        "simulate: progress must be None, True, False or a callable taking the "
+        f"simulated time (s), got {progress!r} ({type(progress).__name__})"
+    )
+
+
+def _check_html_path(html_path):
+    if html_path is None:
+        return None
+    if not isinstance(html_path, (str, os.PathLike)):
+        raise TypeError(
+            "simulate: html_path must be None or a file path, got "
+            f"{html_path!r} ({type(html_path).__name__})"
+        )
+    path = Path(html_path)
+    if path.is_dir():
+        raise ScenarioError(f"html_path '{path}': is a folder; give a file name")
+    return path
+
+
 def simulate(
-    scenario: Scenario,
+    scenario: Scenario | str | os.PathLike,
     progress: Callable[[float], None] | bool | None = None,
     meshcat=None,
     html_path: str | Path | None = None,
 ) -> SimulationResult:
     """Runs a scenario and returns its logs, transitions and metrics.
 
+    Before the first step the scenario is validated again and the line is
+    checked against the arm's reach (:func:`check_reach`). A run that fails
+    part-way (e.g. the controller at a singularity) raises
+    :class:`SimulationFailedError`, which holds the partial result.
+
     Args:
-        scenario: the scenario (validated again here).
+        scenario: a :class:`~lwr_safety.scenario.Scenario`, a shipped
+            scenario's name or a path to a YAML file (as
+            :func:`~lwr_safety.scenario.load_scenario` takes them).
         progress: a callable receiving the simulated time (s) as the run
-            advances, True for a progress bar on stderr, or None.
+            advances, True for a progress bar on stderr, or None (or False).
+            An exception raised by the callable stops the run and propagates
+            as it is.
         meshcat: a Meshcat to animate the run in (live).
         html_path: if given, write a self-contained HTML animation of the run
             there (Meshcat's StaticHtml; a Meshcat is made if none is given).
 
     Returns:
         The :class:`SimulationResult`.
+
+    Raises:
+        ScenarioError: an invalid scenario argument or field, or a line out
+            of reach.
+        TypeError: ``progress``, ``meshcat`` or ``html_path`` of a wrong kind.
+        SimulationFailedError: the run stopped before its end (a RuntimeError).
     """
-    validate_scenario(scenario)
+    scenario = as_scenario(scenario)
+    progress = _check_progress(progress)
+    html_path = _check_html_path(html_path)
+    if meshcat is not None:
+        from pydrake.geometry import Meshcat
+
+        if not isinstance(meshcat, Meshcat):
+            raise TypeError(
+                "simulate: meshcat must be None or a pydrake.geometry.Meshcat, "
+                f"got {meshcat!r}"
+            )
     if html_path is not None and meshcat is None:
         from pydrake.geometry import Meshcat
 
         meshcat = Meshcat()
     diagram, parts = build_diagram(scenario, meshcat=meshcat)
+    check_reach(scenario, parts)
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
     set_initial_state(diagram, parts, context, scenario)
@@ -144,25 +287,45 @@ def simulate(
     integrator.set_target_accuracy(sim.accuracy)
     if progress is True:
         progress = progress_printer(sim.duration)
+    callback_errors = []
     if progress:
 
         def monitor(root_context):
-            progress(root_context.get_time())
+            try:
+                progress(root_context.get_time())
+            except BaseException as e:
+                callback_errors.append(e)
+                raise
             return EventStatus.Succeeded()
 
         simulator.set_monitor(monitor)
     if html_path is not None:
         meshcat.StartRecording(frames_per_second=100.0)
     start = wall_clock.perf_counter()
-    simulator.Initialize()
-    simulator.AdvanceTo(sim.duration)
+    try:
+        simulator.Initialize()
+        simulator.AdvanceTo(sim.duration)
+    except (RuntimeError, ValueError, FloatingPointError, np.linalg.LinAlgError) as e:
+        if callback_errors:
+            raise callback_errors[0] from None
+        wall = wall_clock.perf_counter() - start
+        finish_progress_line()
+        raise _failure(e, simulator, parts, context, scenario, wall) from e
     wall = wall_clock.perf_counter() - start
     if progress:
         progress(sim.duration)
     if html_path is not None:
         meshcat.StopRecording()
         meshcat.PublishRecording()
-        Path(html_path).write_text(meshcat.StaticHtml())
+        from lwr_safety.output import atomic_write_text
+
+        atomic_write_text(html_path, meshcat.StaticHtml())
+    return _result(simulator, parts, context, scenario, wall)
+
+
+def _result(simulator, parts, context, scenario, wall, error=None):
+    """The result of the run so far (partial when ``error`` is given)."""
+    sim = scenario.simulator
     logs = _logs(parts, context)
     transitions = [
         t.as_dict()
@@ -178,10 +341,46 @@ def simulate(
     metrics["final_torque_minus_gravity"] = float(
         np.max(np.abs(logs["tau"][-1] - g_final))
     )
+    stats = _stats(simulator, wall, sim.duration)
+    if error is not None:
+        reached = float(context.get_time())
+        stats["time_reached"] = reached
+        stats["real_time_factor"] = reached / wall if wall > 0 else None
     return SimulationResult(
         scenario=scenario,
         logs=logs,
         transitions=transitions,
         metrics=metrics,
-        stats=_stats(simulator, wall, sim.duration),
+        stats=stats,
+        partial=error is not None,
+        error=error,
     )
+
+
+def _failure(error, simulator, parts, context, scenario, wall) -> SimulationFailedError:
+    """The :class:`SimulationFailedError` of a run stopped by ``error``."""
+    t = float(context.get_time())
+    first = str(error).strip().splitlines()[0] if str(error).strip() else ""
+    detail = first or type(error).__name__
+    try:
+        logs = _logs(parts, context)
+    except Exception:  # noqa: BLE001 - the logs may be unreadable: keep going.
+        logs = None
+    cause = _likely_cause(parts, logs, detail)
+    step = simulator.get_integrator().get_previous_integration_step_size()
+    message = f"at t = {t:.4g} s (last step {step:.3g} s): {cause}"
+    result = None
+    if logs is not None and len(logs["time"]) > 0:
+        try:
+            result = _result(simulator, parts, context, scenario, wall, error=message)
+        except Exception:  # noqa: BLE001 - metrics of odd partial logs.
+            result = SimulationResult(
+                scenario=scenario,
+                logs=logs,
+                transitions=[],
+                metrics={},
+                stats={"wall_time": wall, "time_reached": t},
+                partial=True,
+                error=message,
+            )
+    return SimulationFailedError(message, t, result, cause)
