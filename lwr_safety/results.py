@@ -122,14 +122,21 @@ class SimulationResult:
 def _load_logs(path: Path) -> dict[str, np.ndarray]:
     if not path.is_file():
         raise ResultFileError(f"result file '{path}': not found")
+    if not zipfile.is_zipfile(path):
+        # np.load would try it as a pickle, which is never read.
+        raise ResultFileError(
+            f"result file '{path}': not a readable .npz archive (truncated or "
+            "corrupt?)"
+        )
     try:
         with np.load(path, allow_pickle=False) as data:
             logs = {key: data[key] for key in data.files}
-    except ValueError as e:
-        # numpy refuses object arrays without allow_pickle: never allowed.
+    except ValueError:
+        # numpy refuses object arrays without pickling, which is never done:
+        # unpickling runs code from the file.
         raise ResultFileError(
-            f"result file '{path}': holds Python objects, which are not read "
-            f"(only plain numeric arrays are): {e}"
+            f"result file '{path}': holds Python objects, which are never read "
+            "(only plain numeric arrays are)"
         ) from None
     except (OSError, EOFError, zipfile.BadZipFile, KeyError) as e:
         raise ResultFileError(
@@ -147,7 +154,7 @@ def _load_scenario_file(path: Path) -> Scenario:
     try:
         return validate_scenario(_parse(path.read_text(), str(path), Scenario()))
     except ScenarioError as e:
-        message = str(e)
+        message = " ".join(str(e).split())  # YAML parser errors span lines
         prefix = "" if message.startswith(str(path)) else f"result file '{path}': "
         raise ResultFileError(f"{prefix}{message}") from None
     except (OSError, UnicodeDecodeError) as e:

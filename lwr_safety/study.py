@@ -40,6 +40,7 @@ from lwr_safety.scenario import (
     Scenario,
     ScenarioError,
     apply_overrides,
+    as_scenario,
     load_scenario,
 )
 
@@ -189,10 +190,36 @@ def _is_scalar_number(value) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
-def _as_scenario(scenario) -> Scenario:
-    if isinstance(scenario, Scenario):
-        return scenario
-    return load_scenario(scenario)
+def _as_scenario(scenario, argument: str = "scenario") -> Scenario:
+    return as_scenario(scenario, argument)
+
+
+def _check_field(field) -> str:
+    if not isinstance(field, str) or not field.strip():
+        raise ScenarioError(
+            f"field must be a dotted field name such as 'supervisor.r_relax', "
+            f"got {field!r}"
+        )
+    return field
+
+
+def _check_list(value, argument: str, what: str) -> list:
+    """``value`` as a list; text and non-iterables are refused."""
+    if isinstance(value, (str, bytes)) or not isinstance(value, Iterable):
+        raise ScenarioError(
+            f"{argument} must be a list of {what}, got {value!r} "
+            f"({type(value).__name__})"
+        )
+    return list(value)
+
+
+def _check_progress(progress):
+    if progress is None or isinstance(progress, bool) or callable(progress):
+        return progress
+    raise TypeError(
+        "progress must be None, True, False or a callable progress(k, n, row), "
+        f"got {progress!r}"
+    )
 
 
 def sweep_scenarios(scenario, field: str, values: Iterable) -> list[Scenario]:
@@ -215,7 +242,8 @@ def sweep_scenarios(scenario, field: str, values: Iterable) -> list[Scenario]:
             validation; the message names the field.
     """
     base = _as_scenario(scenario)
-    values = list(values)
+    _check_field(field)
+    values = _check_list(values, "values", "values (one per run)")
     if not values:
         raise ScenarioError(f"sweep of '{field}': no values given")
     current = _current(base, field)
@@ -398,7 +426,8 @@ def sweep(
         ValueError: ``jobs`` is not a whole number >= 1.
     """
     check_jobs(jobs)
-    values = list(values)
+    _check_progress(progress)
+    values = _check_list(values, "values", "values (one per run)")
     scenarios = sweep_scenarios(scenario, field, values)
     return _run(scenarios, field, values, progress, jobs)
 
@@ -409,7 +438,8 @@ def strategy_scenarios(base="no_relaxation", strategies=STRATEGIES) -> list[Scen
     Each copy takes :data:`STRATEGY_FIELDS` from the strategy's shipped
     scenario and is named after the strategy; all else is ``base``'s.
     """
-    scenario = _as_scenario(base)
+    scenario = _as_scenario(base, "base")
+    strategies = _check_list(strategies, "strategies", "shipped scenario names")
     out = []
     for name in strategies:
         shipped = load_scenario(name)
@@ -440,7 +470,8 @@ def compare_strategies(
         ``value`` the strategy's name.
     """
     check_jobs(jobs)
-    strategies = list(strategies)
+    _check_progress(progress)
+    strategies = _check_list(strategies, "strategies", "shipped scenario names")
     scenarios = strategy_scenarios(base, strategies)
     return _run(scenarios, "strategy", strategies, progress, jobs)
 
@@ -467,6 +498,7 @@ def write_table(rows: Sequence[dict], path) -> Path:
     Returns:
         The path written.
     """
+    rows = _check_rows(rows)
     path = Path(path)
     keys = list(ROW_KEYS)
     for row in rows:
@@ -478,6 +510,17 @@ def write_table(rows: Sequence[dict], path) -> Path:
         for row in rows:
             writer.writerow([_cell(row.get(k)) for k in keys])
     return path
+
+
+def _check_rows(rows) -> list[dict]:
+    rows = _check_list(rows, "rows", "dicts (from sweep or compare_strategies)")
+    bad = [row for row in rows if not isinstance(row, dict)]
+    if bad:
+        raise TypeError(
+            "rows must be dicts (from sweep or compare_strategies), got "
+            f"{bad[0]!r} ({type(bad[0]).__name__})"
+        )
+    return rows
 
 
 def _format(value) -> str:
@@ -558,9 +601,22 @@ def plot_sweep(
     Returns:
         A matplotlib Figure (made without pyplot).
     """
-    y_keys = list(y_keys or DEFAULT_PLOT_KEYS)
+    rows = _check_rows(rows)
     if not rows:
         raise ValueError("plot_sweep: no rows")
+    if y_keys is None:
+        y_keys = list(DEFAULT_PLOT_KEYS)
+    y_keys = _check_list(y_keys, "y_keys", "row keys")
+    known = set().union(*(row.keys() for row in rows))
+    for argument, keys in (("x_key", [x_key]), ("y_keys", y_keys)):
+        unknown = [k for k in keys if k not in known]
+        if unknown:
+            raise ValueError(
+                f"plot_sweep: {argument} {unknown[0]!r} is not a row key; the "
+                f"rows have: {', '.join(sorted(map(str, known)))}"
+            )
+    if not y_keys:
+        raise ValueError("plot_sweep: y_keys is empty")
     xs = [row.get(x_key) for row in rows]
     numeric = _numeric(xs)
     if numeric:

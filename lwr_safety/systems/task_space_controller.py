@@ -502,7 +502,7 @@ class TaskSpaceController(LeafSystem):
         if not _all_finite(value):
             raise RuntimeError(
                 f"TaskSpaceController: input port '{port.get_name()}' has a "
-                f"non-finite value at t = {context.get_time()}: {value}"
+                f"non-finite value at t = {context.get_time():.4g} s: {value}"
             )
         return value
 
@@ -638,12 +638,25 @@ class TaskSpaceController(LeafSystem):
         if task is None:
             kin, dyn = self._kinematics(terms), self._dynamics(terms)
             if not relaxed and not _all_finite(kin.J):
+                pitch_d = self._read(context, self._x_desired_port)[4]
+                if abs(pitch_d) < 1.0:
+                    # The reference is regular: the arm was pulled there.
+                    advice = (
+                        f"the desired pitch is {pitch_d:.3g} rad, so the arm "
+                        "was driven away from the reference (a line out of "
+                        "reach, a stretched pose, a hard impact); check "
+                        "trajectory.length, trajectory.start and robot.q0"
+                    )
+                else:
+                    advice = (
+                        f"the desired pitch is {pitch_d:.3g} rad; choose an "
+                        "orientation with |pitch| < 1 rad"
+                    )
                 raise RuntimeError(
-                    "TaskSpaceController: the task orientation is at the "
+                    "TaskSpaceController: the arm's orientation is at the "
                     f"roll-pitch-yaw singularity (pitch = {kin.x[4]:.4f} rad) at "
-                    f"t = {context.get_time()} in mode {mode.name}: the full "
-                    "task is undefined there; choose an orientation with "
-                    "|pitch| < 1 rad"
+                    f"t = {context.get_time():.4g} s in mode {mode.name}, where "
+                    f"the full task is undefined; {advice}"
                 )
             rows = POSITION_TASK if relaxed else slice(0, TASK_SIZE)
             J = kin.J[rows]
@@ -735,7 +748,7 @@ class TaskSpaceController(LeafSystem):
     def _raise_non_finite(self, context, mode: Mode, tau) -> None:
         raise RuntimeError(
             f"TaskSpaceController: non-finite torque {tau} in mode {mode.name} "
-            f"at t = {context.get_time()}"
+            f"at t = {context.get_time():.4g} s"
         )
 
     def _calc_actuation(self, context, output):
