@@ -367,8 +367,13 @@ def _failure(error, simulator, parts, context, scenario, wall) -> SimulationFail
     except Exception:  # noqa: BLE001 - the logs may be unreadable: keep going.
         logs = None
     cause = _likely_cause(parts, logs, detail)
-    step = simulator.get_integrator().get_previous_integration_step_size()
-    message = f"at t = {t:.4g} s (last step {step:.3g} s): {cause}"
+    integrator = simulator.get_integrator()
+    steps = integrator.get_num_steps_taken()
+    smallest = integrator.get_smallest_adapted_step_size_taken()
+    where = f"{steps} steps"
+    if np.isfinite(smallest):
+        where += f", smallest {smallest:.3g} s"
+    message = f"at t = {t:.4g} s ({where}): {cause}"
     result = None
     if logs is not None and len(logs["time"]) > 0:
         try:

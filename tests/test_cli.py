@@ -243,3 +243,110 @@ def test_html_path_that_is_a_folder_is_refused_before_the_run(tmp_path):
     )
     assert_one_line_error(proc, "--html", "folder")
     assert not (tmp_path / "r").exists()
+
+
+def test_a_result_folder_named_like_a_scenario_does_not_shadow_it(tmp_path):
+    # As after `lwr-safety reproduce --out .`: a task_abort/ result folder.
+    (tmp_path / "task_abort").mkdir()
+    (tmp_path / "task_abort" / "result.json").write_text("{}")
+    proc = run_cli(
+        "simulate",
+        "task_abort",
+        "--set",
+        SHORT,
+        "--out",
+        "run",
+        "--quiet",
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert SimulationResult.load(tmp_path / "run").scenario.name == "task_abort"
+
+
+def test_debug_is_accepted_after_the_verb():
+    proc = run_cli("simulate", "--debug", "no_such_scenario")
+    # --debug shows the traceback of the ScenarioError instead of one line.
+    assert proc.returncode != 0
+    assert "Traceback" in proc.stderr and "ScenarioError" in proc.stderr
+    proc = run_cli("--debug", "list")
+    assert proc.returncode == 0, proc.stderr
+
+
+def test_an_existing_result_is_kept_unless_force(tmp_path):
+    out = tmp_path / "run"
+    first = run_cli("simulate", "no_relaxation", "--set", SHORT, "--out", str(out))
+    assert first.returncode == 0, first.stderr
+    before = (out / "result.json").read_text()
+    again = run_cli(
+        "simulate",
+        "no_relaxation",
+        "--set",
+        "simulator.duration=0.02",
+        "--out",
+        str(out),
+    )
+    assert_one_line_error(again, str(out), "holds a result already", "--force")
+    assert (out / "result.json").read_text() == before
+    forced = run_cli(
+        "simulate",
+        "no_relaxation",
+        "--set",
+        "simulator.duration=0.02",
+        "--out",
+        str(out),
+        "--force",
+        "--quiet",
+    )
+    assert forced.returncode == 0, forced.stderr
+    assert SimulationResult.load(out).logs["time"][-1] == pytest.approx(0.02)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
+def test_a_folder_of_other_files_is_never_an_output(tmp_path):
+    (tmp_path / "notes.txt").write_text("mine")
+    proc = run_cli(
+        "simulate",
+        "no_relaxation",
+        "--set",
+        SHORT,
+        "--out",
+        str(tmp_path),
+        "--force",
+    )
+    assert_one_line_error(proc, "holds no lwr-safety result")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
+
+
+def test_reproduce_into_an_earlier_output_needs_force_before_any_run(tmp_path):
+    out = tmp_path / "paper"
+    out.mkdir()
+    (out / "comparison.md").write_text("old")
+    proc = run_cli("reproduce", "--out", str(out), "--no-html", "--set", SHORT)
+    assert_one_line_error(proc, "holds a result already", "--force")
+    assert (out / "comparison.md").read_text() == "old"
+
+
+def test_a_scenario_name_cannot_write_outside_results(tmp_path):
+    proc = run_cli(
+        "simulate",
+        "no_relaxation",
+        "--set",
+        SHORT,
+        "--set",
+        "name=../../escaped",
+        "--quiet",
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "results" / "escaped" / "result.json").is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["results"]
+
+
+def test_a_second_writer_of_the_same_folder_is_refused(tmp_path):
+    (tmp_path / ".run.lock").write_text("some-other-host 1\n")
+    proc = run_cli(
+        "simulate", "no_relaxation", "--set", SHORT, "--out", str(tmp_path / "run")
+    )
+    assert proc.returncode == cli.EXIT_USAGE, proc.stderr
+    assert "being written by another run" in proc.stderr
+    assert not (tmp_path / "run").exists()

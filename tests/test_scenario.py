@@ -218,3 +218,39 @@ def test_integrator_without_error_control_is_refused():
 def test_supervisor_period_longer_than_the_run_is_refused():
     with pytest.raises(ScenarioError, match="supervisor.period"):
         apply_overrides(load_scenario("no_relaxation"), ["supervisor.period=2"])
+
+
+def test_a_local_file_or_folder_never_shadows_a_shipped_name(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "task_abort").mkdir()  # a result folder, as reproduce writes
+    (tmp_path / "no_relaxation").write_text("supervisor: {r_relax: 9}\n")
+    assert load_scenario("task_abort").supervisor.r_abort == 4.0
+    assert load_scenario("no_relaxation").supervisor.r_relax is None
+    # Written as a path, the local file is read.
+    (tmp_path / "task_abort.yaml").write_text("supervisor: {r_relax: 9}\n")
+    assert load_scenario("task_abort.yaml").supervisor.r_relax == 9.0
+    assert load_scenario("./no_relaxation").supervisor.r_relax == 9.0
+    from pathlib import Path
+
+    with pytest.raises(ScenarioError, match="scenario file is a folder: task_abort"):
+        load_scenario(Path("task_abort"))
+
+
+def test_an_unknown_name_beside_a_local_file_says_how_to_read_it(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "mine").write_text("{}")
+    with pytest.raises(ScenarioError, match=r"unknown scenario 'mine'.*\./mine"):
+        load_scenario("mine")
+
+
+@pytest.mark.parametrize("bad", [3, None, ["no_relaxation"]])
+def test_load_scenario_refuses_what_is_neither_name_nor_path(bad):
+    with pytest.raises(ScenarioError, match="name_or_path must be"):
+        load_scenario(bad)
+
+
+def test_an_invalid_file_is_named_in_the_error(tmp_path):
+    path = tmp_path / "bad.yaml"
+    path.write_text("observer: {K_I: [1, 2]}\n")
+    with pytest.raises(ScenarioError, match=r"bad\.yaml: scenario field 'observer"):
+        load_scenario(path)
