@@ -125,8 +125,7 @@ def _load_logs(path: Path) -> dict[str, np.ndarray]:
     if not zipfile.is_zipfile(path):
         # np.load would try it as a pickle, which is never read.
         raise ResultFileError(
-            f"result file '{path}': not a readable .npz archive (truncated or "
-            "corrupt?)"
+            f"result file '{path}': not a readable .npz archive (truncated or corrupt?)"
         )
     try:
         with np.load(path, allow_pickle=False) as data:

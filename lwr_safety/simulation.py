@@ -3,6 +3,7 @@
 import os
 import sys
 import time as wall_clock
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 
@@ -190,6 +191,64 @@ def check_reach(scenario: Scenario, parts: DiagramParts) -> None:
             )
 
 
+def check_initial_state(scenario: Scenario, parts: DiagramParts, context) -> None:
+    """Checks the set-up at t = 0, before the first step.
+
+    Raises:
+        ScenarioError: the sphere already touches (or lies inside) the arm
+            or its base at q0: the first contact would not be an impact.
+
+    Warns:
+        RuntimeWarning: an effort limit below the gravity torque at q0 (the
+            arm cannot even hold its start pose).
+    """
+    plant = parts.plant
+    plant_context = plant.GetMyContextFromRoot(context)
+    if scenario.obstacle.enabled:
+        contacts = plant.get_contact_results_output_port().Eval(plant_context)
+        inspector = parts.scene_graph.model_inspector()
+        touching = []
+        for k in range(contacts.num_point_pair_contacts()):
+            info = contacts.point_pair_contact_info(k)
+            depth = info.point_pair().depth
+            # The sphere is welded to the world: name it for what it is.
+            bodies = [
+                plant.get_body(index).name().replace("world", "the sphere")
+                for index in (info.bodyA_index(), info.bodyB_index())
+            ]
+            touching.append((depth, bodies))
+        for k in range(contacts.num_hydroelastic_contacts()):
+            info = contacts.hydroelastic_contact_info(k)
+            surface = info.contact_surface()
+            names = [
+                inspector.GetName(inspector.GetFrameId(g))
+                for g in (surface.id_M(), surface.id_N())
+            ]
+            touching.append((float("nan"), names))
+        if touching:
+            depth, bodies = max(touching, key=lambda item: np.nan_to_num(item[0]))
+            deep = "" if np.isnan(depth) else f", {depth * 1e3:.3g} mm deep"
+            raise ScenarioError(
+                "scenario field 'obstacle.position': the sphere touches the arm "
+                f"at t = 0 ({' and '.join(bodies)}{deep}); move it clear of the "
+                "start pose, or change robot.q0"
+            )
+    arm_context = parts.arm_plant.CreateDefaultContext()
+    parts.arm_plant.SetPositions(arm_context, np.asarray(scenario.robot.q0))
+    g = dynamics.gravity(parts.arm_plant, arm_context)
+    limits = np.asarray(scenario.robot.effort_limits)
+    weak = np.flatnonzero(np.abs(g) > limits)
+    if weak.size:
+        j = int(weak[0])
+        warnings.warn(
+            f"robot.effort_limits: joint {j + 1}'s limit {limits[j]:.3g} Nm is "
+            f"below the gravity torque at q0 ({abs(g[j]):.3g} Nm): the arm "
+            "cannot hold its start pose",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+
+
 def _likely_cause(parts: DiagramParts, logs, error: str) -> str:
     """What most likely made the run fail, from its last logged state."""
     if logs is None or len(logs["time"]) == 0:
@@ -235,8 +294,10 @@ def simulate(
 ) -> SimulationResult:
     """Runs a scenario and returns its logs, transitions and metrics.
 
-    Before the first step the scenario is validated again and the line is
-    checked against the arm's reach (:func:`check_reach`). A run that fails
+    Before the first step the scenario is validated again, the line is
+    checked against the arm's reach (:func:`check_reach`) and the start
+    (:func:`check_initial_state`: no contact at t = 0; a warning for effort
+    limits below gravity). A run that fails
     part-way (e.g. the controller at a singularity) raises
     :class:`SimulationFailedError`, which holds the partial result.
 
@@ -256,8 +317,8 @@ def simulate(
         The :class:`SimulationResult`.
 
     Raises:
-        ScenarioError: an invalid scenario argument or field, or a line out
-            of reach.
+        ScenarioError: an invalid scenario argument or field, a line out of
+            reach, or the sphere touching the arm at t = 0.
         TypeError: ``progress``, ``meshcat`` or ``html_path`` of a wrong kind.
         SimulationFailedError: the run stopped before its end (a RuntimeError).
     """
@@ -281,6 +342,7 @@ def simulate(
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
     set_initial_state(diagram, parts, context, scenario)
+    check_initial_state(scenario, parts, context)
     sim = scenario.simulator
     ResetIntegratorFromFlags(simulator, sim.integrator, sim.max_step)
     integrator = simulator.get_mutable_integrator()

@@ -146,3 +146,15 @@ def test_cli_interrupted_is_on_its_own_line(monkeypatch, capsys):
     err = capsys.readouterr().err
     assert err.splitlines()[-1] == "lwr-safety: error: interrupted"
     assert "t =  0.500 / 1.000 s" in err.splitlines()[-2]
+
+
+def test_a_sphere_touching_the_arm_at_the_start_is_refused():
+    s = apply_overrides(short(), ["obstacle.position=[0, 0, 0.05]"])
+    with pytest.raises(ScenarioError, match=r"obstacle\.position.*at t = 0.*lwr_"):
+        simulate(s)
+
+
+def test_effort_limits_below_gravity_warn():
+    s = apply_overrides(short(), ["robot.effort_limits=" + str([1e-3] * 7)])
+    with pytest.warns(RuntimeWarning, match=r"robot\.effort_limits.*joint 2"):
+        simulate(s)

@@ -353,3 +353,44 @@ def test_cli_compare_writes_one_row_per_strategy(tmp_path):
         table = list(csv.DictReader(f))
     assert [r["value"] for r in table] == list(STRATEGIES)
     assert (tmp_path / "compare.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize(
+    "call, error, words",
+    [
+        (
+            lambda: sweep("task_abort", "supervisor.r_abort", "5"),
+            ScenarioError,
+            ["values must be a list", "'5'"],
+        ),
+        (lambda: sweep("task_abort", 3, [5.0]), ScenarioError, ["field must be", "3"]),
+        (
+            lambda: sweep(42, "supervisor.r_abort", [5.0]),
+            ScenarioError,
+            ["scenario must be a Scenario", "42"],
+        ),
+        (
+            lambda: sweep("task_abort", "supervisor.r_abort", [5.0], progress="x"),
+            TypeError,
+            ["progress must be", "'x'"],
+        ),
+        (
+            lambda: compare_strategies("no_relaxation", strategies="reflex"),
+            ScenarioError,
+            ["strategies must be a list", "'reflex'"],
+        ),
+        (lambda: compare_strategies(None), ScenarioError, ["base must be", "None"]),
+        (
+            lambda: plot_sweep([{"value": 1.0}], "value", ["no_such_metric"]),
+            ValueError,
+            ["y_keys", "'no_such_metric'", "value"],
+        ),
+        (lambda: plot_sweep([{"value": 1.0}], "nope"), ValueError, ["x_key", "'nope'"]),
+        (lambda: write_table(["row"], "unused.csv"), TypeError, ["rows must be dicts"]),
+    ],
+)
+def test_study_functions_refuse_bad_arguments(call, error, words):
+    with pytest.raises(error) as info:
+        call()
+    for word in words:
+        assert word in str(info.value), str(info.value)
