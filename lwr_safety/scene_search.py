@@ -48,7 +48,12 @@ term is below 1 (quadratic), outside it grows linearly with slope 10:
   (:data:`CONTACT_SPEED`; the speeds at the start of that impact and the
   largest during it are recorded too);
 - a bonus of -0.5 for a last isolated impact on link 5 between 0.6 and
-  0.8 s, and 10 if a joint leaves its position limits.
+  0.8 s.
+
+The joint limits are a constraint of the start pose (step 1: the free motion
+stays within them), not a term: after a contact the reaction may take a
+joint past its limit, as in the paper's simulation, which does not model
+them; each record keeps the largest fraction its run reached.
 
 Run it with ``python -m lwr_safety.scene_search --seed 0 --out DIR``: it
 writes ``scene_search.jsonl`` (each test-1 run as it ends, so an interrupted
@@ -162,12 +167,11 @@ def _term(deviation: float) -> float:
     return x * x if x <= 1.0 else 1.0 + 10.0 * (x - 1.0)
 
 
-def objective(metrics: dict, limit_fraction: float = 0.0) -> tuple[float, dict]:
+def objective(metrics: dict) -> tuple[float, dict]:
     """Scores a test-1 run against the paper's test-1 observables.
 
     Args:
         metrics: the run's metrics (:func:`lwr_safety.metrics.compute_metrics`).
-        limit_fraction: the largest fraction of a joint position limit reached.
 
     Returns:
         (score, terms): the sum, smaller is better, and each term by name.
@@ -209,7 +213,6 @@ def objective(metrics: dict, limit_fraction: float = 0.0) -> tuple[float, dict]:
     low5, high5 = target["link5_window"]
     link5 = [i for i in impacts if "link 5" in i["links"] and low5 <= i["start"]]
     terms["link5_bonus"] = -0.5 if any(i["start"] <= high5 for i in link5) else 0.0
-    terms["joint_limits"] = 10.0 if limit_fraction > 1.0 else 0.0
     return float(sum(terms.values())), terms
 
 
@@ -431,7 +434,7 @@ def _draw_spheres(rng, geometry, segments, plane_normals, time, z_line, radius, 
 
 def _record(kind, q0, direction, sphere, result, fraction, free) -> dict:
     m = result.metrics
-    score, terms = objective(m, fraction)
+    score, terms = objective(m)
     return {
         "kind": kind,
         "q0": [float(v) for v in q0],
@@ -637,7 +640,7 @@ def rescore(record: dict) -> dict:
     """The record with its score and terms recomputed by :func:`objective`.
 
     A record keeps what the objective reads (the impacts, the peak force,
-    the speeds, the joint-limit fraction), so records of an earlier search
+    the speeds), so records of an earlier search
     are scored again without a run.
     """
     metrics = {
@@ -645,10 +648,7 @@ def rescore(record: dict) -> dict:
         "peak_contact_force": record["peak_contact_force"],
         **record["speeds"],
     }
-    fraction = record.get(
-        "limit_fraction", record.get("free_motion", {}).get("limit_fraction", 0.0)
-    )
-    score, terms = objective(metrics, fraction)
+    score, terms = objective(metrics)
     return {**record, "score": score, "terms": terms}
 
 

@@ -111,12 +111,11 @@ def test_objective_is_small_for_the_papers_test_1_and_grows_off_it():
     assert terms["num_impacts"] == 10.0
     assert terms["peak_in_window"] == 5.0
     assert terms["late_link4"] == 2.0
-    # A first contact on another link, joint limits left.
+    # A first contact on another link.
     bad = _metrics([_impact(0.25, links=["link 3"]), _impact(0.3)], 2.3)
-    score, terms = ss.objective(bad, limit_fraction=1.1)
+    score, terms = ss.objective(bad)
     assert terms["first_contact"] == 20.0
     assert terms["other_links"] == 5.0
-    assert terms["joint_limits"] == 10.0
 
 
 def test_a_refinement_from_a_record_writes_a_loadable_best_scene(tmp_path):
@@ -163,5 +162,5 @@ def test_a_refinement_from_a_record_writes_a_loadable_best_scene(tmp_path):
     assert report["records"][0]["kind"] == "refine"
     assert report["best"]["score"] == min(score, report["records"][0]["score"])
     best = simulate(load_scenario(out / "best_scene.yaml"))
-    again, _ = ss.objective(best.metrics, ss._limit_fraction(arm, best.logs["q"]))
+    again, _ = ss.objective(best.metrics)
     assert again == pytest.approx(report["best"]["score"], rel=1e-9)
