@@ -16,7 +16,7 @@ R_ABORT = 100.0  # drawn on the plots, never reached in this run
 
 @pytest.fixture(scope="module")
 def result():
-    """orientation_relaxation for 0.3 s, the sphere 15 cm ahead on the path.
+    """orientation_relaxation for 0.3 s, the sphere 12 cm ahead on the path.
 
     The sphere sits on the end-effector's straight line, so the arm must hit
     it (wherever the shipped scenario puts its own sphere).
@@ -26,7 +26,7 @@ def result():
     scenario = load_scenario("orientation_relaxation")
     x0 = initial_task_pose(make_arm_plant(scenario.robot), scenario.robot.q0)
     direction = np.asarray(scenario.trajectory.direction, dtype=float)
-    p_WS = x0[:3] + 0.15 * direction / np.linalg.norm(direction)
+    p_WS = x0[:3] + 0.12 * direction / np.linalg.norm(direction)
     scenario = apply_overrides(
         scenario,
         [
