@@ -78,7 +78,12 @@ from pydrake.systems.framework import DiagramBuilder
 
 from lwr_safety.kinematics import task_pose
 from lwr_safety.plant import LINK_NAMES, add_scene_plant, make_arm_plant
-from lwr_safety.scenario import Scenario, load_scenario, scenario_to_yaml
+from lwr_safety.scenario import (
+    Scenario,
+    ScenarioError,
+    load_scenario,
+    scenario_to_yaml,
+)
 from lwr_safety.simulation import simulate
 
 BODY_NAMES = ["lwr_base_link"] + LINK_NAMES
@@ -148,7 +153,7 @@ class _TooSlowError(RuntimeError):
 
 
 def _run(scenario: Scenario):
-    """simulate(scenario), or None if it fails or takes too long."""
+    """simulate(scenario), or None if it is refused, fails or takes too long."""
     start = wall_clock.perf_counter()
 
     def watch(t: float) -> None:
@@ -157,7 +162,9 @@ def _run(scenario: Scenario):
 
     try:
         return simulate(scenario, progress=watch)
-    except RuntimeError:
+    except (RuntimeError, ScenarioError):
+        # A failed or too slow run, or a set-up that validation refuses
+        # (e.g. a sphere that touches the start pose): not a scene to keep.
         return None
 
 
