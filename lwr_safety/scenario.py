@@ -45,10 +45,19 @@ def _vec(*values):
 class RobotConfig:
     """The arm: initial state and model options."""
 
-    # Initial joint positions (rad), 7 values. The default puts the flange,
-    # pointing down, at the start of the paper's line (0.89 m along +y at
-    # x = -0.35 m, z = 0.35 m), elbow up; see the README for the choice.
-    q0: list[float] = _vec(0.9937, 0.6316, -0.1302, -1.4995, 0.0903, 1.0163, 0.8407)
+    # Initial joint positions (rad), 7 values. The default is the test-1
+    # scene found by the seeded search lwr_safety.scene_search (the commands
+    # are in the README): it fixes the line's start, its constant orientation
+    # and the elbow's self-motion.
+    q0: list[float] = _vec(
+        1.500648554575898,
+        1.1280712652249842,
+        -1.4398560737144588,
+        -1.5747846265420082,
+        -1.3546139722603545,
+        -1.0919066159290782,
+        0.254682054508624,
+    )
     # Initial joint velocities (rad/s), 7 values.
     v0: list[float] = _vec(0, 0, 0, 0, 0, 0, 0)
     # Reflected actuator (rotor) inertia on each joint, link side (kg m^2),
@@ -72,9 +81,11 @@ class ObstacleConfig:
     # Whether the sphere is in the scene at all.
     enabled: bool = True
     # Centre of the sphere in the world frame, p_WS (m), 3 values. The default
-    # lies above the path, near the elbow halfway along it: in free motion the
-    # link-4 capsule would first touch it at t = 0.40 s and sink 3 cm into it.
-    position: list[float] = _vec(-0.121, -0.008, 0.779)
+    # is the test-1 scene of lwr_safety.scene_search: above the line, beside
+    # the elbow's path (see the README).
+    position: list[float] = _vec(
+        -0.23048602239543345, -0.30159053991351636, 0.5725655040332411
+    )
     # Sphere radius (m). The paper: 8 cm diameter.
     radius: float = 0.04
     # Contact model of the sphere: "point" (Drake's penalty point contact,
@@ -105,8 +116,9 @@ class TrajectoryConfig:
     # means the end-effector position at the initial configuration q0.
     start: list[float] = dc.field(default_factory=list)
     # Direction of the line in the world frame (unit vector after
-    # normalisation), 3 values. The paper's line is horizontal.
-    direction: list[float] = _vec(0.0, 1.0, 0.0)
+    # normalisation), 3 values. The paper's line is horizontal; the default
+    # is the test-1 scene of lwr_safety.scene_search.
+    direction: list[float] = _vec(-0.04852620963471837, 0.9988219095406785, 0.0)
     # Path length L (m). The paper: 0.89 m.
     length: float = 0.89
     # Motion time T (s). The paper: 0.9 s.
