@@ -186,7 +186,8 @@ def atomic_folder(target, force: bool = False) -> Iterator[Path]:
     """Writes a folder atomically: yields a temporary folder, then renames it.
 
     On a normal exit the temporary folder replaces ``target`` (an existing
-    result is first moved aside, then removed); on an exception (an error,
+    result is first moved aside, then removed; its hidden top-level files,
+    such as a ``.gitignore``, are carried over); on an exception (an error,
     Ctrl-C) it is removed and ``target`` is left as it was.
 
     Args:
@@ -220,6 +221,11 @@ def atomic_folder(target, force: bool = False) -> Iterator[Path]:
             yield tmp
             old = None
             if folder.is_dir():
+                # The old folder's own hidden files (a .gitignore, ...) that
+                # the new output does not write are kept.
+                for hidden in folder.glob(".*"):
+                    if hidden.is_file() and not (tmp / hidden.name).exists():
+                        shutil.copy2(hidden, tmp / hidden.name)
                 # An existing result (checked above): moved aside, then gone.
                 old = folder.parent / f".{folder.name}.old-{tag}"
                 folder.rename(old)

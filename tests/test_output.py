@@ -85,6 +85,27 @@ def test_an_existing_result_needs_force(tmp_path):
     assert (target / "comparison.md").read_text() == "new"
 
 
+def test_a_replaced_result_keeps_its_hidden_files(tmp_path):
+    """A .gitignore beside a committed output survives its regeneration;
+    the old output's other files do not, and the new one wins on a name."""
+    target = tmp_path / "out"
+    target.mkdir()
+    (target / "comparison.md").write_text("old")
+    (target / "stale.png").write_text("old")
+    (target / ".gitignore").write_text("*.html\n")
+    (target / ".keep").write_text("old")
+    with atomic_folder(target, force=True) as tmp:
+        (tmp / "comparison.md").write_text("new")
+        (tmp / ".keep").write_text("new")
+    assert sorted(p.name for p in target.iterdir()) == [
+        ".gitignore",
+        ".keep",
+        "comparison.md",
+    ]
+    assert (target / ".gitignore").read_text() == "*.html\n"
+    assert (target / ".keep").read_text() == "new"
+
+
 def test_a_folder_of_other_files_is_never_replaced(tmp_path):
     target = tmp_path / "home"
     target.mkdir()
