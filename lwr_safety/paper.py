@@ -148,6 +148,8 @@ class Claim:
             ``("equal",)``: the same count or word. Test 1's bands are the
             calibration targets of :mod:`lwr_safety.scene_search`; tests 2
             and 3 are predictions on that scene.
+        ours_unit: the unit of our value and of the band where the paper's
+            value is words (e.g. "deg" for "about zero"); None for ``unit``.
     """
 
     key: str
@@ -158,6 +160,7 @@ class Claim:
     source: str
     quote: str
     band: tuple | None = None
+    ours_unit: str | None = None
 
 
 def band_text(band: tuple | None, unit: str = "") -> str:
@@ -190,10 +193,14 @@ def verdict(claim: "Claim", ours) -> tuple[bool | None, str]:
     band = claim.band
     if band is None:
         return None, "no band: see the note"
-    if ours is None or (isinstance(ours, str) and band[0] != "equal"):
-        return None, f"not measured (band {band_text(band, claim.unit)})"
+    unit = claim.ours_unit or claim.unit
+    if ours is None or ours == "not run":
+        return None, f"not measured (band {band_text(band, unit)})"
+    if isinstance(ours, str) and band[0] != "equal":
+        # The event the band measures did not happen (e.g. no link-5 impact).
+        return False, f"off: {ours} (band {band_text(band, unit)})"
     kind = band[0]
-    text = band_text(band, claim.unit)
+    text = band_text(band, unit)
     if kind == "equal":
         met = ours == claim.paper
         return met, "the same" if met else f"differs ({ours} vs {claim.paper})"
@@ -216,7 +223,7 @@ def verdict(claim: "Claim", ours) -> tuple[bool | None, str]:
         factor = value / float(claim.paper)
         return False, f"off: {factor:.2f}x the paper's (band {text})"
     delta = value - float(claim.paper)
-    return False, f"off by {delta:+.3g} {claim.unit} (band {text})".replace("  ", " ")
+    return False, f"off by {delta:+.3g} {unit} (band {text})".replace("  ", " ")
 
 
 _S6 = "Sect. VI"
@@ -363,6 +370,7 @@ CLAIMS = (
         "able to recover approximately zero orientation error before the end "
         "of the trajectory",
         band=("at_most", 1.0),
+        ours_unit="deg",
     ),
     # Test 3: r_relax = 3 Nm, r_abort = 4 Nm (Figs. 10-12).
     Claim(
@@ -445,6 +453,7 @@ CLAIMS = (
         "The steady-state torques in Fig. 12 are those provided by gravity "
         "compensation",
         band=("at_most", 0.01),
+        ours_unit="Nm",
     ),
     # Between tests.
     Claim(

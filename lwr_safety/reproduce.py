@@ -480,7 +480,7 @@ def comparison_rows(results: dict, second: dict | None = None) -> list[dict]:
     rows = []
     for c in paper.CLAIMS:
         value, note = ours[c.test].get(c.key, ("not run", ""))
-        unit = c.unit if not isinstance(value, str) else ""
+        unit = (c.ours_unit or c.unit) if not isinstance(value, str) else ""
         met, verdict = paper.verdict(c, value)
         row = {
             "test": c.test,
@@ -491,7 +491,7 @@ def comparison_rows(results: dict, second: dict | None = None) -> list[dict]:
             "ours": value,
             "ours_text": _fmt(value, unit),
             "unit": c.unit,
-            "band": paper.band_text(c.band, c.unit),
+            "band": paper.band_text(c.band, c.ours_unit or c.unit),
             "met": met,
             "verdict": verdict,
             "note": note,
@@ -499,7 +499,7 @@ def comparison_rows(results: dict, second: dict | None = None) -> list[dict]:
         }
         if extra is not None:
             value2, _ = extra[c.test].get(c.key, ("not run", ""))
-            unit2 = c.unit if not isinstance(value2, str) else ""
+            unit2 = (c.ours_unit or c.unit) if not isinstance(value2, str) else ""
             row["second"] = value2
             row["second_text"] = _fmt(value2, unit2)
             row["second_met"], row["second_verdict"] = paper.verdict(c, value2)

@@ -167,7 +167,15 @@ def test_no_obstacle_no_false_positive():
 # change of the model, the scene or a law that moves one of them out of its
 # band fails here; comparison.md gives the verdict of every claim.
 MET = [
-    # filled from the shipped scene's comparison
+    (1, "full_task"),
+    (1, "first_contact"),
+    (1, "peak_force"),
+    (1, "contact_speed"),
+    (2, "contact_speed"),
+    (2, "no_link5"),
+    (2, "peak_orientation_error"),
+    (2, "orientation_recovered"),
+    (3, "position_error_grows"),
 ]
 
 

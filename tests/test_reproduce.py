@@ -190,6 +190,9 @@ def test_verdicts_follow_each_band():
     assert paper.verdict(impacts, 1) == (False, "differs (1 vs 2)")
     assert paper.verdict(peak, None)[0] is None
     assert paper.verdict(paper.claim(1, "link5_residual"), "x")[0] is None
+    # An event that did not happen misses its band; a test not run is unknown.
+    assert paper.verdict(paper.claim(1, "link5_impact"), "none")[0] is False
+    assert paper.verdict(paper.claim(1, "link5_impact"), "not run")[0] is None
     # Every claim with a number has a band; only wordings without one lack it.
     for claim in paper.CLAIMS:
         if isinstance(claim.paper, int | float):
