@@ -29,7 +29,7 @@ LOG_KEYS = {
 
 @pytest.fixture(scope="module")
 def short_run():
-    """Test 1 up to just past the first strike (t = 0.40 s)."""
+    """Test 1 up to just past the first strike (t = 0.263 s), 0.45 s."""
     scenario = apply_overrides(
         load_scenario("no_relaxation"), ["simulator.duration=0.45"]
     )
@@ -74,9 +74,9 @@ def test_logged_state_is_the_plants_and_x_its_kinematics(short_run):
 def test_contact_is_seen_by_the_plant_and_by_the_residual(short_run):
     logs = short_run.logs
     hit = logs["contact_force"] > 0.1
-    assert hit.any() and not hit[:380].any()
+    assert hit.any() and not hit[:250].any()
     # Before the strike the residual is numerically zero.
-    assert np.max(np.abs(logs["residual"][:380])) < 1e-3
+    assert np.max(np.abs(logs["residual"][:250])) < 1e-3
     assert np.max(logs["collision_index"]) > 1.0
     assert Mode.REACTING in set(logs["mode"].tolist())
 

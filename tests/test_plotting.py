@@ -7,33 +7,23 @@ import pytest
 from matplotlib.patches import Rectangle
 
 from lwr_safety import apply_overrides, load_scenario, paper, plotting
-from lwr_safety.diagram import initial_task_pose
 from lwr_safety.metrics import orientation_error, position_error
-from lwr_safety.plant import make_arm_plant
 
 R_ABORT = 100.0  # drawn on the plots, never reached in this run
 
 
 @pytest.fixture(scope="module")
 def result():
-    """orientation_relaxation for 0.3 s, the sphere 12 cm ahead on the path.
+    """orientation_relaxation for 0.35 s on the shipped scene.
 
-    The sphere sits on the end-effector's straight line, so the arm must hit
-    it (wherever the shipped scenario puts its own sphere).
+    The first impact (t = 0.263 s) relaxes the orientation; r_abort =
+    R_ABORT is set so that its line is drawn, and never reached.
     """
     from lwr_safety.simulation import simulate
 
-    scenario = load_scenario("orientation_relaxation")
-    x0 = initial_task_pose(make_arm_plant(scenario.robot), scenario.robot.q0)
-    direction = np.asarray(scenario.trajectory.direction, dtype=float)
-    p_WS = x0[:3] + 0.12 * direction / np.linalg.norm(direction)
     scenario = apply_overrides(
-        scenario,
-        [
-            "simulator.duration=0.3",
-            f"obstacle.position=[{p_WS[0]}, {p_WS[1]}, {p_WS[2]}]",
-            f"supervisor.r_abort={R_ABORT}",
-        ],
+        load_scenario("orientation_relaxation"),
+        ["simulator.duration=0.35", f"supervisor.r_abort={R_ABORT}"],
     )
     r = simulate(scenario)
     # The premises of the tests below.
