@@ -81,8 +81,8 @@ STRATEGY_FIELDS = (
 )
 """What a strategy takes from its shipped scenario; everything else (arm,
 sphere, task, gains, duration) comes from the base scenario. The integrator
-follows the strategy because the abort's damping is stiff (``task_abort``
-uses ``radau3``)."""
+follows the strategy, so that a strategy file may choose its own (the
+shipped ones all use the default runge_kutta3)."""
 
 _METRIC_KEYS = (
     "peak_contact_force",

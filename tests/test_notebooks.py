@@ -14,7 +14,7 @@ import pytest
 from nbclient import NotebookClient
 
 NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.ipynb"))
-DURATION = "0.45"  # s: through the first contact of the paper's scenarios (t = 0.4 s)
+DURATION = "0.45"  # s: through the first impact of the paper's scenarios (t = 0.263 s)
 
 WARNINGS_AS_ERRORS = (
     "import warnings\n"
