@@ -262,15 +262,24 @@ def check_writable_target(target, force: bool = False) -> Path:
             cannot be written, naming ``target``.
     """
     folder = check_target(target, force)
-    parent = folder.absolute().parent
+    probe_writable(folder.absolute().parent, folder)
+    return folder
+
+
+def probe_writable(folder: Path, shown) -> None:
+    """Creates ``folder`` if needed and writes (then removes) a file in it.
+
+    Raises:
+        OSError: it cannot be created or written, naming ``shown`` (the
+            output folder the user asked for).
+    """
     try:
-        parent.mkdir(parents=True, exist_ok=True)
-        probe = parent / f".{folder.absolute().name}.probe-{os.getpid()}"
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = folder / f".lwr_safety.probe-{os.getpid()}"
         probe.write_text("")
         probe.unlink()
     except OSError as e:
         reason = e.strerror or str(e)
         raise OSError(
-            e.errno, f"cannot write to output folder '{folder}': {reason}"
+            e.errno, f"cannot write to output folder '{shown}': {reason}"
         ) from None
-    return folder

@@ -29,6 +29,7 @@ from lwr_safety.metrics import REST_FRACTION, REST_SPEED, position_error
 from lwr_safety.output import (
     atomic_folder,
     check_writable_target,
+    probe_writable,
     safe_name,
 )
 from lwr_safety.scenario import ScenarioError, apply_overrides, load_scenario
@@ -64,16 +65,7 @@ def ensure_writable_dir(path) -> Path:
         raise OSError(
             errno.ENOTDIR, f"output folder '{folder}' exists and is not a folder"
         )
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        probe = folder / ".lwr_safety_write_test"
-        probe.write_text("")
-        probe.unlink()
-    except OSError as e:
-        reason = e.strerror or str(e)
-        raise OSError(
-            e.errno, f"cannot write to output folder '{folder}': {reason}"
-        ) from None
+    probe_writable(folder, folder)
     return folder
 
 
