@@ -16,6 +16,11 @@ IMPACT_FORCE_THRESHOLD = 0.1
 REST_SPEED = 1.0e-2
 """The arm is at rest when every joint speed is below this (rad/s)."""
 
+ABORT_AFTER_IMPACT = 0.02
+"""An abort up to this long (s) after an impact's last sample in contact
+belongs to that impact: the residual lags the contact torque by about 1/K_I
+(10 ms at the paper's K_I = 100)."""
+
 REST_FRACTION = 0.05
 """The relative rest criterion: every joint speed below this fraction of its
 own peak after the abort (dimensionless)."""
@@ -133,8 +138,11 @@ def _first_time(time: np.ndarray, mask: np.ndarray):
 def _rest_time(time: np.ndarray, after: np.ndarray, moving: np.ndarray, start):
     """The first sample after which ``moving`` stays false, within ``after``.
 
-    ``start`` if it never moves there; None if it still moves at the end.
+    ``start`` if it never moves there; None if it still moves at the end or
+    no sample lies within ``after``.
     """
+    if not np.any(after):
+        return None  # no sample after the abort: rest was never observed
     still_moving = np.flatnonzero(moving & after)
     if still_moving.size == 0:
         return start
@@ -213,14 +221,15 @@ def compute_metrics(logs: dict, transitions: list[dict], r_low=None) -> dict:
             )
     abort_impact = None
     if abort is not None:
-        abort_impact = next(
-            (
-                k + 1
-                for k, i in enumerate(impacts)
-                if i["start"] - 1e-12 <= abort["time"] <= i["end"] + 1e-12
-            ),
-            None,
-        )
+        # The last impact that began before the abort, if the abort came
+        # during it or within ABORT_AFTER_IMPACT of its end.
+        started = [
+            k for k, i in enumerate(impacts) if i["start"] - 1e-12 <= abort["time"]
+        ]
+        if started and (
+            abort["time"] <= impacts[started[-1]]["end"] + ABORT_AFTER_IMPACT + 1e-12
+        ):
+            abort_impact = started[-1] + 1
     delays = [i["detection_delay"] for i in impacts if i["detection_delay"] is not None]
     delays_thr = [
         i["detection_delay_from_threshold"]

@@ -163,6 +163,10 @@ class Claim:
     ours_unit: str | None = None
 
 
+NOT_RUN = "not run"
+"""Our value of a claim whose test was not run: neither met nor missed."""
+
+
 def band_text(band: tuple | None, unit: str = "") -> str:
     """A band in words, e.g. ``+-25 %`` or ``0.35-0.65``."""
     if band is None:
@@ -194,7 +198,7 @@ def verdict(claim: "Claim", ours) -> tuple[bool | None, str]:
     if band is None:
         return None, "no band: see the note"
     unit = claim.ours_unit or claim.unit
-    if ours is None or ours == "not run":
+    if ours is None or ours == NOT_RUN:
         return None, f"not measured (band {band_text(band, unit)})"
     if isinstance(ours, str) and band[0] != "equal":
         # The event the band measures did not happen (e.g. no link-5 impact).
@@ -221,7 +225,7 @@ def verdict(claim: "Claim", ours) -> tuple[bool | None, str]:
         return False, f"off (band {text})"
     if kind in ("relative", "range", "at_least", "at_most") and claim.paper:
         factor = value / float(claim.paper)
-        return False, f"off: {factor:.2f}x the paper's (band {text})"
+        return False, f"off: {factor:.3g}x the paper's (band {text})"
     delta = value - float(claim.paper)
     return False, f"off by {delta:+.3g} {unit} (band {text})".replace("  ", " ")
 

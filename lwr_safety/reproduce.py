@@ -361,7 +361,7 @@ def _test3(r, r2) -> dict:
             f"{SAME_RUN_TOLERANCE:g} rad",
         )
     else:
-        out["same_as_test2_until"] = ("test 2 not run", "")
+        out["same_as_test2_until"] = (paper.NOT_RUN, "test 2 not run")
     if aborts:
         a = aborts[0]
         k = m["abort_impact"]
@@ -379,7 +379,8 @@ def _test3(r, r2) -> dict:
         out["abort_impact"] = ("never aborted", "")
     out["rest_time"] = (
         m["rest_time"],
-        f"every joint speed below {REST_SPEED:g} rad/s; abort at "
+        f"every joint speed stays below {REST_SPEED:g} rad/s from then on "
+        f"(the absolute criterion; the relative one is the next row); abort at "
         f"{_fmt(m['abort_time'], 's')}",
     )
     rest = m["rest_time_relative"]
@@ -471,7 +472,7 @@ def comparison_rows(results: dict, second: dict | None = None) -> list[dict]:
     extra = _ours(second) if second is not None else None
     rows = []
     for c in paper.CLAIMS:
-        value, note = ours[c.test].get(c.key, ("not run", ""))
+        value, note = ours[c.test].get(c.key, (paper.NOT_RUN, ""))
         unit = (c.ours_unit or c.unit) if not isinstance(value, str) else ""
         met, verdict = paper.verdict(c, value)
         row = {
@@ -490,7 +491,7 @@ def comparison_rows(results: dict, second: dict | None = None) -> list[dict]:
             "source": c.source,
         }
         if extra is not None:
-            value2, _ = extra[c.test].get(c.key, ("not run", ""))
+            value2, _ = extra[c.test].get(c.key, (paper.NOT_RUN, ""))
             unit2 = (c.ours_unit or c.unit) if not isinstance(value2, str) else ""
             row["second"] = value2
             row["second_text"] = _fmt(value2, unit2)

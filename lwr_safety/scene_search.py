@@ -32,11 +32,18 @@ The search, for a seed:
 4. **Refinement.** The best scenes are perturbed (seeded normal steps of
    the sphere centre, :data:`REFINE_STEP`, and of q0 and the line's azimuth,
    :data:`REFINE_Q_STEP`, scaled by a factor drawn log-uniformly in
-   [0.1, 1]) and a step is kept when it scores better.
+   [0.1, 1]) and a step is kept when it scores better and its own free
+   motion passes step 1. Parents are drawn from the best records, earlier
+   searches' included, whatever their free motion; the best scene returned
+   always passed step 1.
 
 The objective (:func:`objective`, smaller is better) is a sum of one term per
 test-1 observable, each the deviation divided by its band: inside the band a
-term is below 1 (quadratic), outside it grows linearly with slope 10:
+term is below 1 (quadratic), outside it grows linearly with slope 10. The
+force and speed deviations are log ratios, ln(ours / paper) / ln(1.25), a
+band symmetric on a log scale ([paper / 1.25, 1.25 paper]), a little
+narrower below than the comparison's linear +-25 %
+(:func:`lwr_safety.paper.verdict`):
 
 - first contact on link 4 at 0.25 +- 0.05 s;
 - three impacts on link 4 starting between 0.2 and 0.5 s (5 per missing
@@ -109,13 +116,13 @@ MAX_LIMIT_FRACTION = 0.95
 DEPTH_LOW, DEPTH_HIGH = 0.002, 0.06
 """How deep the free-moving link 4 would sink into a drawn sphere (m)."""
 SPHERE_TIME_LOW, SPHERE_TIME_HIGH = 0.24, 0.40
+"""The window of the free motion in which sphere centres are drawn (s)."""
 SELF_MOTION_FRACTION = 0.7
 """The fraction of sphere placements drawn on the elbow's self-motion side."""
 MIN_LINK4_SPEED = 0.0
 """Smallest peak speed of link 4's capsule axis end points over the major
 impacts' window in free motion (m/s) for a start pose to be kept: the
 paper's contact point moves at 2.3 m/s (``--min-link4-speed``)."""
-"""The window of the free motion in which sphere centres are drawn (s)."""
 MAX_RUN_WALL_TIME = 20.0
 """A run that takes longer than this (s of wall time) is given up: a stiff
 path, near a singularity, is not a scene to keep."""
@@ -337,6 +344,15 @@ def _wrist_reachable(arm_plant, q0: np.ndarray, direction: np.ndarray, length):
     return True
 
 
+def _start_pose_clear(arm_plant, geometry, q0, direction, length) -> bool:
+    """The wrist reaches the whole line and no two links touch at q0."""
+    q0 = np.asarray(q0, dtype=float)
+    if not _wrist_reachable(arm_plant, q0, np.asarray(direction), length):
+        return False
+    segments = geometry.world_segments(arm_plant, q0[None, :])[0]
+    return not self_contact_pairs(geometry, segments)
+
+
 def _scene(base: Scenario, q0, direction, sphere=None) -> Scenario:
     robot = dc.replace(base.robot, q0=[float(v) for v in q0])
     trajectory = dc.replace(
@@ -505,6 +521,10 @@ def search(
     length = base.trajectory.length
     records = []
 
+    def emit(record):
+        if on_record is not None:
+            on_record(record)
+
     def evaluate(kind, q0, direction, sphere, free):
         result = _run(_scene(base, q0, direction, sphere))
         if result is None:
@@ -512,8 +532,6 @@ def search(
         fraction = _limit_fraction(arm_plant, result.logs["q"])
         record = _record(kind, q0, direction, sphere, result, fraction, free)
         records.append(record)
-        if on_record is not None:
-            on_record(record)
         return record
 
     def _free_motion(q0, direction):
@@ -535,10 +553,7 @@ def search(
         q0 = rng.uniform(Q0_LOW, Q0_HIGH)
         azimuth = rng.uniform(0.0, 2.0 * math.pi)
         direction = np.array([math.cos(azimuth), math.sin(azimuth), 0.0])
-        if not _wrist_reachable(arm_plant, q0, direction, length):
-            continue
-        segments0 = geometry.world_segments(arm_plant, q0[None, :])[0]
-        if self_contact_pairs(geometry, segments0):
+        if not _start_pose_clear(arm_plant, geometry, q0, direction, length):
             continue
         free = _free_motion(q0, direction)
         if free is None:
@@ -569,6 +584,7 @@ def search(
         ):
             record = evaluate("draw", q0, direction, sphere, free_info)
             if record is not None:
+                emit(record)
                 say(
                     f"pose {found}/{poses} ({attempts} drawn): score "
                     f"{record['score']:7.2f}, peak "
@@ -603,21 +619,32 @@ def search(
             free = _free_motion(q0, direction)
             if free is None:
                 record["free_motion"] = {"rejected": True}
-                continue
-            record["free_motion"] = {
-                "limit_fraction": _limit_fraction(arm_plant, free.logs["q"]),
-                "speed_fraction": _speed_fraction(arm_plant, free.logs["v"]),
-            }
-            best[k % len(best)] = record
+            else:
+                record["free_motion"] = {
+                    "limit_fraction": _limit_fraction(arm_plant, free.logs["q"]),
+                    "speed_fraction": _speed_fraction(arm_plant, free.logs["v"]),
+                }
+                best[k % len(best)] = record
+        emit(record)  # once its free motion is known
         say(
             f"refine {k + 1}/{refine}: score {record['score']:7.2f} "
             f"(parent {parent['score']:.2f})"
         )
-    # The best among scenes whose start pose passed step 1.
-    candidates = [
-        r for r in records + start_from if "limit_fraction" in r["free_motion"]
-    ]
-    overall = min(candidates, key=lambda r: r["score"]) if candidates else None
+    # The best among scenes whose start pose passed step 1: its free motion
+    # (recorded), and its reach and self-contact (checked here once more, as
+    # refinement moves q0 and checks only the free motion).
+    candidates = sorted(
+        (r for r in records + start_from if "limit_fraction" in r["free_motion"]),
+        key=lambda r: r["score"],
+    )
+    overall = next(
+        (
+            r
+            for r in candidates
+            if _start_pose_clear(arm_plant, geometry, r["q0"], r["direction"], length)
+        ),
+        None,
+    )
     return {
         "seed": seed,
         "bounds": {
@@ -735,6 +762,13 @@ def main(argv=None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     start = wall_clock.perf_counter()
+    earlier = []  # read before anything in --out is written
+    for name in args.start_from:
+        text = Path(name).read_text()
+        if name.endswith(".jsonl"):
+            earlier += [json.loads(line) for line in text.splitlines() if line]
+        else:
+            earlier += json.loads(text)["records"]
     stream = out / "scene_search.jsonl"
     stream.write_text("")
 
@@ -742,13 +776,6 @@ def main(argv=None) -> int:
         with stream.open("a") as f:
             f.write(json.dumps(record) + "\n")
 
-    earlier = []
-    for name in args.start_from:
-        text = Path(name).read_text()
-        if name.endswith(".jsonl"):
-            earlier += [json.loads(line) for line in text.splitlines() if line]
-        else:
-            earlier += json.loads(text)["records"]
     report = search(
         seed=args.seed,
         poses=args.poses,

@@ -139,6 +139,9 @@ def test_simulate_saves_the_result_and_prints_its_metrics(tmp_path):
     assert result.scenario.supervisor.r_abort == 5.0
     assert result.logs["time"][-1] == pytest.approx(0.03)
     # Every metric is printed, with its unit, and the value is the saved one.
+    for key, value in result.metrics.items():
+        if isinstance(value, float) and not key.startswith("saturated"):
+            assert key in cli.METRIC_UNITS, key  # every float has a unit
     for key, unit in cli.METRIC_UNITS.items():
         assert key in result.metrics
         value = result.metrics[key]

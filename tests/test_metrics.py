@@ -171,16 +171,17 @@ def test_relative_rest_time_and_abort_joint_and_impact():
         window = (t >= start) & (t <= start + 0.03)
         logs["contact_force"][window] = 20.0
         logs["contact_force_links"][window, 4] = 20.0
-    abort = 0.41
+    abort = 0.4105  # between samples: the first sample after it is at 0.411
     transitions = [
         {"time": 0.2, "from": "NOMINAL", "to": "REACTING", "joint": 2, "value": 3.0},
         {"time": abort, "from": "RELAXED", "to": "ABORTED", "joint": 1, "value": 4.5},
     ]
-    # Joint 1 decays exponentially from 1 rad/s after the abort (time
-    # constant 0.02 s); joint 2 from 0.1 rad/s: the relative criterion (5 %
-    # of each joint's own peak) holds once exp(-dt / 0.02) < 0.05, at
-    # dt = 0.02 ln 20 = 0.0599 s for both; the absolute one (1e-2 rad/s)
-    # once joint 1 is below 1e-2, at dt = 0.02 ln 100 = 0.0921 s.
+    # Joint 1 decays exponentially from 1 rad/s at the abort (time constant
+    # 0.02 s), joint 2 from 0.1 rad/s. Both peak at the first sample after
+    # the abort, exp(-0.5e-3 / 0.02); the relative criterion (5 % of each
+    # joint's own peak) holds once exp(-(dt - 0.5e-3) / 0.02) < 0.05, at
+    # dt = 0.5e-3 + 0.02 ln 20; the absolute one (1e-2 rad/s) once joint 1
+    # is below 1e-2, at dt = 0.02 ln 100.
     after = t > abort
     decay = np.exp(-(t - abort) / 0.02)
     logs["v"][after, 0] = decay[after]
@@ -188,5 +189,13 @@ def test_relative_rest_time_and_abort_joint_and_impact():
     m = compute_metrics(logs, transitions)
     assert m["abort_joint"] == 1 and m["abort_residual"] == 4.5
     assert m["abort_impact"] == 2
-    assert m["rest_time_relative"] - abort == pytest.approx(0.02 * np.log(20), abs=DT)
+    # An abort 10 ms after the second impact's last sample in contact (the
+    # residual's lag) still belongs to it; one 50 ms after belongs to none.
+    late = [dict(transitions[0]), dict(transitions[1], time=0.44)]
+    assert compute_metrics(logs, late)["abort_impact"] == 2
+    later = [dict(transitions[0]), dict(transitions[1], time=0.48)]
+    assert compute_metrics(logs, later)["abort_impact"] is None
+    assert m["rest_time_relative"] - abort == pytest.approx(
+        0.5e-3 + 0.02 * np.log(20), abs=DT
+    )
     assert m["rest_time"] - abort == pytest.approx(0.02 * np.log(100), abs=DT)

@@ -479,7 +479,10 @@ def _urdf_links() -> dict:
     for joint in root.findall("joint"):
         parent = joint.find("parent").get("link")
         child = joint.find("child").get("link")
-        xyz = np.array([float(v) for v in joint.find("origin").get("xyz").split()])
+        origin = joint.find("origin")
+        # Every frame is aligned with its parent's at q = 0 (no rpy).
+        assert [float(v) for v in origin.get("rpy", "0 0 0").split()] == [0, 0, 0]
+        xyz = np.array([float(v) for v in origin.get("xyz").split()])
         origins[child] = origins[parent] + xyz  # all frames aligned at q = 0
     links = {}
     for link in root.findall("link"):
@@ -494,7 +497,9 @@ def _urdf_links() -> dict:
                 [float(i["ixz"]), float(i["iyz"]), float(i["izz"])],
             ]
         )
-        com = [float(v) for v in inertial.find("origin").get("xyz").split()]
+        frame = inertial.find("origin")
+        assert [float(v) for v in frame.get("rpy", "0 0 0").split()] == [0, 0, 0]
+        com = [float(v) for v in frame.get("xyz").split()]
         links[link.get("name")] = {
             "mass": float(inertial.find("mass").get("value")),
             "com": np.array(com),
@@ -515,7 +520,8 @@ def test_default_reflected_inertias_follow_from_jubiens_grouped_parameters():
     and y3 horizontal, across the arm.
     """
     links = _urdf_links()
-    shoulder = np.array([0.0, 0.0, 0.3105])
+    shoulder = links["lwr_link_2"]["origin"]  # joint 2's axis crosses joint 1's
+    assert shoulder == pytest.approx([0.0, 0.0, 0.3105])
     elbow = shoulder + [0.0, 0.0, _R3]
     up, across = [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]
     zz1 = _about(links["lwr_link_1"], shoulder, up)
