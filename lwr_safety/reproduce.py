@@ -516,6 +516,13 @@ SECOND_LABEL = "hydroelastic"
 """The label of the second set-up's columns in comparison.md."""
 
 
+def _contact_label(results: dict) -> str:
+    """The sphere's contact model(s) of the runs, for the summary line."""
+    names = {"point": "Point-contact", "hydroelastic": "Hydroelastic"}
+    models = sorted({r.scenario.obstacle.contact_model for r in results.values()})
+    return " and ".join(names.get(m, m) for m in models) or "No"
+
+
 def _summary(rows: list[dict], key: str) -> str:
     banded = [row for row in rows if row[key] is not None]
     met = sum(bool(row[key]) for row in banded)
@@ -559,7 +566,7 @@ def comparison_markdown(
         "",
         f"Versions: {_versions()}.",
         "",
-        f"Point contact (the default): {_summary(rows, 'met')}."
+        f"{_contact_label(results)} sphere: {_summary(rows, 'met')}."
         + (
             f" {SECOND_LABEL.capitalize()} sphere: {_summary(rows, 'second_met')}."
             if second is not None
@@ -674,6 +681,8 @@ def reproduce(
     # Every input is checked before the first run.
     for name in names:
         apply_overrides(load_scenario(name), list(overrides))
+        if hydroelastic:
+            apply_overrides(load_scenario(name), [*overrides, HYDROELASTIC_OVERRIDE])
     check_writable_target(folder, force=force)
     with atomic_folder(folder, force=force) as tmp:
         results = run_scenarios(
