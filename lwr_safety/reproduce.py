@@ -264,7 +264,9 @@ def _test1(r) -> dict:
             f"error {m['final_position_error'] * 1e3:.2f} mm",
         ),
         "first_contact": (
-            first["start"] if first is not None else None,
+            first["start"]
+            if first is not None and first["links"] == ["link 4"]
+            else ("no impact" if first is None else "not on link 4"),
             "no impact"
             if first is None
             else f"start of the first impact, on {', '.join(first['links'])}",
@@ -321,7 +323,7 @@ def _test2(r) -> dict:
     only4 = all(i["links"] == ["link 4"] for i in m["impacts"])
     return {
         "impacts": (
-            len(on4),
+            len(on4) if only4 else "not only link 4",
             f"{'only link 4' if only4 else 'not only link 4'}; {_describe_impacts(m)}",
         ),
         "peak_force": (
@@ -351,7 +353,12 @@ def _test3(r, r2) -> dict:
     on4 = _impacts_on(m, "link 4")
     aborts = [t for t in r.transitions if t["to"] == "ABORTED"]
     out = {
-        "impacts": (len(on4), _describe_impacts(m)),
+        "impacts": (
+            len(on4)
+            if all(i["links"] == ["link 4"] for i in m["impacts"])
+            else "not only link 4",
+            _describe_impacts(m),
+        ),
     }
     if r2 is not None:
         t_div = _first_divergence(r, r2)

@@ -220,3 +220,32 @@ def test_short_reproduce_with_the_hydroelastic_sphere_adds_its_columns(tmp_path)
     payload = json.loads((tmp_path / "metrics.json").read_text())
     assert set(payload["hydroelastic"]) == {"no_relaxation"}
     assert all("second_verdict" in row for row in payload["comparison"])
+
+
+def test_a_claim_on_link_4_fails_when_another_link_is_hit():
+    """Test 2's "impacts, all on link 4" is a count only if all are."""
+    from types import SimpleNamespace
+
+    impact = {"start": 0.3, "end": 0.33, "peak_force": 20.0, "speed_at_peak": 1.0}
+    metrics = {
+        "impacts": [
+            dict(impact, links=["link 4"]),
+            dict(impact, start=0.4, links=["link 3"]),
+        ],
+        "peak_contact_force": 20.0,
+        "peak_contact_force_time": 0.31,
+        "contact_speed_at_peak_force": 1.0,
+        "contact_speed_at_peak_impact": 1.0,
+        "max_contact_speed_at_peak_impact": 1.0,
+        "approach_speed_at_peak_impact": 0.5,
+        "peak_orientation_angle_deg": 10.0,
+        "peak_orientation_geodesic_deg": 12.0,
+        "final_orientation_geodesic_deg": 0.1,
+    }
+    rows = reproduce._test2(SimpleNamespace(metrics=metrics))
+    value, _ = rows["impacts"]
+    assert value == "not only link 4"
+    assert paper.verdict(paper.claim(2, "impacts"), value)[0] is False
+    metrics["impacts"] = metrics["impacts"][:1] * 3
+    value, _ = reproduce._test2(SimpleNamespace(metrics=metrics))["impacts"]
+    assert value == 3 and paper.verdict(paper.claim(2, "impacts"), value)[0] is True
