@@ -84,6 +84,18 @@ def initial_task_pose(arm_plant: MultibodyPlant, q0) -> np.ndarray:
     return task_pose(arm_plant, context)
 
 
+def check_meshcat(meshcat, caller: str) -> None:
+    """Raises TypeError naming ``caller`` unless ``meshcat`` is None or a Meshcat."""
+    if meshcat is not None:
+        from pydrake.geometry import Meshcat
+
+        if not isinstance(meshcat, Meshcat):
+            raise TypeError(
+                f"{caller}: meshcat must be None or a pydrake.geometry.Meshcat, "
+                f"got {meshcat!r}"
+            )
+
+
 def build_diagram(scenario: Scenario, meshcat=None) -> tuple[Diagram, DiagramParts]:
     """Builds the closed loop of the scenario.
 
@@ -102,14 +114,7 @@ def build_diagram(scenario: Scenario, meshcat=None) -> tuple[Diagram, DiagramPar
         TypeError: ``meshcat`` is not a Meshcat.
     """
     scenario = as_scenario(scenario)
-    if meshcat is not None:
-        from pydrake.geometry import Meshcat
-
-        if not isinstance(meshcat, Meshcat):
-            raise TypeError(
-                "build_diagram: meshcat must be None or a "
-                f"pydrake.geometry.Meshcat, got {meshcat!r}"
-            )
+    check_meshcat(meshcat, "build_diagram")
     builder = DiagramBuilder()
     plant, scene_graph, arm = add_scene_plant(builder, scenario)
     arm_plant = make_arm_plant(scenario.robot)

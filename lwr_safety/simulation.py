@@ -12,7 +12,7 @@ from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import Context, Diagram, EventStatus
 
 from lwr_safety import dynamics
-from lwr_safety.diagram import DiagramParts, build_diagram
+from lwr_safety.diagram import DiagramParts, build_diagram, check_meshcat
 from lwr_safety.metrics import compute_metrics
 from lwr_safety.results import SimulationResult
 from lwr_safety.scenario import Scenario, ScenarioError, as_scenario
@@ -325,14 +325,7 @@ def simulate(
     scenario = as_scenario(scenario)
     progress = _check_progress(progress)
     html_path = _check_html_path(html_path)
-    if meshcat is not None:
-        from pydrake.geometry import Meshcat
-
-        if not isinstance(meshcat, Meshcat):
-            raise TypeError(
-                "simulate: meshcat must be None or a pydrake.geometry.Meshcat, "
-                f"got {meshcat!r}"
-            )
+    check_meshcat(meshcat, "simulate")
     if html_path is not None and meshcat is None:
         from pydrake.geometry import Meshcat
 
