@@ -162,6 +162,19 @@ class Claim:
     band: tuple | None = None
     ours_unit: str | None = None
 
+    def __post_init__(self):
+        if self.band is None:
+            return
+        arity = {"relative": 2, "absolute": 2, "range": 3, "at_least": 2}
+        arity |= {"at_most": 2, "equal": 1}
+        kind = self.band[0]
+        if kind not in arity or len(self.band) != arity[kind]:
+            raise ValueError(f"claim {self.key!r}: bad band {self.band!r}")
+        if kind in ("relative", "absolute") and not isinstance(self.paper, int | float):
+            raise ValueError(
+                f"claim {self.key!r}: a {kind} band needs a number, got {self.paper!r}"
+            )
+
 
 NOT_RUN = "not run"
 """Our value of a claim whose test was not run: neither met nor missed."""

@@ -66,7 +66,8 @@ Run it with ``python -m lwr_safety.scene_search --seed 0 --out DIR``: it
 writes ``scene_search.jsonl`` (each test-1 run as it ends, so an interrupted
 search keeps them), ``scene_search.json`` (the seed, the bounds, every run
 with its metrics and score) and ``best_scene.yaml`` (a scenario file holding
-the best scene, loadable with ``load_scenario``).
+the best scene, loadable with ``load_scenario``). A folder that holds a search
+already is replaced only with ``--force``.
 """
 
 from __future__ import annotations
@@ -758,8 +759,17 @@ def main(argv=None) -> int:
         "records are refined too (repeatable)",
     )
     parser.add_argument("--out", required=True, help="output folder")
+    parser.add_argument(
+        "--force", action="store_true", help="replace an earlier search in --out"
+    )
     args = parser.parse_args(argv)
     out = Path(args.out)
+    earlier_files = [
+        out / name
+        for name in ("scene_search.json", "scene_search.jsonl", "best_scene.yaml")
+    ]
+    if not args.force and any(f.exists() for f in earlier_files):
+        parser.error(f"'{out}' holds a search already; give --force to replace it")
     out.mkdir(parents=True, exist_ok=True)
     start = wall_clock.perf_counter()
     earlier = []  # read before anything in --out is written

@@ -249,3 +249,10 @@ def test_a_claim_on_link_4_fails_when_another_link_is_hit():
     metrics["impacts"] = metrics["impacts"][:1] * 3
     value, _ = reproduce._test2(SimpleNamespace(metrics=metrics))["impacts"]
     assert value == 3 and paper.verdict(paper.claim(2, "impacts"), value)[0] is True
+
+
+def test_a_claim_with_a_malformed_band_is_refused():
+    with pytest.raises(ValueError, match="bad band"):
+        paper.Claim("k", 1, "what", 1.0, "s", "Sect. VI", "q", band=("near", 1))
+    with pytest.raises(ValueError, match="needs a number"):
+        paper.Claim("k", 1, "what", "yes", "", "Sect. VI", "q", band=("relative", 1))

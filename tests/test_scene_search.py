@@ -164,3 +164,12 @@ def test_a_refinement_from_a_record_writes_a_loadable_best_scene(tmp_path):
     best = simulate(load_scenario(out / "best_scene.yaml"))
     again, _ = ss.objective(best.metrics)
     assert again == pytest.approx(report["best"]["score"], rel=1e-9)
+
+
+def test_an_earlier_search_is_not_replaced_without_force(tmp_path, capsys):
+    (tmp_path / "scene_search.json").write_text("{}")
+    with pytest.raises(SystemExit) as stop:
+        ss.main(["--poses", "0", "--refine", "0", "--out", str(tmp_path)])
+    assert stop.value.code == 2
+    assert "--force" in capsys.readouterr().err
+    assert (tmp_path / "scene_search.json").read_text() == "{}"
