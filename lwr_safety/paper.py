@@ -245,6 +245,15 @@ def verdict(claim: "Claim", ours) -> tuple[bool | None, str]:
 
 _S6 = "Sect. VI"
 
+MAJOR_IMPACTS_WINDOW = (0.2, 0.5)
+"""Impacts on link 4 that start in this window (s) count as the paper's
+"major impacts between t = 0.25 and 0.5 s" (its start less the 0.05 s band
+of the first contact)."""
+
+LINK5_WINDOW = (0.6, 0.8)
+"""A link-5 impact that starts in this window (s) is the paper's "last
+isolated" one "around t = 0.7 s" (its 0.1 s band)."""
+
 CLAIMS = (
     # Test 1: no relaxation, no abort (Figs. 2-5).
     Claim(

@@ -240,21 +240,13 @@ def _first_divergence(a, b, tolerance: float = SAME_RUN_TOLERANCE):
     return float(a.logs["time"][hits[0]]) if hits.size else None
 
 
-MAJOR_IMPACTS_WINDOW = (0.2, 0.5)
-"""Impacts on link 4 that start in this window (s) count as the paper's
-"major impacts between t = 0.25 and 0.5 s" (its start less the 0.05 s band
-of the first contact)."""
-
-LINK5_AFTER = 0.6
-"""A link-5 impact after this time (s) is the paper's "last isolated" one."""
-
-
 def _test1(r) -> dict:
     m = r.metrics
     on4 = _impacts_on(m, "link 4")
-    low, high = MAJOR_IMPACTS_WINDOW
+    low, high = paper.MAJOR_IMPACTS_WINDOW
     major = [i for i in on4 if low <= i["start"] <= high]
-    on5 = [i for i in _impacts_on(m, "link 5") if i["start"] >= LINK5_AFTER]
+    link5_after = paper.LINK5_WINDOW[0]
+    on5 = [i for i in _impacts_on(m, "link 5") if i["start"] >= link5_after]
     aborted = m["abort_time"] is not None
     first = m["impacts"][0] if m["impacts"] else None
     out = {
@@ -287,7 +279,7 @@ def _test1(r) -> dict:
         "contact_speed": _contact_speed_row(m),
         "link5_impact": (
             on5[0]["start"] if on5 else "none",
-            f"start of the first contact involving link 5 after {LINK5_AFTER:g} s",
+            f"start of the first contact involving link 5 after {link5_after:g} s",
         ),
     }
     if on5:

@@ -84,6 +84,7 @@ import numpy as np
 from pydrake.geometry import Capsule, Cylinder, Sphere
 from pydrake.systems.framework import DiagramBuilder
 
+from lwr_safety import paper
 from lwr_safety.kinematics import task_pose
 from lwr_safety.plant import LINK_NAMES, add_scene_plant, make_arm_plant
 from lwr_safety.scenario import (
@@ -133,16 +134,6 @@ REFINE_Q_STEP = 0.02
 """Standard deviation of a refinement step of q0 and of the line's azimuth
 (rad)."""
 
-PAPER_TEST1 = {
-    "first_contact_time": (0.25, 0.05),  # s, target and band
-    "impacts_window": (0.25, 0.5),  # s
-    "num_impacts": 3,
-    "peak_contact_force": (55.0, 0.25),  # N, relative band
-    "contact_speed": (2.3, 0.25),  # m/s, relative band
-    "link5_window": (0.6, 0.8),  # s
-}
-"""The paper's test-1 observables the objective scores (Sect. VI)."""
-
 CONTACT_SPEED = "contact_speed_at_peak_force"
 """The metric scored against the paper's "speed of 2.3 m/s at the contact
 point" that comes with its peak force: the arm's contact-point speed at the
@@ -176,6 +167,12 @@ def _run(scenario: Scenario):
         return None
 
 
+def _target(key: str) -> tuple[float, float]:
+    """A test-1 claim's paper value and band half-width (lwr_safety.paper)."""
+    claim = paper.claim(1, key)
+    return float(claim.paper), float(claim.band[1])
+
+
 def _term(deviation: float) -> float:
     """One objective term: quadratic inside the band (|x| <= 1), then linear."""
     x = abs(deviation)
@@ -191,41 +188,38 @@ def objective(metrics: dict) -> tuple[float, dict]:
     Returns:
         (score, terms): the sum, smaller is better, and each term by name.
     """
-    target = PAPER_TEST1
     impacts = metrics["impacts"]
     terms = {}
     on4 = [i for i in impacts if i["links"] == ["link 4"]]
     if not on4 or impacts[0]["links"] != ["link 4"]:
         terms["first_contact"] = 20.0
     else:
-        t0, band = target["first_contact_time"]
+        t0, band = _target("first_contact")
         terms["first_contact"] = _term((impacts[0]["start"] - t0) / band)
-    low, high = target["impacts_window"]
-    # An impact that starts in the window (with the first-contact band's
-    # slack at its start) counts towards the three.
-    slack = target["first_contact_time"][1]
-    window = [i for i in on4 if low - slack <= i["start"] <= high]
-    terms["num_impacts"] = 5.0 * abs(len(window) - target["num_impacts"])
+    low, high = paper.MAJOR_IMPACTS_WINDOW
+    window = [i for i in on4 if low <= i["start"] <= high]
+    terms["num_impacts"] = 5.0 * abs(
+        len(window) - paper.claim(1, "major_impacts").paper
+    )
     # The peak force is that of one of the major impacts.
     peak = max(impacts, key=lambda i: i["peak_force"]) if impacts else None
     terms["peak_in_window"] = 0.0 if peak is not None and peak in window else 5.0
-    low5 = target["link5_window"][0]
-    late = [i for i in on4 if high < i["start"] < low5 + 0.2]
+    low5, high5 = paper.LINK5_WINDOW
+    late = [i for i in on4 if high < i["start"] < high5]
     terms["late_link4"] = 2.0 * len(late)
     others = [i for i in impacts if i["links"] != ["link 4"] and i["start"] < low5]
     terms["other_links"] = 5.0 * len(others)
-    force, rel = target["peak_contact_force"]
+    force, rel = _target("peak_force")
     terms["peak_force"] = _term(
         math.log(metrics["peak_contact_force"] / force) / math.log(1.0 + rel)
         if metrics["peak_contact_force"] > 0
         else 10.0
     )
-    speed, rel = target["contact_speed"]
+    speed, rel = _target("contact_speed")
     v = metrics.get(CONTACT_SPEED)
     terms["contact_speed"] = (
         _term(math.log(v / speed) / math.log(1.0 + rel)) if v else 20.0
     )
-    low5, high5 = target["link5_window"]
     link5 = [i for i in impacts if "link 5" in i["links"] and low5 <= i["start"]]
     terms["link5_bonus"] = -0.5 if any(i["start"] <= high5 for i in link5) else 0.0
     return float(sum(terms.values())), terms
@@ -663,7 +657,15 @@ def search(
             "refine_step": REFINE_STEP,
             "refine_q_step": REFINE_Q_STEP,
         },
-        "targets": PAPER_TEST1,
+        "targets": {
+            key: {"paper": c.paper, "band": list(c.band)}
+            for key in ("first_contact", "major_impacts", "peak_force", "contact_speed")
+            for c in [paper.claim(1, key)]
+        }
+        | {
+            "major_impacts_window": list(paper.MAJOR_IMPACTS_WINDOW),
+            "link5_window": list(paper.LINK5_WINDOW),
+        },
         "attempts": attempts,
         "free_motions": free_motions,
         "records": records,
