@@ -267,17 +267,25 @@ class ArmGeometry:
 
     def world_segments(self, arm_plant, q: np.ndarray) -> np.ndarray:
         """The shapes' segment end points in the world (T, k, 2, 3) along q (T, n)."""
-        context = arm_plant.CreateDefaultContext()
-        bodies = [arm_plant.GetBodyByName(BODY_NAMES[s]) for s in self.slot]
+        X_WB = body_poses(arm_plant, q, [BODY_NAMES[s] for s in self.slot])
         out = np.empty((len(q), len(self.slot), 2, 3))
-        for t, q_t in enumerate(q):
-            arm_plant.SetPositions(context, q_t)
-            for k, body in enumerate(bodies):
-                X_WB = arm_plant.EvalBodyPoseInWorld(context, body)
-                out[t, k] = (X_WB.rotation().matrix() @ self.ends[k].T).T + (
-                    X_WB.translation()
-                )
+        for t in range(len(q)):
+            for k in range(len(self.slot)):
+                X = X_WB[t, k]
+                out[t, k] = (X[:3, :3] @ self.ends[k].T).T + X[:3, 3]
         return out
+
+
+def body_poses(arm_plant, q: np.ndarray, names) -> np.ndarray:
+    """X_WB of the named bodies along q (T, n), as 4 x 4 matrices (T, k, 4, 4)."""
+    context = arm_plant.CreateDefaultContext()
+    bodies = [arm_plant.GetBodyByName(name) for name in names]
+    out = np.empty((len(q), len(bodies), 4, 4))
+    for t, q_t in enumerate(q):
+        arm_plant.SetPositions(context, q_t)
+        for k, body in enumerate(bodies):
+            out[t, k] = arm_plant.EvalBodyPoseInWorld(context, body).GetAsMatrix4()
+    return out
 
 
 def segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -363,10 +371,15 @@ def _scene(base: Scenario, q0, direction, sphere=None) -> Scenario:
     return dc.replace(base, robot=robot, trajectory=trajectory, obstacle=obstacle)
 
 
-def _limit_fraction(arm_plant, q: np.ndarray) -> float:
+def _limit_fractions(arm_plant, q: np.ndarray) -> np.ndarray:
+    """Per joint, the largest fraction of its position limit reached along q."""
     upper = arm_plant.GetPositionUpperLimits()
     lower = arm_plant.GetPositionLowerLimits()
-    return float(np.max(np.maximum(q / upper, q / lower)))
+    return np.max(np.maximum(q / upper, q / lower), axis=0)
+
+
+def _limit_fraction(arm_plant, q: np.ndarray) -> float:
+    return float(np.max(_limit_fractions(arm_plant, q)))
 
 
 def _speed_fraction(arm_plant, v: np.ndarray) -> list[float]:
@@ -388,14 +401,8 @@ def _arm_plane_normals(arm_plant, q: np.ndarray) -> np.ndarray:
     Each points the way the elbow moves (the sign of its velocity along the
     normal), so that a sphere on that side lies in the elbow's way.
     """
-    context = arm_plant.CreateDefaultContext()
-    names = ("lwr_link_2", "lwr_link_4", "lwr_link_6")
-    bodies = [arm_plant.GetBodyByName(name) for name in names]
-    points = np.empty((len(q), 3, 3))
-    for t, q_t in enumerate(q):
-        arm_plant.SetPositions(context, q_t)
-        for k, body in enumerate(bodies):
-            points[t, k] = arm_plant.EvalBodyPoseInWorld(context, body).translation()
+    points = body_poses(arm_plant, q, ["lwr_link_2", "lwr_link_4", "lwr_link_6"])
+    points = points[:, :, :3, 3]
     n = np.cross(points[:, 1] - points[:, 0], points[:, 2] - points[:, 0])
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
     elbow_velocity = np.gradient(points[:, 1], axis=0)
@@ -530,16 +537,21 @@ def search(
         return record
 
     def _free_motion(q0, direction):
-        """Test 1 without the sphere, or None if it fails step 1."""
+        """(free motion, its limit and speed fractions), or None: step 1."""
         free = _run(_scene(base, q0, direction))
         if free is None:
             return None
+        fraction = _limit_fraction(arm_plant, free.logs["q"])
         if (
             free.metrics["peak_position_error"] > MAX_FREE_ERROR
-            or _limit_fraction(arm_plant, free.logs["q"]) > MAX_LIMIT_FRACTION
+            or fraction > MAX_LIMIT_FRACTION
         ):
             return None
-        return free
+        info = {
+            "limit_fraction": fraction,
+            "speed_fraction": _speed_fraction(arm_plant, free.logs["v"]),
+        }
+        return free, info
 
     free_motions = []  # every start pose that passed step 1
     found = attempts = 0
@@ -550,11 +562,11 @@ def search(
         direction = np.array([math.cos(azimuth), math.sin(azimuth), 0.0])
         if not _start_pose_clear(arm_plant, geometry, q0, direction, length):
             continue
-        free = _free_motion(q0, direction)
-        if free is None:
+        motion = _free_motion(q0, direction)
+        if motion is None:
             continue
+        free, free_info = motion
         q = free.logs["q"]
-        fraction = _limit_fraction(arm_plant, q)
         time = free.logs["time"]
         segments = geometry.world_segments(arm_plant, q)
         link4_speed = _link4_peak_speed(geometry, segments, time)
@@ -568,11 +580,7 @@ def search(
         context = arm_plant.CreateDefaultContext()
         arm_plant.SetPositions(context, q0)
         z_line = task_pose(arm_plant, context)[2]
-        free_info = {
-            "link4_peak_speed": link4_speed,
-            "limit_fraction": fraction,
-            "speed_fraction": _speed_fraction(arm_plant, free.logs["v"]),
-        }
+        free_info = {"link4_peak_speed": link4_speed, **free_info}
         plane_normals = _arm_plane_normals(arm_plant, q)
         for sphere in _draw_spheres(
             rng, geometry, segments, plane_normals, time, z_line, radius, spheres
@@ -611,14 +619,11 @@ def search(
         if record["score"] < parent["score"]:
             # Kept only if its start pose passes step 1 too (checked for the
             # improvements alone: a free motion costs as much as a run).
-            free = _free_motion(q0, direction)
-            if free is None:
+            motion = _free_motion(q0, direction)
+            if motion is None:
                 record["free_motion"] = {"rejected": True}
             else:
-                record["free_motion"] = {
-                    "limit_fraction": _limit_fraction(arm_plant, free.logs["q"]),
-                    "speed_fraction": _speed_fraction(arm_plant, free.logs["v"]),
-                }
+                record["free_motion"] = motion[1]
                 best[k % len(best)] = record
         emit(record)  # once its free motion is known
         say(
@@ -710,8 +715,6 @@ def scene_facts(scenario: Scenario) -> dict:
         dc.replace(scenario, obstacle=dc.replace(scenario.obstacle, enabled=False))
     )
     q, v = free.logs["q"], free.logs["v"]
-    upper = arm_plant.GetPositionUpperLimits()
-    lower = arm_plant.GetPositionLowerLimits()
     start = free.logs["x_desired"][0, :3]
     end = free.logs["x_desired"][-1, :3]
     line = end - start
@@ -721,7 +724,7 @@ def scene_facts(scenario: Scenario) -> dict:
     horizontal = offset - along * line
     horizontal[2] = 0.0
     return {
-        "limit_fraction": np.max(np.maximum(q / upper, q / lower), axis=0).tolist(),
+        "limit_fraction": _limit_fractions(arm_plant, q).tolist(),
         "speed_fraction": _speed_fraction(arm_plant, v),
         "peak_joint_speed": np.max(np.abs(v), axis=0).tolist(),
         "free_peak_position_error": free.metrics["peak_position_error"],
