@@ -343,7 +343,6 @@ def _test2(r) -> dict:
 def _test3(r, r2) -> dict:
     m = r.metrics
     on4 = _impacts_on(m, "link 4")
-    aborts = [t for t in r.transitions if t["to"] == "ABORTED"]
     out = {
         "impacts": (
             len(on4)
@@ -361,17 +360,16 @@ def _test3(r, r2) -> dict:
         )
     else:
         out["same_as_test2_until"] = (paper.NOT_RUN, "test 2 not run")
-    if aborts:
-        a = aborts[0]
-        k = m["abort_impact"]
+    if m["abort_time"] is not None:
+        joint, t_abort, k = m["abort_joint"], m["abort_time"], m["abort_impact"]
         where = f"during impact {k}" if k is not None else "outside any impact"
         out["abort_joint"] = (
-            a["joint"],
-            f"r_{a['joint']} = {a['value']:.2f} Nm at t = {a['time']:.3f} s, {where}",
+            joint,
+            f"r_{joint} = {m['abort_residual']:.2f} Nm at t = {t_abort:.3f} s, {where}",
         )
         out["abort_impact"] = (
             k if k is not None else "outside any impact",
-            f"abort at t = {a['time']:.3f} s; {_describe_impacts(m)}",
+            f"abort at t = {t_abort:.3f} s; {_describe_impacts(m)}",
         )
     else:
         out["abort_joint"] = ("never aborted", "")

@@ -69,16 +69,26 @@ def test_paper_claims_are_consistent_with_each_other():
     assert all(c.source.startswith("Sect. VI") for c in paper.CLAIMS)
 
 
-def test_short_reproduce_of_one_test(tmp_path):
-    """One scenario, 50 ms, no animation: figures 2-5 and the tables."""
+@pytest.fixture(scope="module")
+def short_reproduce(tmp_path_factory):
+    """One scenario, 50 ms, no animation, and its hydroelastic twin (the
+    default): the folder and the results."""
+    folder = tmp_path_factory.mktemp("short_reproduce")
     results = reproduce.reproduce(
-        tmp_path,
+        folder,
         names=["no_relaxation"],
         overrides=["simulator.duration=0.05"],
         html=False,
         progress=False,
         log=lambda message: None,
+        hydroelastic=True,
     )
+    return folder, results
+
+
+def test_short_reproduce_of_one_test(short_reproduce):
+    """Figures 2-5 and the tables of the one scenario."""
+    tmp_path, results = short_reproduce
     assert list(results) == ["no_relaxation"]
     expected = reproduce.expected_files(["no_relaxation"], html=False)
     assert sorted(expected) == sorted(
@@ -199,18 +209,12 @@ def test_verdicts_follow_each_band():
             assert claim.band is not None or claim.key == "rest_time", claim.key
 
 
-def test_short_reproduce_with_the_hydroelastic_sphere_adds_its_columns(tmp_path):
+def test_short_reproduce_with_the_hydroelastic_sphere_adds_its_columns(
+    short_reproduce,
+):
     """The hydroelastic runs are the same scenarios with the other contact
     model, saved apart, and the table gains their value and verdict."""
-    results = reproduce.reproduce(
-        tmp_path,
-        names=["no_relaxation"],
-        overrides=["simulator.duration=0.05"],
-        html=False,
-        progress=False,
-        log=lambda message: None,
-        hydroelastic=True,
-    )
+    tmp_path, results = short_reproduce
     saved = SimulationResult.load(tmp_path / "hydroelastic" / "no_relaxation")
     assert saved.scenario.obstacle.contact_model == "hydroelastic"
     assert results["no_relaxation"].scenario.obstacle.contact_model == "point"
