@@ -6,7 +6,7 @@ evaluation of
 - C^T qd: the fast exact route (lwr_safety.dynamics.coriolis_transpose_times_v,
   the kinetic-energy-gradient / modified Newton-Euler pass on Drake's poses)
   with its two backends (the compiled kernel, the default, and numpy), the
-  direct baseline (AutoDiff of M(q) along qd, the issue's reference), the
+  direct baseline (AutoDiff of M(q) along qd, the reference route), the
   AutoDiff gradient of the kinetic energy (n derivative directions), and
   Pinocchio's computeCoriolisMatrix(...).T @ v (C++, an external reference);
 - one call of the compiled model of the whole arm

@@ -1,7 +1,7 @@
 """The floor of the Python overhead: what Python LeafSystems cost doing nothing.
 
-Issue 7 asks for the closed loop at most 3x the plant alone. This script
-measures how much of that budget Python systems use before any arithmetic,
+A closed loop of Python LeafSystems cannot cost less than its Python
+systems do before any arithmetic. This script measures that floor,
 on the same replay as bench_closed_loop's "plant alone" (the logged torque
 of a closed-loop run through a TrajectorySource, same integrator, accuracy,
 max step and a C++ logger at the logging period), so that every variant

@@ -39,7 +39,7 @@ PAPER_STIFFNESS = 1.0e4
 """The paper's sphere stiffness (N/m)."""
 
 PAPER_FORCE_RANGE = (10.0, 60.0)
-"""The force range (N) over which the issue asks for the 1e4 N/m band."""
+"""The force range (N) over which the secant stiffness is held to the 1e4 N/m band."""
 
 _DEPTH_TOLERANCE = 1e-9  # m, placement check against the signed distance.
 

@@ -13,7 +13,7 @@ of the measured numbers:
   for small d). Drake's meshes are inscribed polyhedra, so the measured
   curve is that law shifted by a small depth offset.
 
-The issue's criterion (secant stiffness within 25 % of 1e4 N/m over
+The criterion (secant stiffness within 25 % of 1e4 N/m over
 10-60 N) is met by the point contact model. A force growing like d^2 makes
 F/d grow like sqrt(F): over 10-60 N it spans sqrt(6) = 2.45x, so no
 modulus keeps it within 25 %; the best is (sqrt(6) - 1) / (sqrt(6) + 1) =
