@@ -347,7 +347,7 @@ def _wrist_reachable(arm_plant, q0: np.ndarray, direction: np.ndarray, length):
     return True
 
 
-def _start_pose_clear(arm_plant, geometry, q0, direction, length) -> bool:
+def start_pose_clear(arm_plant, geometry, q0, direction, length) -> bool:
     """The wrist reaches the whole line and no two links touch at q0."""
     q0 = np.asarray(q0, dtype=float)
     if not _wrist_reachable(arm_plant, q0, np.asarray(direction), length):
@@ -356,7 +356,16 @@ def _start_pose_clear(arm_plant, geometry, q0, direction, length) -> bool:
     return not self_contact_pairs(geometry, segments)
 
 
-def _scene(base: Scenario, q0, direction, sphere=None) -> Scenario:
+def scene_scenario(base: Scenario, q0, direction, sphere=None) -> Scenario:
+    """``base`` with the start pose q0, the line's direction and the sphere.
+
+    Args:
+        base: the scenario to change.
+        q0: the start joint positions (rad).
+        direction: the line's direction (unit, world).
+        sphere: the sphere centre p_WS (m), or None for no sphere
+            (``obstacle.enabled = False``).
+    """
     robot = dc.replace(base.robot, q0=[float(v) for v in q0])
     trajectory = dc.replace(
         base.trajectory, direction=[float(v) for v in direction], start=[]
@@ -378,7 +387,8 @@ def _limit_fractions(arm_plant, q: np.ndarray) -> np.ndarray:
     return np.max(np.maximum(q / upper, q / lower), axis=0)
 
 
-def _limit_fraction(arm_plant, q: np.ndarray) -> float:
+def limit_fraction(arm_plant, q: np.ndarray) -> float:
+    """The largest fraction of any joint's position limit reached along q."""
     return float(np.max(_limit_fractions(arm_plant, q)))
 
 
@@ -518,7 +528,7 @@ def search(
     base = load_scenario("no_relaxation") if base is None else base
     rng = np.random.default_rng(seed)
     arm_plant = make_arm_plant(base.robot)
-    geometry = ArmGeometry.from_scenario(_scene(base, base.robot.q0, [1, 0, 0]))
+    geometry = ArmGeometry.from_scenario(scene_scenario(base, base.robot.q0, [1, 0, 0]))
     radius = base.obstacle.radius
     length = base.trajectory.length
     records = []
@@ -528,20 +538,20 @@ def search(
             on_record(record)
 
     def evaluate(kind, q0, direction, sphere, free):
-        result = _run(_scene(base, q0, direction, sphere))
+        result = _run(scene_scenario(base, q0, direction, sphere))
         if result is None:
             return None
-        fraction = _limit_fraction(arm_plant, result.logs["q"])
+        fraction = limit_fraction(arm_plant, result.logs["q"])
         record = _record(kind, q0, direction, sphere, result, fraction, free)
         records.append(record)
         return record
 
     def _free_motion(q0, direction):
         """(free motion, its limit and speed fractions), or None: step 1."""
-        free = _run(_scene(base, q0, direction))
+        free = _run(scene_scenario(base, q0, direction))
         if free is None:
             return None
-        fraction = _limit_fraction(arm_plant, free.logs["q"])
+        fraction = limit_fraction(arm_plant, free.logs["q"])
         if (
             free.metrics["peak_position_error"] > MAX_FREE_ERROR
             or fraction > MAX_LIMIT_FRACTION
@@ -560,7 +570,7 @@ def search(
         q0 = rng.uniform(Q0_LOW, Q0_HIGH)
         azimuth = rng.uniform(0.0, 2.0 * math.pi)
         direction = np.array([math.cos(azimuth), math.sin(azimuth), 0.0])
-        if not _start_pose_clear(arm_plant, geometry, q0, direction, length):
+        if not start_pose_clear(arm_plant, geometry, q0, direction, length):
             continue
         motion = _free_motion(q0, direction)
         if motion is None:
@@ -641,7 +651,7 @@ def search(
         (
             r
             for r in candidates
-            if _start_pose_clear(arm_plant, geometry, r["q0"], r["direction"], length)
+            if start_pose_clear(arm_plant, geometry, r["q0"], r["direction"], length)
         ),
         None,
     )
@@ -737,7 +747,7 @@ def scene_facts(scenario: Scenario) -> dict:
 def best_scenario(record: dict, base: Scenario | None = None) -> Scenario:
     """The test-1 scenario holding the scene of a search record."""
     base = load_scenario("no_relaxation") if base is None else base
-    return _scene(base, record["q0"], record["direction"], record["sphere"])
+    return scene_scenario(base, record["q0"], record["direction"], record["sphere"])
 
 
 def main(argv=None) -> int:

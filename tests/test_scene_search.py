@@ -133,7 +133,7 @@ def test_a_refinement_from_a_record_writes_a_loadable_best_scene(tmp_path):
         shipped.trajectory.direction,
         shipped.obstacle.position,
         result,
-        ss._limit_fraction(arm, result.logs["q"]),
+        ss.limit_fraction(arm, result.logs["q"]),
         {"limit_fraction": 0.5},  # as if its start pose had passed step 1
     )
     score = record["score"]

@@ -1,0 +1,1 @@
+"""Seeded campaigns of many runs on the study engine."""
