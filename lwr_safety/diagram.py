@@ -41,6 +41,7 @@ from lwr_safety.plant import add_scene_plant, make_arm_plant
 from lwr_safety.scenario import Scenario, as_scenario
 from lwr_safety.systems.cartesian_trajectory import CartesianTrajectory
 from lwr_safety.systems.collision_supervisor import CollisionSupervisor
+from lwr_safety.systems.contact_estimator import ContactEstimator, collision_shapes
 from lwr_safety.systems.contact_monitor import ContactMonitor
 from lwr_safety.systems.momentum_observer import MomentumObserver
 from lwr_safety.systems.task_space_controller import TaskSpaceController
@@ -56,6 +57,8 @@ class DiagramParts:
         arm_instance: the arm's model instance in ``plant``.
         arm_plant: the arm-only model used by the robot's own systems.
         trajectory, observer, controller, supervisor, monitor: the blocks.
+        estimator: the ContactEstimator, or None with
+            ``estimator.enabled = false``.
         loggers: the VectorLogSinks, by log name (see :data:`LOGGED`).
         meshcat: the Meshcat instance, when visualization was asked for.
         holds: with a sampled controller, the ZeroOrderHolds of its
@@ -75,6 +78,7 @@ class DiagramParts:
     loggers: dict[str, VectorLogSink]
     meshcat: object = None
     holds: dict[str, ZeroOrderHold] = dc.field(default_factory=dict)
+    estimator: ContactEstimator | None = None
 
 
 def initial_task_pose(arm_plant: MultibodyPlant, q0) -> np.ndarray:
@@ -152,6 +156,27 @@ def build_diagram(scenario: Scenario, meshcat=None) -> tuple[Diagram, DiagramPar
         ContactMonitor(plant, scene_graph.model_inspector(), arm_plant),
     )
 
+    estimator = None
+    if scenario.estimator.enabled:
+        config = scenario.estimator
+        estimator = builder.AddNamedSystem(
+            "contact_estimator",
+            ContactEstimator(
+                arm_plant,
+                collision_shapes(plant, scene_graph.model_inspector()),
+                threshold=config.threshold,
+                period=config.period,
+                friction=config.friction,
+                spacing=config.spacing,
+                observer_gain=(
+                    np.asarray(scenario.observer.K_I)
+                    if config.lag_compensation
+                    else None
+                ),
+                backend=backend,
+            ),
+        )
+
     state = plant.get_state_output_port(arm)
     actuation = controller.GetOutputPort("actuation")
     actuation_unsaturated = controller.GetOutputPort("actuation_unsaturated")
@@ -193,6 +218,9 @@ def build_diagram(scenario: Scenario, meshcat=None) -> tuple[Diagram, DiagramPar
     builder.Connect(applied, observer.GetInputPort("actuation"))
     builder.Connect(residual, controller.GetInputPort("residual"))
     builder.Connect(residual, supervisor.GetInputPort("residual"))
+    if estimator is not None:
+        builder.Connect(state, estimator.GetInputPort("state"))
+        builder.Connect(residual, estimator.GetInputPort("residual"))
     builder.Connect(supervisor.GetOutputPort("mode"), controller.GetInputPort("mode"))
     builder.Connect(
         plant.get_contact_results_output_port(),
@@ -214,6 +242,9 @@ def build_diagram(scenario: Scenario, meshcat=None) -> tuple[Diagram, DiagramPar
         "collision_index": supervisor.GetOutputPort("collision_index"),
         "residual_max": supervisor.GetOutputPort("residual_max"),
     }
+    if estimator is not None:
+        for name in ("contact_link", "contact_point", "contact_force", "ambiguous"):
+            sources[f"estimate_{name}"] = estimator.GetOutputPort(name)
     loggers = {}
     for name, port in sources.items():
         logger = LogVectorOutput(port, builder, period)
@@ -254,5 +285,6 @@ def build_diagram(scenario: Scenario, meshcat=None) -> tuple[Diagram, DiagramPar
         loggers=loggers,
         meshcat=meshcat,
         holds=holds,
+        estimator=estimator,
     )
     return diagram, parts

@@ -205,6 +205,30 @@ class SupervisorConfig:
 
 
 @dc.dataclass
+class EstimatorConfig:
+    """The contact estimator (lwr_safety.systems.ContactEstimator)."""
+
+    # Whether the diagram holds the estimator (its logs are absent without it).
+    enabled: bool = True
+    # Update period (s): one estimate per period while the residual is above
+    # threshold. The default is the logging period.
+    period: float = 1.0e-3
+    # Per-joint thresholds of |r_j| (Nm), 7 values: the estimator runs when
+    # one is exceeded; the last joint above threshold bounds the contact link
+    # from below. The default is the supervisor's r_low.
+    threshold: list[float] = _vec(2, 2, 1, 1, 1, 0.4, 0.4)
+    # Friction coefficient of the cone the estimated force must lie in
+    # (dimensionless); 0 = a normal push only (the paper's sphere).
+    friction: float = 0.0
+    # Spacing of the candidate contact points on the links' surfaces (m).
+    spacing: float = 0.01
+    # Whether to undo the observer's first-order lag (eq. (8), with
+    # observer.K_I) before the fit: the fitted torque is the external torque
+    # over the last period rather than the lagging residual.
+    lag_compensation: bool = True
+
+
+@dc.dataclass
 class SimulatorConfig:
     """Integration and logging."""
 
@@ -242,6 +266,7 @@ class Scenario:
     observer: ObserverConfig = dc.field(default_factory=ObserverConfig)
     controller: ControllerConfig = dc.field(default_factory=ControllerConfig)
     supervisor: SupervisorConfig = dc.field(default_factory=SupervisorConfig)
+    estimator: EstimatorConfig = dc.field(default_factory=EstimatorConfig)
     simulator: SimulatorConfig = dc.field(default_factory=SimulatorConfig)
 
 
@@ -267,6 +292,7 @@ _LENGTHS = {
     "controller.K_R": NUM_JOINTS,
     "controller.K_V": NUM_JOINTS,
     "supervisor.r_low": NUM_JOINTS,
+    "estimator.threshold": NUM_JOINTS,
 }
 # Fields that must be > 0 (every element for vectors).
 _POSITIVE = {
@@ -289,6 +315,9 @@ _POSITIVE = {
     "simulator.logging_period",
     "supervisor.r_relax",
     "supervisor.r_abort",
+    "estimator.period",
+    "estimator.threshold",
+    "estimator.spacing",
 }
 # Fields that must be >= 0.
 _NONNEGATIVE = {
@@ -304,6 +333,7 @@ _NONNEGATIVE = {
     "supervisor.hold_time",
     "observer.period",
     "controller.period",
+    "estimator.friction",
 }
 _CHOICES = {
     "obstacle.contact_model": ("hydroelastic", "point"),

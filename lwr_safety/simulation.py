@@ -83,7 +83,13 @@ def _logs(parts: DiagramParts, context: Context) -> dict[str, np.ndarray]:
         "mode": data["mode"][:, 0].astype(int),
         "collision_index": data["collision_index"][:, 0],
         "residual_max": data["residual_max"][:, 0],
+        "contact_force_vector": contact[:, cm.FORCE_VECTOR],
     }
+    if parts.estimator is not None:
+        logs["contact_link_estimate"] = data["estimate_contact_link"][:, 0].astype(int)
+        logs["contact_point_estimate"] = data["estimate_contact_point"]
+        logs["contact_force_estimate"] = data["estimate_contact_force"]
+        logs["contact_estimate_ambiguous"] = data["estimate_ambiguous"][:, 0] > 0.5
     return logs
 
 

@@ -2,6 +2,7 @@
 
 from lwr_safety.systems.cartesian_trajectory import CartesianTrajectory
 from lwr_safety.systems.collision_supervisor import CollisionSupervisor, Transition
+from lwr_safety.systems.contact_estimator import ContactEstimator
 from lwr_safety.systems.contact_monitor import ContactMonitor
 from lwr_safety.systems.momentum_observer import MomentumObserver
 from lwr_safety.systems.task_space_controller import TaskSpaceController
@@ -9,6 +10,7 @@ from lwr_safety.systems.task_space_controller import TaskSpaceController
 __all__ = [
     "CartesianTrajectory",
     "CollisionSupervisor",
+    "ContactEstimator",
     "ContactMonitor",
     "MomentumObserver",
     "TaskSpaceController",

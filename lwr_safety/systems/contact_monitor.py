@@ -16,7 +16,8 @@ LINK_FORCES = slice(1, 9)  # |force| on the base and links 1..7 (N)
 SPEED = 9  # |velocity| of the arm's material point at the main contact (m/s)
 APPROACH_SPEED = 10  # that velocity along the contact force, into the obstacle (m/s)
 POINT = slice(11, 14)  # p_WC of the main contact (m)
-SIZE = 14
+FORCE_VECTOR = slice(14, 17)  # the sum of contact forces on the arm, world (N)
+SIZE = 17
 BODY_NAMES = ["lwr_base_link"] + [f"lwr_link_{i}" for i in range(1, 8)]
 
 
@@ -32,11 +33,12 @@ class ContactMonitor(LeafSystem):
         state: the arm's state (q, qdot), 2n.
 
     Output ports:
-        contact: a 14-vector: [0] the magnitude of the total contact force on
+        contact: a 17-vector: [0] the magnitude of the total contact force on
             the arm (N); [1:9] the force magnitude on the base and on links 1
             to 7 (N); [9] the speed of the arm's point at the main contact
             (m/s); [10] its component along the contact force, positive when
-            the arm moves into the obstacle (m/s); [11:14] p_WC (m).
+            the arm moves into the obstacle (m/s); [11:14] p_WC (m); [14:17]
+            the total contact force on the arm, in the world frame (N).
     """
 
     def __init__(
@@ -115,6 +117,7 @@ class ContactMonitor(LeafSystem):
                 total += f
                 per_link[slot] += f
             value[FORCE] = np.linalg.norm(total)
+            value[FORCE_VECTOR] = total
             value[LINK_FORCES] = np.linalg.norm(per_link, axis=1)
             slot, f, p_WC = max(contacts, key=lambda c: np.linalg.norm(c[1]))
             v_WC = self._point_velocity(context, slot, p_WC)
