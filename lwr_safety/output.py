@@ -36,6 +36,7 @@ RESULT_MARKERS = (
     "comparison.md",
     "sweep.csv",
     "compare.csv",
+    "study.json",
 )
 """Files that mark a folder as written by this package (a result, a
 ``reproduce`` folder, a study): such a folder may be replaced with
@@ -237,17 +238,28 @@ def atomic_folder(target, force: bool = False) -> Iterator[Path]:
             shutil.rmtree(old, ignore_errors=True)
 
 
-def atomic_write_text(path, text: str) -> Path:
-    """Writes a text file through a temporary file renamed at the end."""
+@contextlib.contextmanager
+def atomic_file(path) -> Iterator[Path]:
+    """Yields a temporary file beside ``path``, renamed to ``path`` at the end.
+
+    A reader of ``path`` sees the old file or the new one, never a part; on
+    an exception the temporary file is removed and ``path`` left as it was.
+    """
     path = Path(path)
     tmp = path.parent / f".{path.name}.tmp-{os.getpid()}-{secrets.token_hex(4)}"
     try:
-        tmp.write_text(text)
+        yield tmp
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
-    return path
+
+
+def atomic_write_text(path, text: str) -> Path:
+    """Writes a text file through a temporary file renamed at the end."""
+    with atomic_file(path) as tmp:
+        tmp.write_text(text)
+    return Path(path)
 
 
 def check_writable_target(target, force: bool = False) -> Path:

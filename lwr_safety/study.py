@@ -7,7 +7,8 @@ happens::
     rows = sweep("orientation_relaxation", "supervisor.r_relax", [2.5, 3, 4, 6])
     plot_sweep(rows, "value", ["peak_contact_force", "peak_position_error"])
     rows = compare_strategies("no_relaxation")   # the paper's three + reflex
-    rows = sweep("task_abort", "supervisor.r_abort", [4, 5, 6, 8], jobs=2)
+    rows = sweep("task_abort", "supervisor.r_abort", [4, 5, 6, 8],
+                 scheduler="tcp://10.0.0.5:8786", out="results/abort")
 
 Every run is an ordinary :func:`lwr_safety.simulation.simulate` of a copy of
 the scenario with one field overridden (through
@@ -17,24 +18,34 @@ any simulation starts). Each run gives one row: a flat dict of the value and
 the run's key metrics (:data:`ROW_KEYS`, units in :data:`ROW_UNITS`), ready
 for :func:`write_table` (CSV) and :func:`plot_sweep`.
 
+The runs go through :func:`lwr_safety.engine.run_tasks` (re-exported here
+with :func:`~lwr_safety.engine.task_key`): on Dask distributed, a local
+cluster of one worker process per core by default or any cluster by its
+scheduler's address; with ``out``, a table that grows as the runs finish and
+a study that resumes where it stopped. A run that fails gives a row with its
+``error`` and the others go on.
+
 The rows carry a comparison with the ISO/TS 15066 limit for transient contact
 with a person's upper arm or elbow (:data:`ISO_TS_15066_UPPER_ARM_ELBOW`).
 It is a reference line only; see the caveat there.
 """
 
-import csv
 import dataclasses as dc
 import math
-import multiprocessing
-import pickle
-import signal
-import sys
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 from matplotlib.figure import Figure
 
+from lwr_safety.engine import (
+    ENGINE_COLUMNS,
+    RESULT_COLUMN,
+    failed_rows,
+    run_records,
+    run_tasks,
+    task_key,
+    write_csv,
+)
 from lwr_safety.modes import Mode
 from lwr_safety.scenario import (
     Scenario,
@@ -119,7 +130,14 @@ first contact to CD > 1), ``task_abandoned`` whether
 the supervisor gave the task up (ABORTED or REFLEX), and
 ``within_iso_transient_elbow`` whether the peak contact force is at most the
 ISO/TS 15066 transient limit for the upper arm / elbow (see
-:data:`ISO_TS_15066_UPPER_ARM_ELBOW`)."""
+:data:`ISO_TS_15066_UPPER_ARM_ELBOW`), ``wall_time`` the run's time in its
+worker (building the diagram included).
+
+The rows of :func:`sweep` and :func:`compare_strategies` hold, after these,
+``overrides`` (the run's ``FIELD=VALUE``) and the columns of
+:data:`lwr_safety.engine.ENGINE_COLUMNS` (``key``, ``error``, ``worker``);
+a run that failed has its ``error`` and None for every metric. The runs are
+deterministic (there is no random input), so a row has no seed."""
 
 ROW_UNITS = {
     "peak_contact_force": "N",
@@ -289,19 +307,6 @@ def row_from_result(result, field: str, value) -> dict:
     return row
 
 
-def _report(progress, k: int, n: int, row: dict) -> None:
-    if progress is True:
-        print(
-            f"[{k}/{n}] {row['field']} = {_format(row['value'])}: peak force "
-            f"{_format(row['peak_contact_force'])} N, "
-            f"{_format(row['wall_time'])} s wall",
-            file=sys.stderr,
-            flush=True,
-        )
-    elif progress:
-        progress(k, n, row)
-
-
 def check_jobs(jobs) -> int:
     """``jobs`` as a number of worker processes (a whole number >= 1).
 
@@ -313,85 +318,81 @@ def check_jobs(jobs) -> int:
     return jobs
 
 
-def _row(scenario, field: str, value) -> dict:
-    """The row of one run."""
+def run_scenario(task: dict) -> dict:
+    """One run of a study, in a worker: the row (:data:`ROW_KEYS`) of a task.
+
+    Args:
+        task: ``{"scenario": Scenario, "field": ..., "value": ...}``.
+
+    Returns:
+        The row, with the run's SimulationResult in ``result`` (kept only
+        when the study saves results).
+    """
     # Imported here: a bad input is refused before Drake's diagram loads.
     from lwr_safety.simulation import simulate
 
-    return row_from_result(simulate(scenario), field, value)
+    result = simulate(task["scenario"])
+    row = row_from_result(result, task["field"], task["value"])
+    row[RESULT_COLUMN] = result
+    return row
 
 
-def _init_worker() -> None:
-    """Worker start-up: Ctrl-C is the parent's, SIGTERM ends the worker.
-
-    The parent handles Ctrl-C and ends the workers; SIGTERM, with which it
-    ends them, takes effect at once whatever handler the parent had.
-    """
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-
-
-def _worker_row(scenario, field: str, value) -> dict:
-    """The row of one run, in a worker process.
-
-    An exception that would not survive the trip back to the parent (one
-    whose class cannot be rebuilt from its pickle) comes back as a
-    RuntimeError with its type and message.
-    """
-    try:
-        return _row(scenario, field, value)
-    except Exception as error:
-        try:
-            pickle.loads(pickle.dumps(error))
-        except Exception:
-            raise RuntimeError(f"{type(error).__name__}: {error}") from None
-        raise
+def _labels(task: dict) -> dict:
+    """The columns of a run known before it runs (a failed run's row too)."""
+    value = task["value"]
+    return {
+        "scenario": task["scenario"].name,
+        "field": task["field"],
+        "value": value,
+        "overrides": f"{task['field']}={_yaml_text(value)}",
+    }
 
 
-def _process_context():
-    """Fork where there is fork (Linux): scripts need no ``__main__`` guard.
-
-    Elsewhere (macOS, Windows) the platform's default, "spawn", with which a
-    script that calls a parallel sweep needs ``if __name__ == "__main__":``
-    as for any multiprocessing.
-    """
-    if sys.platform.startswith("linux"):
-        return multiprocessing.get_context("fork")
-    return multiprocessing.get_context()
+def _row_progress(progress):
+    """A study's ``progress`` for :func:`run_tasks`: rows -> the task's row."""
+    if callable(progress) and not isinstance(progress, bool):
+        return lambda k, n, rows: progress(k, n, rows[0])
+    return bool(progress)
 
 
-def _run(scenarios, field, values, progress, jobs: int = 1) -> list[dict]:
-    jobs = min(jobs, len(scenarios))  # jobs was checked by the caller
-    runs = list(zip(scenarios, values, strict=True))
-    if jobs <= 1:
-        rows = []
-        for k, (scenario, value) in enumerate(runs, 1):
-            rows.append(_row(scenario, field, value))
-            _report(progress, k, len(runs), rows[-1])
-        return rows
-    rows = [None] * len(runs)
-    pool = ProcessPoolExecutor(
-        max_workers=jobs, mp_context=_process_context(), initializer=_init_worker
+def _run(scenarios, field, values, progress, jobs, name, options) -> list[dict]:
+    """Runs the copies on Dask; the rows, in the order of the values."""
+    tasks = [
+        {"scenario": s, "field": field, "value": _parse_value(v)}
+        for s, v in zip(scenarios, values, strict=True)
+    ]
+    seen = {}
+    for task, value in zip(tasks, values, strict=True):
+        key = task_key(task)
+        if key in seen:
+            raise ScenarioError(
+                f"{field}: the values {seen[key]!r} and {value!r} give the same "
+                "run; give each value once"
+            )
+        seen[key] = value
+    if not tasks:
+        return []
+    return run_records(
+        run_scenario,
+        tasks,
+        name=name,
+        workers=jobs,
+        progress=_row_progress(progress),
+        labels=_labels,
+        columns=(*ROW_KEYS, "overrides"),
+        units=ROW_UNITS,
+        **options,
     )
-    try:
-        futures = {
-            pool.submit(_worker_row, scenario, field, value): i
-            for i, (scenario, value) in enumerate(runs)
-        }
-        # A worker that dies (killed, crashed) raises BrokenProcessPool here.
-        for k, future in enumerate(as_completed(futures), 1):
-            rows[futures[future]] = future.result()
-            _report(progress, k, len(runs), rows[futures[future]])
-    except BaseException:
-        # An error, Ctrl-C or SystemExit: stop now, not after the runs going
-        # on (the executor has no public way to end its workers before 3.14).
-        workers = list((getattr(pool, "_processes", None) or {}).values())
-        for process in workers:
-            process.terminate()
-        pool.shutdown(wait=False, cancel_futures=True)
-        raise
-    pool.shutdown()
-    return rows
+
+
+def _options(out, client, scheduler, save_results, force) -> dict:
+    return {
+        "out": out,
+        "client": client,
+        "scheduler": scheduler,
+        "save_results": save_results,
+        "force": force,
+    }
 
 
 def sweep(
@@ -399,37 +400,65 @@ def sweep(
     field: str,
     values: Iterable,
     progress: Callable[[int, int, dict], None] | bool | None = None,
-    jobs: int = 1,
+    jobs: int | None = None,
+    *,
+    out=None,
+    client=None,
+    scheduler: str | None = None,
+    save_results: bool = False,
+    force: bool = False,
 ) -> list[dict]:
     """Runs ``scenario`` once per value of ``field``; one row per run.
 
-    Every value is validated before the first run starts.
+    Every value is validated before the first run starts. The runs go
+    through :func:`lwr_safety.engine.run_tasks` on Dask distributed.
 
     Args:
         scenario: a :class:`~lwr_safety.scenario.Scenario`, a shipped
             scenario's name or a YAML path.
         field: a dotted field name, e.g. ``"supervisor.r_relax"``.
         values: the values, as for :func:`sweep_scenarios`.
-        progress: True to print one line per finished run on stderr, a
-            callable ``progress(k, n, row)`` called after run k of n, or None.
-        jobs: how many runs at a time, each in its own process (1: one
-            after another in this process). With more than one, k counts
-            the runs finished, in the order they finish, and each row's
-            ``wall_time`` is measured while the other runs share the
-            machine.
+        progress: True for a progress bar on stderr (runs done, time left,
+            where the runs go and the Dask dashboard), a callable
+            ``progress(k, n, row)`` called as run k of n finishes (in the
+            order they finish), or None.
+        jobs: the worker processes of the local cluster (default one per
+            usable core); each row's ``wall_time`` is measured while the
+            other runs share the machine. Refused with ``client`` or
+            ``scheduler``.
+        out: a folder for ``sweep.parquet`` and ``sweep.csv``, written as
+            the runs finish; a rerun with the same ``out`` runs only what is
+            not done (see :func:`lwr_safety.engine.run_tasks`).
+        client: a ``distributed.Client`` to run on.
+        scheduler: a Dask scheduler's address, ``tcp://HOST:PORT`` (default:
+            the environment variable ``LWR_SAFETY_SCHEDULER``; if unset, a
+            local cluster).
+        save_results: keep each run's SimulationResult: in
+            ``out/sweep_runs/KEY`` (the row's ``result`` names the folder),
+            or without ``out`` in the row's ``result``.
+        force: with ``out``, discard the runs already there.
 
     Returns:
-        The rows (:data:`ROW_KEYS`), in the order of ``values``.
+        The rows (:data:`ROW_KEYS`, then ``overrides`` and the engine's
+        columns), in the order of ``values``; a failed run's row has its
+        ``error`` and None metrics.
 
     Raises:
-        ScenarioError: as :func:`sweep_scenarios`.
-        ValueError: ``jobs`` is not a whole number >= 1.
+        ScenarioError: as :func:`sweep_scenarios`; two values that give the
+            same run.
+        ValueError: ``jobs`` is not a whole number >= 1, or is given with a
+            client or a scheduler.
+        lwr_safety.engine.SchedulerError: the scheduler cannot be reached.
+        OSError: ``out`` cannot be used (see
+            :func:`lwr_safety.engine.run_tasks`).
     """
-    check_jobs(jobs)
+    if jobs is not None:
+        check_jobs(jobs)
     _check_progress(progress)
     values = _check_list(values, "values", "values (one per run)")
     scenarios = sweep_scenarios(scenario, field, values)
-    return _run(scenarios, field, values, progress, jobs)
+    options = _options(out, client, scheduler, save_results, force)
+    return _run(scenarios, field, values, progress, jobs, "sweep", options)
 
 
 def strategy_scenarios(base="no_relaxation", strategies=STRATEGIES) -> list[Scenario]:
@@ -453,7 +482,13 @@ def compare_strategies(
     base="no_relaxation",
     strategies: Sequence[str] = STRATEGIES,
     progress: Callable[[int, int, dict], None] | bool | None = None,
-    jobs: int = 1,
+    jobs: int | None = None,
+    *,
+    out=None,
+    client=None,
+    scheduler: str | None = None,
+    save_results: bool = False,
+    force: bool = False,
 ) -> list[dict]:
     """Runs the paper's reactions and the reflex baseline on one geometry.
 
@@ -464,28 +499,24 @@ def compare_strategies(
             (:data:`STRATEGY_FIELDS`); by default :data:`STRATEGIES`.
         progress: as for :func:`sweep`.
         jobs: as for :func:`sweep`.
+        out: as for :func:`sweep`; the files are ``compare.parquet`` and
+            ``compare.csv`` (and ``compare_runs/``).
+        client: as for :func:`sweep`.
+        scheduler: as for :func:`sweep`.
+        save_results: as for :func:`sweep`.
+        force: as for :func:`sweep`.
 
     Returns:
         One row per strategy, in order, with ``field`` = ``"strategy"`` and
         ``value`` the strategy's name.
     """
-    check_jobs(jobs)
+    if jobs is not None:
+        check_jobs(jobs)
     _check_progress(progress)
     strategies = _check_list(strategies, "strategies", "shipped scenario names")
     scenarios = strategy_scenarios(base, strategies)
-    return _run(scenarios, "strategy", strategies, progress, jobs)
-
-
-def _cell(value) -> str:
-    if value is None:
-        return ""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, (list, tuple)):
-        return ";".join(_cell(v) for v in value)
-    if isinstance(value, float):
-        return repr(value)
-    return str(value)
+    options = _options(out, client, scheduler, save_results, force)
+    return _run(scenarios, "strategy", strategies, progress, jobs, "compare", options)
 
 
 def write_table(rows: Sequence[dict], path) -> Path:
@@ -499,17 +530,10 @@ def write_table(rows: Sequence[dict], path) -> Path:
         The path written.
     """
     rows = _check_rows(rows)
-    path = Path(path)
     keys = list(ROW_KEYS)
     for row in rows:
         keys += [k for k in row if k not in keys]
-    header = [f"{k} [{ROW_UNITS[k]}]" if k in ROW_UNITS else k for k in keys]
-    with path.open("w", newline="") as f:
-        writer = csv.writer(f)
-        writer.writerow(header)
-        for row in rows:
-            writer.writerow([_cell(row.get(k)) for k in keys])
-    return path
+    return write_csv(rows, path, keys, ROW_UNITS)
 
 
 def _check_rows(rows) -> list[dict]:
@@ -673,3 +697,28 @@ def plot_sweep(
         title += "\n" + ISO_CAVEAT
     fig.suptitle(title, fontsize="small")
     return fig
+
+
+__all__ = [
+    "DEFAULT_PLOT_KEYS",
+    "ENGINE_COLUMNS",
+    "ISO_CAVEAT",
+    "ISO_TS_15066_UPPER_ARM_ELBOW",
+    "ROW_KEYS",
+    "ROW_UNITS",
+    "STRATEGIES",
+    "STRATEGY_FIELDS",
+    "check_jobs",
+    "compare_strategies",
+    "failed_rows",
+    "format_table",
+    "plot_sweep",
+    "row_from_result",
+    "run_scenario",
+    "run_tasks",
+    "strategy_scenarios",
+    "sweep",
+    "sweep_scenarios",
+    "task_key",
+    "write_table",
+]
