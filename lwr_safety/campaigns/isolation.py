@@ -1,0 +1,386 @@
+"""The isolation campaign: the contact estimator scored against the plant's truth.
+
+Each run draws a random scene (:func:`lwr_safety.campaigns.scenes.random_scene`,
+the sphere placed for link 2..7 in turn, seeded by (seed, run)), simulates it
+with the base scenario's loop (``no_relaxation`` by default: the full task
+kept, the reaction in the null space) and scores, at the peak of every impact,
+the :class:`~lwr_safety.systems.ContactEstimator`'s estimate against the
+simulated plant's contact results:
+
+- ``true_link``: the link carrying the largest contact force at the peak
+  (1..7; 0 is the base); ``estimated_link`` (-1: none);
+- ``point_error`` (m): |p_WC estimated - p_WC of the plant's main contact|;
+- ``force_error``: | |F estimated| - |F true| | / |F true| (a fraction), F
+  the total contact force on the arm (``contact_force_vector``);
+- ``angle_error`` (degrees): the angle between the two forces.
+
+The estimate scored is the one computed from the inputs at the peak's sample
+(logged one sample later: loggers publish before the estimator's update).
+
+:func:`run_campaign` runs the tasks on the study engine
+(:func:`lwr_safety.engine.run_tasks`: a local Dask cluster by default), and
+writes into ``out``: ``isolation.csv`` (and ``.parquet``; one row per impact,
+SI units, angles in degrees), ``summary.json`` (the scored figures over the
+impacts whose peak force is at least ``min_force``, beside the targets),
+``confusion.png`` (true against estimated link) and ``histograms.png`` (the
+point, force and angle errors).
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import json
+import time as wall_clock
+from pathlib import Path
+
+import numpy as np
+
+from lwr_safety.campaigns.scenes import SPHERE_LINKS, random_scene
+from lwr_safety.output import atomic_file, atomic_write_text
+from lwr_safety.scenario import Scenario, load_scenario
+from lwr_safety.simulation import simulate
+
+NAME = "isolation"
+"""The table's name: ``out/isolation.csv``."""
+
+MIN_FORCE = 10.0
+"""Impacts scored by the targets: a peak force of at least this (N)."""
+
+MAX_RUN_WALL_TIME = 300.0
+"""A run that takes longer than this (s of wall time) is recorded as failed."""
+
+TARGETS = {
+    "link_correct_fraction": (">=", 0.95),
+    "point_error_median": ("<=", 0.02),
+    "point_error_p90": ("<=", 0.05),
+    "force_error_median": ("<=", 0.10),
+    "angle_error_median": ("<=", 10.0),
+}
+"""The campaign's targets: (comparison, value), SI units, angles in degrees."""
+
+UNITS = {
+    "peak_force": "N",
+    "peak_time": "s",
+    "point_error": "m",
+    "angle_error": "deg",
+    "sphere_radius": "m",
+}
+
+COLUMNS = (
+    "run",
+    "impact",
+    "sphere_link",
+    "true_link",
+    "estimated_link",
+    "peak_force",
+    "point_error",
+    "force_error",
+    "angle_error",
+    "ambiguous",
+)
+
+
+def isolation_tasks(runs: int, seed: int, base: Scenario | None = None) -> list[dict]:
+    """The campaign's tasks: one dict per run (picklable).
+
+    Args:
+        runs: the number of runs (>= 1).
+        seed: the campaign's seed (>= 0); run i draws from (seed, i).
+        base: the scenario the scenes start from; None for ``no_relaxation``.
+
+    Raises:
+        ValueError: ``runs`` or ``seed`` not a whole number in range.
+    """
+    for name, value, low in (("runs", runs, 1), ("seed", seed, 0)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            raise ValueError(f"{name} must be a whole number >= {low}, got {value!r}")
+    base = load_scenario("no_relaxation") if base is None else base
+    return [
+        {
+            "run": i,
+            "seed": seed,
+            "sphere_link": SPHERE_LINKS[i % len(SPHERE_LINKS)],
+            "base": base,
+        }
+        for i in range(runs)
+    ]
+
+
+def _labels(task: dict) -> dict:
+    return {"run": task["run"], "sphere_link": task["sphere_link"]}
+
+
+class _TooSlowError(RuntimeError):
+    """A run exceeded :data:`MAX_RUN_WALL_TIME`."""
+
+
+def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    na, nb = np.linalg.norm(a), np.linalg.norm(b)
+    if na == 0 or nb == 0:
+        return float("nan")
+    return float(np.degrees(np.arccos(np.clip(a @ b / (na * nb), -1.0, 1.0))))
+
+
+def score_impacts(logs: dict, impacts: list[dict]) -> list[dict]:
+    """One row per impact: the estimate at its peak against the truth.
+
+    Args:
+        logs: a result's logs (with the estimator's).
+        impacts: its metrics' ``impacts``.
+    """
+    time = logs["time"]
+    rows = []
+    for k, impact in enumerate(impacts):
+        i = int(np.argmin(np.abs(time - impact["peak_time"])))
+        j = min(i + 1, len(time) - 1)  # the estimate from the inputs at t_i
+        f_true = logs["contact_force_vector"][i]
+        f_est = logs["contact_force_estimate"][j]
+        links = logs["contact_force_links"][i]
+        true_mag = float(np.linalg.norm(f_true))
+        estimated = int(logs["contact_link_estimate"][j])
+        rows.append(
+            {
+                "impact": k,
+                "peak_time": float(time[i]),
+                "true_link": int(np.argmax(links)),
+                "links_in_contact": int(np.sum(links > 0.1)),
+                "estimated_link": estimated,
+                "peak_force": float(impact["peak_force"]),
+                "point_error": float(
+                    np.linalg.norm(
+                        logs["contact_point_estimate"][j] - logs["contact_point"][i]
+                    )
+                )
+                if estimated > 0
+                else float("nan"),
+                "force_error": abs(float(np.linalg.norm(f_est)) - true_mag) / true_mag
+                if true_mag > 0
+                else float("nan"),
+                "angle_error": _angle_deg(f_est, f_true),
+                "ambiguous": bool(logs["contact_estimate_ambiguous"][j]),
+            }
+        )
+    return rows
+
+
+def impact_rows(task: dict) -> list[dict]:
+    """Runs one task of :func:`isolation_tasks`: its rows, one per impact."""
+    base = task["base"]
+    rng = np.random.default_rng([task["seed"], task["run"]])
+    scene = random_scene(rng, base, sphere_link=task["sphere_link"])
+    scene = dc.replace(scene, name=f"isolation_{task['seed']}_{task['run']}")
+    start = wall_clock.perf_counter()
+
+    def watch(t: float) -> None:
+        if wall_clock.perf_counter() - start > MAX_RUN_WALL_TIME:
+            raise _TooSlowError(f"gave up at t = {t:.3f} s (> {MAX_RUN_WALL_TIME} s)")
+
+    result = simulate(scene, progress=watch)
+    if "contact_link_estimate" not in result.logs:
+        raise ValueError(
+            "the campaign scores the contact estimator: the base scenario has "
+            "estimator.enabled = false"
+        )
+    extra = {
+        "sphere_radius": float(scene.obstacle.radius),
+        "sphere_position": json.dumps([round(v, 6) for v in scene.obstacle.position]),
+        "q0": json.dumps([round(v, 6) for v in scene.robot.q0]),
+        "direction": json.dumps([round(v, 6) for v in scene.trajectory.direction]),
+    }
+    return [
+        {**row, **extra}
+        for row in score_impacts(result.logs, result.metrics["impacts"])
+    ]
+
+
+def summarize(frame, min_force: float = MIN_FORCE) -> dict:
+    """The scored figures over the impacts of at least ``min_force``.
+
+    Returns:
+        A JSON-ready dict: ``impacts`` (scored), ``runs``, ``failed_runs``,
+        ``link_correct_fraction``, ``ambiguous_fraction``,
+        ``point_error_median``/``_p90`` (m), ``force_error_median`` (a
+        fraction), ``angle_error_median`` (deg), the same per true link, and
+        ``targets`` (each with its value and whether it is met).
+    """
+    ok = frame[frame["error"] == ""] if "error" in frame else frame
+    failed = (
+        int(frame.loc[frame["error"] != "", "run"].nunique()) if "error" in frame else 0
+    )
+    scored = ok[ok["peak_force"] >= min_force] if "peak_force" in ok else ok.iloc[:0]
+
+    def figures(rows) -> dict:
+        n = len(rows)
+        if n == 0:
+            return {"impacts": 0}
+        correct = rows["estimated_link"] == rows["true_link"]
+        return {
+            "impacts": n,
+            "link_correct_fraction": float(correct.mean()),
+            "ambiguous_fraction": float(rows["ambiguous"].astype(bool).mean()),
+            "point_error_median": float(np.nanmedian(rows["point_error"])),
+            "point_error_p90": float(np.nanpercentile(rows["point_error"], 90)),
+            "force_error_median": float(np.nanmedian(rows["force_error"])),
+            "angle_error_median": float(np.nanmedian(rows["angle_error"])),
+        }
+
+    summary = {
+        "min_force": min_force,
+        "runs": int(frame["run"].nunique()) if "run" in frame else 0,
+        "failed_runs": failed,
+        **figures(scored),
+        "unambiguous": figures(scored[~scored["ambiguous"].astype(bool)])
+        if len(scored)
+        else {"impacts": 0},
+        "per_true_link": {
+            int(link): figures(rows) for link, rows in scored.groupby("true_link")
+        }
+        if len(scored)
+        else {},
+    }
+    summary["targets"] = {}
+    for key, (op, target) in TARGETS.items():
+        value = summary.get(key)
+        met = None
+        if value is not None:
+            met = bool(value >= target if op == ">=" else value <= target)
+        summary["targets"][key] = {
+            "target": f"{op} {target}",
+            "value": value,
+            "met": met,
+        }
+    return summary
+
+
+def plot_confusion(frame, min_force: float = MIN_FORCE):
+    """The per-link confusion matrix (true against estimated link), a Figure."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    scored = frame[(frame["error"] == "") & (frame["peak_force"] >= min_force)]
+    true_links = list(range(0, 8))
+    estimated = [-1, *range(1, 8)]
+    counts = np.zeros((len(true_links), len(estimated)), dtype=int)
+    for t, e in zip(scored["true_link"], scored["estimated_link"], strict=True):
+        counts[true_links.index(int(t)), estimated.index(int(e))] += 1
+    fig, ax = plt.subplots(figsize=(6.4, 5.2))
+    ax.imshow(counts, cmap="Blues")
+    for a in range(counts.shape[0]):
+        for b in range(counts.shape[1]):
+            if counts[a, b]:
+                ax.text(b, a, str(counts[a, b]), ha="center", va="center")
+    ax.set_xticks(range(len(estimated)), ["none", *map(str, range(1, 8))])
+    ax.set_yticks(range(len(true_links)), ["base", *map(str, range(1, 8))])
+    ax.set_xlabel("estimated link")
+    ax.set_ylabel("true link (largest contact force at the peak)")
+    ax.set_title(f"Isolation: {len(scored)} impacts >= {min_force:g} N")
+    fig.tight_layout()
+    return fig
+
+
+def plot_histograms(frame, min_force: float = MIN_FORCE):
+    """Histograms of the point, force and angle errors at the peaks, a Figure."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    scored = frame[(frame["error"] == "") & (frame["peak_force"] >= min_force)]
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
+    panels = (
+        ("point_error", 100.0, "point error (cm)", TARGETS["point_error_median"][1]),
+        (
+            "force_error",
+            100.0,
+            "force magnitude error (%)",
+            TARGETS["force_error_median"][1],
+        ),
+        ("angle_error", 1.0, "direction error (deg)", TARGETS["angle_error_median"][1]),
+    )
+    for ax, (column, scale, label, target) in zip(axes, panels, strict=True):
+        values = scale * scored[column].to_numpy(dtype=float)
+        values = values[np.isfinite(values)]
+        if values.size:
+            ax.hist(values, bins=30, color="tab:blue", alpha=0.8)
+            ax.axvline(np.median(values), color="k", label="median")
+        ax.axvline(scale * target, color="tab:red", ls="--", label="target (median)")
+        ax.set_xlabel(label)
+        ax.legend(fontsize=8)
+    axes[0].set_ylabel("impacts")
+    fig.suptitle(f"Errors at the peak, {len(scored)} impacts >= {min_force:g} N")
+    fig.tight_layout()
+    return fig
+
+
+def run_campaign(
+    out,
+    runs: int,
+    seed: int = 0,
+    *,
+    base: Scenario | None = None,
+    min_force: float = MIN_FORCE,
+    workers: int | None = None,
+    client=None,
+    scheduler: str | None = None,
+    progress=True,
+    force: bool = False,
+):
+    """Runs the isolation campaign; writes its table, summary and figures.
+
+    Args:
+        out: the output folder (see the module's docstring).
+        runs: the number of runs (each gives one row per impact).
+        seed: the campaign's seed.
+        base: the scenario the scenes start from (its loop, sphere contact
+            and estimator settings); None for ``no_relaxation``.
+        min_force: the smallest peak force (N) of the impacts scored.
+        workers, client, scheduler, progress, force: as for
+            :func:`lwr_safety.engine.run_tasks`.
+
+    Returns:
+        (frame, summary): the table (a pandas DataFrame) and :func:`summarize`.
+    """
+    from lwr_safety.engine import run_tasks
+
+    tasks = isolation_tasks(runs, seed, base)
+    frame = run_tasks(
+        impact_rows,
+        tasks,
+        out=out,
+        name=NAME,
+        client=client,
+        scheduler=scheduler,
+        workers=workers,
+        progress=progress,
+        labels=_labels,
+        columns=COLUMNS,
+        units=UNITS,
+        force=force,
+    )
+    out = Path(out)
+    summary = summarize(frame, min_force)
+    summary["seed"] = seed
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    for stem, plot in (("confusion", plot_confusion), ("histograms", plot_histograms)):
+        fig = plot(frame, min_force)
+        with atomic_file(out / f"{stem}.png") as tmp:
+            fig.savefig(tmp, dpi=110, format="png")
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)
+    return frame, summary
+
+
+__all__ = [
+    "MIN_FORCE",
+    "TARGETS",
+    "impact_rows",
+    "isolation_tasks",
+    "plot_confusion",
+    "plot_histograms",
+    "run_campaign",
+    "score_impacts",
+    "summarize",
+]
