@@ -1,9 +1,12 @@
 """The isolation campaign: the contact estimator scored against the plant's truth.
 
-Each run draws a random scene (:func:`lwr_safety.campaigns.scenes.random_scene`,
-the sphere placed for link 2..7 in turn, seeded by (seed, run)), simulates it
-with the base scenario's loop (``no_relaxation`` by default: the full task
-kept, the reaction in the null space) and scores, at the peak of every impact,
+Run r places a sphere for link 2..7 in turn (``SPHERE_LINKS[r % 6]``) in a
+random scene (:func:`lwr_safety.campaigns.scenes.random_scenes`): runs
+6t..6t+5 share the start pose and line of task t, drawn from the seed
+sequence (seed, t), so that the free motion they need is simulated once.
+Each run is simulated with the base scenario's loop (``no_relaxation`` by
+default: the full task kept, the reaction in the null space) and scored, at
+the peak of every impact,
 the :class:`~lwr_safety.systems.ContactEstimator`'s estimate against the
 simulated plant's contact results:
 
@@ -35,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lwr_safety.campaigns.scenes import SPHERE_LINKS, random_scene
+from lwr_safety.campaigns.scenes import SPHERE_LINKS, random_scenes
 from lwr_safety.output import atomic_file, atomic_write_text
 from lwr_safety.scenario import Scenario, load_scenario
 from lwr_safety.simulation import simulate
@@ -68,6 +71,7 @@ UNITS = {
 
 COLUMNS = (
     "run",
+    "task",
     "impact",
     "sphere_link",
     "true_link",
@@ -81,11 +85,11 @@ COLUMNS = (
 
 
 def isolation_tasks(runs: int, seed: int, base: Scenario | None = None) -> list[dict]:
-    """The campaign's tasks: one dict per run (picklable).
+    """The campaign's tasks: one dict per start pose, up to six runs each.
 
     Args:
         runs: the number of runs (>= 1).
-        seed: the campaign's seed (>= 0); run i draws from (seed, i).
+        seed: the campaign's seed (>= 0); task t draws from (seed, t).
         base: the scenario the scenes start from; None for ``no_relaxation``.
 
     Raises:
@@ -95,19 +99,20 @@ def isolation_tasks(runs: int, seed: int, base: Scenario | None = None) -> list[
         if isinstance(value, bool) or not isinstance(value, int) or value < low:
             raise ValueError(f"{name} must be a whole number >= {low}, got {value!r}")
     base = load_scenario("no_relaxation") if base is None else base
+    per_task = len(SPHERE_LINKS)
     return [
         {
-            "run": i,
+            "task": t,
             "seed": seed,
-            "sphere_link": SPHERE_LINKS[i % len(SPHERE_LINKS)],
+            "runs": list(range(t * per_task, min(runs, (t + 1) * per_task))),
             "base": base,
         }
-        for i in range(runs)
+        for t in range(-(-runs // per_task))
     ]
 
 
 def _labels(task: dict) -> dict:
-    return {"run": task["run"], "sphere_link": task["sphere_link"]}
+    return {"task": task["task"]}
 
 
 class _TooSlowError(RuntimeError):
@@ -164,40 +169,56 @@ def score_impacts(logs: dict, impacts: list[dict]) -> list[dict]:
 
 
 def impact_rows(task: dict) -> list[dict]:
-    """Runs one task of :func:`isolation_tasks`: its rows, one per impact."""
-    base = task["base"]
-    rng = np.random.default_rng([task["seed"], task["run"]])
-    scene = random_scene(rng, base, sphere_link=task["sphere_link"])
-    scene = dc.replace(scene, name=f"isolation_{task['seed']}_{task['run']}")
-    start = wall_clock.perf_counter()
+    """Runs one task of :func:`isolation_tasks`: its rows, one per impact.
 
-    def watch(t: float) -> None:
-        if wall_clock.perf_counter() - start > MAX_RUN_WALL_TIME:
-            raise _TooSlowError(f"gave up at t = {t:.3f} s (> {MAX_RUN_WALL_TIME} s)")
+    A run without impact gives one row with ``impact`` -1 and no errors.
+    """
+    runs = task["runs"]
+    links = [SPHERE_LINKS[r % len(SPHERE_LINKS)] for r in runs]
+    rng = np.random.default_rng([task["seed"], task["task"]])
+    scenes = random_scenes(rng, task["base"], sphere_links=links)
+    placed = {int(s.description.rsplit(" ", 1)[1]): s for s in scenes}
+    rows = []
+    for run, link in zip(runs, links, strict=True):
+        scene = placed.get(link)
+        if scene is None:
+            continue  # no sphere first touched by this link on this pose
+        scene = dc.replace(scene, name=f"isolation_{task['seed']}_{run}")
+        start = wall_clock.perf_counter()
 
-    result = simulate(scene, progress=watch)
-    if "contact_link_estimate" not in result.logs:
-        raise ValueError(
-            "the campaign scores the contact estimator: the base scenario has "
-            "estimator.enabled = false"
-        )
-    extra = {
-        "sphere_radius": float(scene.obstacle.radius),
-        "sphere_position": json.dumps([round(v, 6) for v in scene.obstacle.position]),
-        "q0": json.dumps([round(v, 6) for v in scene.robot.q0]),
-        "direction": json.dumps([round(v, 6) for v in scene.trajectory.direction]),
-    }
-    return [
-        {**row, **extra}
-        for row in score_impacts(result.logs, result.metrics["impacts"])
-    ]
+        def watch(t: float, start=start) -> None:
+            if wall_clock.perf_counter() - start > MAX_RUN_WALL_TIME:
+                raise _TooSlowError(
+                    f"gave up at t = {t:.3f} s (> {MAX_RUN_WALL_TIME} s)"
+                )
+
+        result = simulate(scene, progress=watch)
+        if "contact_link_estimate" not in result.logs:
+            raise ValueError(
+                "the campaign scores the contact estimator: the base scenario "
+                "has estimator.enabled = false"
+            )
+        info = {
+            "run": run,
+            "task": task["task"],
+            "sphere_link": link,
+            "sphere_radius": float(scene.obstacle.radius),
+            "sphere_position": json.dumps(
+                [round(v, 6) for v in scene.obstacle.position]
+            ),
+            "q0": json.dumps([round(v, 6) for v in scene.robot.q0]),
+            "direction": json.dumps([round(v, 6) for v in scene.trajectory.direction]),
+        }
+        scored = score_impacts(result.logs, result.metrics["impacts"])
+        rows += [{**info, **row} for row in scored] or [{**info, "impact": -1}]
+    return rows
 
 
 def summarize(frame, min_force: float = MIN_FORCE) -> dict:
     """The scored figures over the impacts of at least ``min_force``.
 
     Returns:
-        A JSON-ready dict: ``impacts`` (scored), ``runs``, ``failed_runs``,
+        A JSON-ready dict: ``impacts`` (scored), ``runs``, ``failed_tasks``,
         ``link_correct_fraction``, ``ambiguous_fraction``,
         ``point_error_median``/``_p90`` (m), ``force_error_median`` (a
         fraction), ``angle_error_median`` (deg), the same per true link, and
@@ -226,8 +247,8 @@ def summarize(frame, min_force: float = MIN_FORCE) -> dict:
 
     summary = {
         "min_force": min_force,
-        "runs": int(frame["run"].nunique()) if "run" in frame else 0,
-        "failed_runs": failed,
+        "runs": int(ok["run"].nunique()) if "run" in ok else 0,
+        "failed_tasks": failed,
         **figures(scored),
         "unambiguous": figures(scored[~scored["ambiguous"].astype(bool)])
         if len(scored)
@@ -336,8 +357,13 @@ def run_campaign(
         base: the scenario the scenes start from (its loop, sphere contact
             and estimator settings); None for ``no_relaxation``.
         min_force: the smallest peak force (N) of the impacts scored.
-        workers, client, scheduler, progress, force: as for
+        workers: the local cluster's worker processes (see
+            :func:`lwr_safety.engine.run_tasks`).
+        client: a ``distributed.Client`` to run on.
+        scheduler: the address of a running Dask scheduler.
+        progress: True for a progress bar on stderr; see
             :func:`lwr_safety.engine.run_tasks`.
+        force: start afresh, replacing a campaign already in ``out``.
 
     Returns:
         (frame, summary): the table (a pandas DataFrame) and :func:`summarize`.

@@ -158,6 +158,44 @@ def _place_sphere(rng, geometry, motion, link, radius_range, depth_range, window
     return centre, radius
 
 
+def _check_links(links, argument: str) -> None:
+    for link in links:
+        if isinstance(link, bool) or link not in SPHERE_LINKS:
+            raise ValueError(
+                f"random_scene: {argument} must be None or one of "
+                f"{', '.join(map(str, SPHERE_LINKS))}, got {link!r}"
+            )
+
+
+def _check_ranges(radius_range, depth_range, time_window) -> None:
+    for name, value in (
+        ("radius_range", radius_range),
+        ("depth_range", depth_range),
+        ("time_window", time_window),
+    ):
+        if len(value) != 2 or not 0.0 < value[0] <= value[1]:
+            raise ValueError(
+                f"random_scene: {name} must be (low, high) with 0 < low <= high, "
+                f"got {value!r}"
+            )
+
+
+def _as_base(base) -> Scenario:
+    if base is None:
+        return load_scenario("no_relaxation")
+    if isinstance(base, str):
+        return load_scenario(base)
+    return base
+
+
+def _sphere_scene(base, motion, centre, radius, link) -> Scenario:
+    scene = scene_scenario(base, motion.q0, motion.direction, centre)
+    obstacle = dc.replace(scene.obstacle, radius=float(radius))
+    return dc.replace(
+        scene, obstacle=obstacle, description=f"random scene, sphere for link {link}"
+    )
+
+
 def random_scene(
     rng: np.random.Generator,
     base: Scenario | str | None = None,
@@ -198,27 +236,10 @@ def random_scene(
             is not (low, high) with 0 < low <= high.
         RuntimeError: no scene found within ``max_attempts`` draws.
     """
-    if sphere_link is not None and (
-        isinstance(sphere_link, bool) or sphere_link not in SPHERE_LINKS
-    ):
-        raise ValueError(
-            f"random_scene: sphere_link must be None or one of "
-            f"{', '.join(map(str, SPHERE_LINKS))}, got {sphere_link!r}"
-        )
-    for name, value in (
-        ("radius_range", radius_range),
-        ("depth_range", depth_range),
-        ("time_window", time_window),
-    ):
-        if len(value) != 2 or not 0.0 < value[0] <= value[1]:
-            raise ValueError(
-                f"random_scene: {name} must be (low, high) with 0 < low <= high, "
-                f"got {value!r}"
-            )
-    if base is None:
-        base = load_scenario("no_relaxation")
-    elif isinstance(base, str):
-        base = load_scenario(base)
+    if sphere_link is not None:
+        _check_links([sphere_link], "sphere_link")
+    _check_ranges(radius_range, depth_range, time_window)
+    base = _as_base(base)
     _, geometry = _geometry(base)
     for _ in range(10):
         motion = _free_motion(rng, base, max_attempts, max_limit_fraction)
@@ -236,18 +257,62 @@ def random_scene(
                 time_window,
             )
             if placed is not None:
-                centre, radius = placed
-                scene = scene_scenario(base, motion.q0, motion.direction, centre)
-                obstacle = dc.replace(scene.obstacle, radius=float(radius))
-                return dc.replace(
-                    scene,
-                    obstacle=obstacle,
-                    description=f"random scene, sphere for link {sphere_link}",
-                )
+                return _sphere_scene(base, motion, *placed, sphere_link)
     raise RuntimeError(
         f"random_scene: no sphere first touched by link {sphere_link} alone "
         f"on 10 start poses"
     )
 
 
-__all__ = ["SPHERE_LINKS", "random_scene"]
+def random_scenes(
+    rng: np.random.Generator,
+    base: Scenario | str | None = None,
+    *,
+    sphere_links=SPHERE_LINKS,
+    radius_range: tuple[float, float] = RADIUS_RANGE,
+    depth_range: tuple[float, float] = DEPTH_RANGE,
+    time_window: tuple[float, float] = TIME_WINDOW,
+    max_limit_fraction: float = 1.0,
+    max_attempts: int = 1000,
+) -> list[Scenario]:
+    """Scenes sharing one random start pose and line, a sphere for each link.
+
+    As :func:`random_scene`, with one free motion for all the spheres (it
+    costs most of a scene): for each link of ``sphere_links`` in turn, a
+    sphere first touched by that link alone, drawn as there. A link for
+    which no sphere is found in ``max_attempts`` draws is left out; if
+    none is found for any link, another start pose is drawn (10 at most).
+
+    Returns:
+        The scenes, in the order of ``sphere_links`` (those left out
+        skipped); each ``description`` names its link.
+
+    Raises:
+        ValueError: a link not in 2..7, or a bad range.
+        RuntimeError: no sphere found on 10 start poses.
+    """
+    sphere_links = list(sphere_links)
+    _check_links(sphere_links, "sphere_links")
+    _check_ranges(radius_range, depth_range, time_window)
+    base = _as_base(base)
+    _, geometry = _geometry(base)
+    for _ in range(10):
+        motion = _free_motion(rng, base, max_attempts, max_limit_fraction)
+        scenes = []
+        for link in sphere_links:
+            for _ in range(max_attempts):
+                placed = _place_sphere(
+                    rng, geometry, motion, link, radius_range, depth_range, time_window
+                )
+                if placed is not None:
+                    scenes.append(_sphere_scene(base, motion, *placed, link))
+                    break
+        if scenes:
+            return scenes
+    raise RuntimeError(
+        f"random_scenes: no sphere first touched by one of links "
+        f"{sphere_links} alone on 10 start poses"
+    )
+
+
+__all__ = ["SPHERE_LINKS", "random_scene", "random_scenes"]

@@ -205,6 +205,14 @@ def _surface_samples(shape: LinkShape, spacing: float):
                 normals.append(n)
     else:
         for sign in (1.0, -1.0):
+            # The edge: one point, many normals (the sphere's normal there
+            # lies anywhere between the side's and the flat end's).
+            eps = _edge_radius(shape)
+            for beta in np.radians([15.0, 30.0, 45.0, 60.0, 75.0]):
+                n = np.cos(beta) * radial + [0.0, 0.0, sign * np.sin(beta)]
+                edge = (R - eps) * radial + [0.0, 0.0, sign * (L / 2 - eps)]
+                points.append(edge + eps * n)
+                normals.append(n)
             for rho in np.linspace(0.0, R, max(2, int(np.ceil(R / spacing)) + 1))[:-1]:
                 ring = _ring(rho, spacing, 1) if rho > 0 else np.zeros(1)
                 p = np.stack(
@@ -216,8 +224,22 @@ def _surface_samples(shape: LinkShape, spacing: float):
     return np.concatenate(points), np.concatenate(normals)
 
 
+def _edge_radius(shape: LinkShape) -> float:
+    """The rounding radius of a cylinder's edges (m): 5 mm at most.
+
+    A sphere touching the sharp edge pushes along any direction between the
+    side's normal and the end's; on the rounded edge the normal turns
+    continuously, at a position error of at most 0.3 times this radius.
+    """
+    return min(0.005, shape.radius / 4, shape.length / 4)
+
+
 def _project(shape: LinkShape, x: np.ndarray):
-    """The closest surface points to x (m, 3, in G) and their outward normals."""
+    """Surface points near x (m, 3, in G) and their outward normals.
+
+    For a capsule the closest points; for a cylinder those of the cylinder
+    with its two edges rounded (:func:`_edge_radius`).
+    """
     R, L = shape.radius, shape.length
     z = np.clip(x[:, 2], -L / 2, L / 2)
     d = x.copy()
@@ -227,18 +249,36 @@ def _project(shape: LinkShape, x: np.ndarray):
         p = n * R
         p[:, 2] += z
         return p, n
-    # Cylinder: the side or a flat end, whichever is closer.
+    # Cylinder: its edges rounded with a small radius eps, so that the
+    # normals turn continuously from the side to the flat ends.
+    eps = _edge_radius(shape)
+    inner_R, inner_h = R - eps, L / 2 - eps
     rho = np.linalg.norm(x[:, :2], axis=1)
     u = x[:, :2] / np.maximum(rho, 1e-12)[:, None]
-    side = np.column_stack([R * u, z])
-    side_n = np.column_stack([u, np.zeros(len(x))])
+    c = np.column_stack(
+        [np.minimum(rho, inner_R)[:, None] * u, np.clip(x[:, 2], -inner_h, inner_h)]
+    )
+    d = x - c
+    dist = np.linalg.norm(d, axis=1)
+    outside = dist > 1e-9
+    n = d / np.maximum(dist, 1e-12)[:, None]
+    p = c + eps * n
+    # Inside the inner cylinder: out through the nearer face.
     sign = np.where(x[:, 2] >= 0, 1.0, -1.0)
-    cap = np.column_stack([np.minimum(rho, R)[:, None] * u, sign * L / 2])
-    cap_n = np.column_stack([np.zeros((len(x), 2)), sign])
-    use_side = np.linalg.norm(x - side, axis=1) <= np.linalg.norm(x - cap, axis=1)
+    use_side = (inner_R - rho) < (inner_h - np.abs(x[:, 2]))
+    face_n = np.where(
+        use_side[:, None],
+        np.column_stack([u, np.zeros(len(x))]),
+        np.column_stack([np.zeros((len(x), 2)), sign]),
+    )
+    face_p = np.where(
+        use_side[:, None],
+        np.column_stack([R * u, x[:, 2]]),
+        np.column_stack([x[:, :2], sign * L / 2]),
+    )
     return (
-        np.where(use_side[:, None], side, cap),
-        np.where(use_side[:, None], side_n, cap_n),
+        np.where(outside[:, None], p, face_p),
+        np.where(outside[:, None], n, face_n),
     )
 
 
