@@ -1,0 +1,223 @@
+"""ContactEstimator against known contacts: r = J_C^T F from pydrake's Jacobian.
+
+The applied point lies on a link's collision capsule, computed here from the
+SceneGraph's shape (radius, length, pose), and the torque from pydrake's own
+translational Jacobian of that point: neither goes through the estimator's
+candidates, projections or kernel. The closed-loop checks read the plant's
+own contact results in the paper's runs.
+"""
+
+import numpy as np
+import pytest
+from pydrake.geometry import Capsule
+from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+from pydrake.multibody.tree import JacobianWrtVariable
+from pydrake.systems.framework import DiagramBuilder
+
+from lwr_safety.plant import LINK_NAMES, add_arm, make_arm_plant
+from lwr_safety.systems import ContactEstimator
+
+Q = np.array([0.3, 0.7, -0.4, -1.3, 0.6, 0.9, -0.2])
+
+
+@pytest.fixture(scope="module")
+def setup():
+    arm = make_arm_plant()
+    builder = DiagramBuilder()
+    scene, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
+    add_arm(scene)
+    scene.Finalize()
+    inspector = scene_graph.model_inspector()
+    capsules = {}
+    for k, name in enumerate(LINK_NAMES, start=1):
+        (geometry,) = scene.GetCollisionGeometriesForBody(scene.GetBodyByName(name))
+        shape = inspector.GetShape(geometry)
+        if isinstance(shape, Capsule):
+            capsules[k] = (shape, inspector.GetPoseInFrame(geometry))
+    return arm, ContactEstimator(arm), capsules
+
+
+def _contact(arm, capsules, k, theta, z_fraction, magnitude, q=Q, push=True):
+    """(r, p_WC, F_W) of a force along the capsule's normal at (theta, z)."""
+    shape, X_BG = capsules[k]
+    R, L = shape.radius(), shape.length()
+    n_G = np.array([np.cos(theta), np.sin(theta), 0.0])
+    p_G = R * n_G + [0.0, 0.0, z_fraction * L / 2]
+    p_B = X_BG.multiply(p_G)
+    context = arm.CreateDefaultContext()
+    arm.SetPositions(context, q)
+    body = arm.GetBodyByName(LINK_NAMES[k - 1])
+    X_WB = arm.EvalBodyPoseInWorld(context, body)
+    n_W = X_WB.rotation().multiply(X_BG.rotation().multiply(n_G))
+    F_W = (-1.0 if push else 1.0) * magnitude * n_W
+    Jv = arm.CalcJacobianTranslationalVelocity(
+        context,
+        JacobianWrtVariable.kV,
+        body.body_frame(),
+        p_B,
+        arm.world_frame(),
+        arm.world_frame(),
+    )
+    return Jv.T @ F_W, X_WB.multiply(p_B), F_W
+
+
+def _angle_deg(a, b):
+    return np.degrees(
+        np.arccos(np.clip(a @ b / np.linalg.norm(a) / np.linalg.norm(b), -1, 1))
+    )
+
+
+@pytest.mark.parametrize(
+    "k, theta, z",
+    [(4, 0.4, 0.3), (4, 2.5, -0.5), (5, -1.0, 0.2), (4, -2.0, -0.2), (5, 2.0, -0.4)],
+)
+def test_a_known_push_is_isolated_located_and_identified(setup, k, theta, z):
+    arm, estimator, capsules = setup
+    r, p_WC, F_W = _contact(arm, capsules, k, theta, z, 40.0)
+    estimate = estimator.estimate(Q, r)
+    assert estimate.link == k
+    assert not estimate.ambiguous
+    assert np.linalg.norm(estimate.point - p_WC) < 2e-3
+    assert np.linalg.norm(estimate.force - F_W) < 0.01 * 40.0
+    assert estimate.residual_fit < 0.01 * np.linalg.norm(r)
+
+
+def test_a_pull_is_returned_as_the_push_that_gives_the_same_torques(setup):
+    # A pull at p along the outward normal n has the line of action of a
+    # push at the antipode p - 2 R n (a capsule's normal meets its axis):
+    # the same wrench, so the same torques. The estimator returns that push.
+    arm, estimator, capsules = setup
+    r, p_WC, F_W = _contact(arm, capsules, 4, 0.4, 0.3, 40.0, push=False)
+    radius = capsules[4][0].radius()
+    antipode = p_WC - 2.0 * radius * F_W / 40.0
+    estimate = estimator.estimate(Q, r)
+    assert np.linalg.norm(estimate.point - p_WC) > 0.1  # not the pull
+    assert np.linalg.norm(estimate.point - antipode) < 2e-3
+    assert np.linalg.norm(estimate.force - F_W) < 0.01 * 40.0
+
+
+def test_a_pull_with_no_pushing_equivalent_explains_nothing(setup):
+    # The fit of a pull alone: no candidate of the pulled link may push it
+    # out; an estimator that kept the sign free would fit it exactly.
+    arm, estimator, capsules = setup
+    r, p_WC, F_W = _contact(arm, capsules, 4, 0.4, 0.3, 40.0, push=False)
+    kin = estimator.link_kinematics(Q, 4)
+    shape, X_BG = capsules[4]
+    n_G = np.array([np.cos(0.4), np.sin(0.4), 0.0])
+    p_B = X_BG.multiply(shape.radius() * n_G + [0.0, 0.0, 0.3 * shape.length() / 2])
+    n_B = X_BG.rotation().multiply(n_G)
+    rw = r / np.array([2.0, 2.0, 1.0, 1.0, 1.0, 0.4, 0.4])
+    err, force, _ = estimator._fit(kin, p_B[None], n_B[None], rw)
+    assert np.allclose(force, 0.0)
+    assert err[0] == pytest.approx(np.linalg.norm(rw))
+
+
+def test_a_contact_on_link_2_is_flagged_ambiguous(setup):
+    # Two joints before it: two equations for a point and a magnitude.
+    arm, estimator, capsules = setup
+    r, _, _ = _contact(arm, capsules, 2, 1.0, 0.5, 60.0)
+    assert np.count_nonzero(np.abs(r) > 1e-9) == 2
+    estimate = estimator.estimate(Q, r)
+    assert estimate.ambiguous
+    assert estimate.confidence == 0.0
+
+
+def test_a_force_through_a_joint_axis_is_flagged_or_located(setup):
+    # A push on link 4 whose line of action meets joint 4's axis: tau_4 = 0,
+    # so the residual's structure says "link 3 or beyond".
+    arm, estimator, capsules = setup
+    shape, X_BG = capsules[4]
+    context = arm.CreateDefaultContext()
+    arm.SetPositions(context, Q)
+    # Search the capsule's ring for the point whose normal torque on joint 4
+    # vanishes (sign change in theta).
+    thetas = np.linspace(-np.pi, np.pi, 721)
+    tau4 = [_contact(arm, capsules, 4, t, 0.8, 40.0)[0][3] for t in thetas]
+    i = int(np.flatnonzero(np.diff(np.sign(tau4)))[0])
+    lo, hi = thetas[i], thetas[i + 1]
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        if np.sign(_contact(arm, capsules, 4, mid, 0.8, 40.0)[0][3]) == np.sign(
+            tau4[i]
+        ):
+            lo = mid
+        else:
+            hi = mid
+    r, p_WC, F_W = _contact(arm, capsules, 4, 0.5 * (lo + hi), 0.8, 40.0)
+    assert abs(r[3]) < 1e-6 and np.max(np.abs(r[4:])) < 1e-9
+    estimate = estimator.estimate(Q, r)
+    located = (
+        estimate.link == 4
+        and np.linalg.norm(estimate.point - p_WC) < 0.01
+        and np.linalg.norm(estimate.force - F_W) < 0.05 * 40.0
+    )
+    assert estimate.ambiguous or located
+
+
+def test_below_threshold_there_is_no_contact(setup):
+    _, estimator, _ = setup
+    estimate = estimator.estimate(Q, np.full(7, 0.1))
+    assert estimate.link == -1
+    assert not estimate.ambiguous
+
+
+def test_the_system_undoes_the_observers_lag(setup):
+    """The residual of a step of tau_K is (1 - exp(-K_I t)) tau_K (eq. 8).
+
+    Fed that residual sample by sample, the system's estimate is the full
+    force from the first samples on, where r itself is a fraction of it.
+    """
+    arm, _, capsules = setup
+    K_I, period = 100.0, 1e-3
+    system = ContactEstimator(arm, observer_gain=np.full(7, K_I), period=period)
+    r_K, p_WC, F_W = _contact(arm, capsules, 4, 0.4, 0.3, 40.0)
+    context = system.CreateDefaultContext()
+    system.GetInputPort("state").FixValue(context, np.r_[Q, np.zeros(7)])
+    state = context.get_mutable_discrete_state()
+    for k in range(1, 6):
+        r = (1.0 - np.exp(-K_I * k * period)) * r_K
+        system.GetInputPort("residual").FixValue(context, r)
+        update = system.EvalUniquePeriodicDiscreteUpdate(context)
+        state.SetFrom(update)
+    force = system.GetOutputPort("contact_force").Eval(context)
+    point = system.GetOutputPort("contact_point").Eval(context)
+    assert np.linalg.norm(r) < 0.45 * np.linalg.norm(r_K)  # r lags: 39 %
+    assert system.GetOutputPort("contact_link").Eval(context)[0] == 4
+    assert np.linalg.norm(force - F_W) < 0.01 * 40.0
+    assert np.linalg.norm(point - p_WC) < 2e-3
+
+
+def test_bad_parameters_are_refused_by_name(setup):
+    arm = setup[0]
+    with pytest.raises(ValueError, match="threshold"):
+        ContactEstimator(arm, threshold=[1.0] * 6)
+    with pytest.raises(ValueError, match="friction"):
+        ContactEstimator(arm, friction=-0.1)
+    with pytest.raises(ValueError, match="search_every"):
+        ContactEstimator(arm, search_every=0)
+
+
+def test_at_the_paper_runs_peaks_the_estimate_matches_the_plant(paper_results):
+    """Every impact of the three paper tests, at its peak force."""
+    checked = 0
+    for result in paper_results.values():
+        logs = result.logs
+        for impact in result.metrics["impacts"]:
+            if impact["peak_force"] < 10.0:
+                continue
+            i = int(np.argmin(np.abs(logs["time"] - impact["peak_time"])))
+            j = i + 1  # the estimate from the inputs at t_i, logged at t_i+1
+            true_link = int(np.argmax(logs["contact_force_links"][i]))
+            F_true = logs["contact_force_vector"][i]
+            F_est = logs["contact_force_estimate"][j]
+            assert logs["contact_link_estimate"][j] == true_link
+            assert (
+                np.linalg.norm(
+                    logs["contact_point_estimate"][j] - logs["contact_point"][i]
+                )
+                < 0.03
+            )
+            assert abs(np.linalg.norm(F_est) / np.linalg.norm(F_true) - 1) < 0.10
+            assert _angle_deg(F_est, F_true) < 10.0
+            checked += 1
+    assert checked >= 3
