@@ -11,6 +11,8 @@
                      [--out DIR] [--force] [--jobs N]
     lwr-safety compare [--base SCENARIO] [--set FIELD=VALUE ...] [--out DIR]
                        [--force] [--jobs N]
+    lwr-safety campaign isolation --runs N [--seed S] [--out DIR] [--workers W]
+                        [--base SCENARIO] [--set FIELD=VALUE ...] [--force]
 
 SCENARIO is a shipped scenario's name (``lwr-safety list``) or a path to a
 YAML file: text with a folder separator or ending in ``.yaml``/``.yml`` is a
@@ -258,6 +260,99 @@ def _cmd_compare(args) -> int:
     return 0
 
 
+def _cmd_campaign_isolation(args) -> int:
+    from lwr_safety.campaigns.isolation import TARGETS, run_campaign
+
+    base = apply_overrides(load_scenario(args.base), args.overrides)
+    # The study engine checks the folder, and resumes a campaign left in it.
+    out = Path(args.out)
+    _, summary = run_campaign(
+        out,
+        args.runs,
+        args.seed,
+        base=base,
+        workers=args.workers,
+        progress=not args.quiet,
+        force=args.force,
+    )
+    print(
+        f"{summary.get('impacts', 0)} impacts >= {summary['min_force']:g} N "
+        f"over {summary['runs']} runs ({summary['failed_tasks']} failed tasks)"
+    )
+    for key, target in summary["targets"].items():
+        verdict = {True: "met", False: "NOT met", None: "no data"}[target["met"]]
+        value = target["value"]
+        shown = "-" if value is None else f"{value:.4g}"
+        print(
+            f"  {key}: {shown} (target {TARGETS[key][0]} {TARGETS[key][1]}) {verdict}"
+        )
+    print(f"table in {out / 'isolation.csv'}, summary in {out / 'summary.json'}")
+    return 0
+
+
+def _add_campaign_parsers(sub, common, override_help) -> None:
+    """The ``campaign`` verb and its campaigns."""
+    p_campaign = sub.add_parser(
+        "campaign", help="seeded campaigns of many random runs", parents=common
+    )
+    campaigns = p_campaign.add_subparsers(
+        dest="campaign", required=True, metavar="CAMPAIGN"
+    )
+    p_iso = campaigns.add_parser(
+        "isolation",
+        help="score the contact estimator's link, point and force at every impact",
+        parents=common,
+    )
+    p_iso.add_argument(
+        "--runs", type=_whole(1), required=True, metavar="N", help="runs (scenes)"
+    )
+    p_iso.add_argument(
+        "--seed", type=_whole(0), default=0, metavar="S", help="seed (default 0)"
+    )
+    p_iso.add_argument(
+        "--out",
+        metavar="DIR",
+        default="results/campaign_isolation",
+        help="where isolation.csv, summary.json and the figures go "
+        "(default results/campaign_isolation); a campaign left there is resumed",
+    )
+    p_iso.add_argument(
+        "--base",
+        metavar="SCENARIO",
+        default="no_relaxation",
+        help="the scenario giving the loop and the sphere's contact "
+        "(default no_relaxation)",
+    )
+    _add_set_option(p_iso, override_help)
+    p_iso.add_argument(
+        "--workers",
+        type=_whole(1),
+        default=None,
+        metavar="W",
+        help="local worker processes (default one per core)",
+    )
+    _add_force_option(p_iso)
+    p_iso.add_argument("--quiet", action="store_true", help="no progress bar")
+    p_iso.set_defaults(func=_cmd_campaign_isolation)
+
+
+def _whole(low: int):
+    """An argparse type: a whole number >= low."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = None
+        if value is None or value < low:
+            raise argparse.ArgumentTypeError(
+                f"must be a whole number >= {low}, not {text!r}"
+            )
+        return value
+
+    return parse
+
+
 def _jobs(text: str) -> int:
     """The type of ``--jobs`` for argparse: a whole number >= 1."""
     from lwr_safety.study import check_jobs
@@ -440,6 +535,7 @@ def make_parser() -> argparse.ArgumentParser:
     p_cmp.add_argument("--quiet", action="store_true", help="no progress lines")
     _add_jobs_option(p_cmp)
     p_cmp.set_defaults(func=_cmd_compare)
+    _add_campaign_parsers(sub, common, override_help)
     return parser
 
 
