@@ -33,6 +33,10 @@ hold and the discrete residual, ``controller.period`` and
 ``observer.period``): the real-time factors (the variants alternating) and
 every paper metric of both.
 
+With ``--estimator`` it instead compares, per scenario, the loop with and
+without the contact estimator (``estimator.enabled``), the variants
+alternating run by run, with the estimator's updates counted and timed.
+
 The machine is shared and noisy: compare figures from the same run.
 
     python benchmarks/bench_closed_loop.py
@@ -42,6 +46,7 @@ The machine is shared and noisy: compare figures from the same run.
         --set "robot.reflected_inertia=[3.18, 3.28, 2.01, 1.92, 0.776, 0.391, 0.399]"
     python benchmarks/bench_closed_loop.py --sampled 1e-3 --repeats 3 \\
         --set simulator.integrator=runge_kutta3
+    python benchmarks/bench_closed_loop.py --estimator --repeats 5
 """
 
 import argparse
@@ -171,6 +176,77 @@ def sampled_comparison(scenarios, overrides, period: float, repeats: int) -> Non
         print(
             f"  {name:24s} continuous {rtf_c:.2f}, sampled {rtf_s:.2f} "
             f"({rtf_s / rtf_c:.2f}x)"
+        )
+
+
+def estimator_comparison(scenarios, overrides, repeats: int) -> None:
+    """The loop with the contact estimator against the loop without it.
+
+    Per scenario, the two variants alternate run by run (median wall time of
+    ``repeats`` runs after a warm-up of each); the estimator's periodic
+    updates are counted and timed in the runs with it (their median total).
+    """
+    from lwr_safety.systems.contact_estimator import ContactEstimator
+
+    timing = {"updates": 0, "active": 0, "seconds": 0.0}
+    update = ContactEstimator._update
+    lowest = ContactEstimator._lowest
+
+    def timed_update(self, context, discrete_state):
+        start = time.perf_counter()
+        update(self, context, discrete_state)
+        timing["seconds"] += time.perf_counter() - start
+        timing["updates"] += 1
+
+    def counted_lowest(self, detect):
+        k = lowest(self, detect)
+        timing["active"] += k > 0
+        return k
+
+    ContactEstimator._update = timed_update
+    ContactEstimator._lowest = counted_lowest
+    rows = []
+    try:
+        for name in scenarios:
+            scenario = apply_overrides(load_scenario(name), overrides)
+            variants = {
+                "with": apply_overrides(scenario, ["estimator.enabled=true"]),
+                "without": apply_overrides(scenario, ["estimator.enabled=false"]),
+            }
+            for variant in variants.values():
+                simulate(variant)  # warm-up
+            walls = {k: [] for k in variants}
+            spent, counts = [], None
+            for _ in range(repeats):
+                for k, variant in variants.items():
+                    timing.update(updates=0, active=0, seconds=0.0)
+                    result = simulate(variant)
+                    walls[k].append(result.stats["wall_time"])
+                    if k == "with":
+                        spent.append(timing["seconds"])
+                        counts = (timing["updates"], timing["active"])
+            duration = scenario.simulator.duration
+            rtf = {k: duration / statistics.median(w) for k, w in walls.items()}
+            print(f"\n== {name}: {duration:g} s simulated")
+            for k in variants:
+                print(
+                    f"  {k:8s} estimator: {statistics.median(walls[k]):.3f} s wall "
+                    f"(median of {repeats}), RTF {rtf[k]:.2f}"
+                )
+            print(
+                f"  estimator updates: {counts[0]}, {counts[1]} with the residual "
+                f"above threshold; {statistics.median(spent):.3f} s in them "
+                "(median)"
+            )
+            rows.append((name, rtf["with"], rtf["without"]))
+    finally:
+        ContactEstimator._update = update
+        ContactEstimator._lowest = lowest
+    print("\n== summary: real-time factors")
+    for name, rtf_with, rtf_without in rows:
+        print(
+            f"  {name:24s} with {rtf_with:.2f}, without {rtf_without:.2f} "
+            f"({rtf_with / rtf_without:.2f}x)"
         )
 
 
@@ -371,6 +447,11 @@ def main(argv=None):
         help="instead: the continuous loop against the controller and the "
         "observer sampled at PERIOD s (e.g. 1e-3), speed and every metric",
     )
+    parser.add_argument(
+        "--estimator",
+        action="store_true",
+        help="instead: the loop with the contact estimator against without it",
+    )
     args = parser.parse_args(argv)
 
     print(
@@ -381,6 +462,9 @@ def main(argv=None):
         print(f"overrides: {' '.join(args.set)}")
     if args.sampled is not None:
         sampled_comparison(args.scenarios, args.set, args.sampled, args.repeats)
+        return
+    if args.estimator:
+        estimator_comparison(args.scenarios, args.set, args.repeats)
         return
     rows = []
     for name in args.scenarios:

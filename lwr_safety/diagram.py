@@ -269,6 +269,21 @@ def build_diagram(scenario: Scenario, meshcat=None) -> tuple[Diagram, DiagramPar
                 publish_period=period * 10, newtons_per_meter=200.0
             ),
         )
+        if estimator is not None:
+            from lwr_safety.systems.contact_estimate_visualizer import (
+                ContactEstimateVisualizer,
+            )
+
+            drawing = builder.AddNamedSystem(
+                "contact_estimate_visualizer",
+                ContactEstimateVisualizer(
+                    meshcat, publish_period=period * 10, newtons_per_meter=200.0
+                ),
+            )
+            for name in ("contact_point", "contact_force", "ambiguous"):
+                builder.Connect(
+                    estimator.GetOutputPort(name), drawing.GetInputPort(name)
+                )
 
     diagram = builder.Build()
     diagram.set_name(f"lwr_safety_{scenario.name}")

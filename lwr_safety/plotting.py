@@ -623,3 +623,98 @@ def plot_modes(result, window=None) -> Figure:
     ax_m.set_xlabel(TIME_LABEL)
     fig.suptitle(f"Supervisor (scenario '{result.scenario.name}')", fontsize=10)
     return fig
+
+
+def estimate_aligned(result) -> dict:
+    """The contact estimator's logs aligned with the inputs they came from.
+
+    The estimate logged at sample i + 1 was computed from the state and the
+    residual at sample i (loggers publish before the estimator's update):
+    row i of each returned array is that estimate (the last row repeats).
+
+    Returns:
+        ``link``, ``point`` (N x 3, m), ``force`` (N x 3, N), ``ambiguous``.
+
+    Raises:
+        KeyError: the run had no estimator (``estimator.enabled = false``).
+    """
+    logs = result.logs
+    if "contact_link_estimate" not in logs:
+        raise KeyError(
+            "the result has no contact estimate (run with estimator.enabled = true)"
+        )
+
+    def shift(a):
+        a = np.asarray(a)
+        return np.concatenate([a[1:], a[-1:]])
+
+    return {
+        "link": shift(logs["contact_link_estimate"]),
+        "point": shift(logs["contact_point_estimate"]),
+        "force": shift(logs["contact_force_estimate"]),
+        "ambiguous": shift(logs["contact_estimate_ambiguous"]),
+    }
+
+
+def plot_contact_estimate(result, window=None) -> Figure:
+    """The estimated contact force against the plant's, over time.
+
+    Three panels: the force magnitude (the plant's total contact force on
+    the arm and the estimate), the angle between the two forces (deg), and
+    the contact link (the plant's, with the largest force, and the
+    estimate's; ambiguous estimates hollow). Each estimate is drawn at the
+    time of the inputs it was computed from (:func:`estimate_aligned`).
+    """
+    time = _time(result)
+    mask = _window_mask(time, window)
+    estimate = estimate_aligned(result)
+    logs = result.logs
+    f_true = np.asarray(logs["contact_force_vector"])
+    f_est = estimate["force"]
+    mag_true = np.linalg.norm(f_true, axis=1)
+    mag_est = np.linalg.norm(f_est, axis=1)
+    both = (mag_true > 0.1) & (mag_est > 0)
+    cosine = np.einsum("ij,ij->i", f_true, f_est) / np.where(
+        both, mag_true * mag_est, 1.0
+    )
+    angle = np.where(both, np.degrees(np.arccos(np.clip(cosine, -1, 1))), np.nan)
+    fig = Figure(figsize=(8.0, 6.4), layout="constrained")
+    ax_f, ax_a, ax_l = fig.subplots(3, 1, sharex=True, height_ratios=(2, 1.3, 1))
+    for ax in (ax_f, ax_a, ax_l):
+        _decorate(ax, result, window)
+    ax_f.plot(time[mask], mag_true[mask], color="k", lw=1.4, label="plant $|F|$")
+    ax_f.plot(
+        time[mask], mag_est[mask], color="tab:red", lw=1.0, ls="--", label="estimate"
+    )
+    ax_f.set_ylabel("contact force [N]")
+    ax_f.legend(fontsize=8)
+    ax_a.plot(time[mask], angle[mask], color="tab:blue", lw=1.0)
+    ax_a.set_ylabel("direction error [deg]")
+    true_link = np.where(
+        mag_true > 0.1, np.argmax(logs["contact_force_links"], axis=1), np.nan
+    )
+    link = np.where(estimate["link"] > 0, estimate["link"], np.nan).astype(float)
+    ambiguous = np.asarray(estimate["ambiguous"], dtype=bool)
+    ax_l.plot(time[mask], true_link[mask], color="k", lw=3, alpha=0.4, label="plant")
+    sure = mask & ~ambiguous
+    ax_l.plot(time[sure], link[sure], "o", color="tab:red", ms=2.5, label="estimate")
+    unsure = mask & ambiguous
+    ax_l.plot(
+        time[unsure],
+        link[unsure],
+        "o",
+        mfc="none",
+        color="tab:red",
+        ms=3.5,
+        label="estimate, ambiguous",
+    )
+    ax_l.set_ylim(0.5, 7.5)
+    ax_l.set_yticks(range(1, 8))
+    ax_l.set_ylabel("link")
+    ax_l.set_xlabel(TIME_LABEL)
+    ax_l.legend(fontsize=7, ncol=3)
+    fig.suptitle(
+        f"Contact estimate against the plant (scenario '{result.scenario.name}')",
+        fontsize=10,
+    )
+    return fig

@@ -6,6 +6,10 @@ and writes into ``DIR``:
 
 - ``figNN_<scenario>_<quantity>.png``: the paper's Figs. 2-12 drawn from our
   runs (:func:`lwr_safety.plotting.plot_paper_figure`);
+- ``estimate_<scenario>.png``: the contact estimator's force (magnitude,
+  direction) and link against the plant's over time
+  (:func:`lwr_safety.plotting.plot_contact_estimate`), for each run that
+  has the estimator;
 - ``metrics.json``: per scenario, the metrics, the supervisor's transitions
   and the run statistics (the same metrics as in each saved result);
 - ``comparison.md``: every number the paper reports in Sect. VI beside ours
@@ -141,9 +145,17 @@ def run_scenarios(
     return results
 
 
+def estimate_file(scenario_name: str) -> str:
+    """The file name of a scenario's contact-estimate figure."""
+    return f"estimate_{safe_name(scenario_name)}.png"
+
+
 def write_figures(results: dict, out_dir) -> list[Path]:
-    """Writes one PNG per paper figure whose scenario is in ``results``."""
-    from lwr_safety.plotting import plot_paper_figure
+    """Writes one PNG per paper figure whose scenario is in ``results``.
+
+    And, for each result with the contact estimator, its estimate figure.
+    """
+    from lwr_safety.plotting import plot_contact_estimate, plot_paper_figure
 
     folder = Path(out_dir)
     written = []
@@ -155,6 +167,11 @@ def write_figures(results: dict, out_dir) -> list[Path]:
         path = folder / fig_spec.file_name
         fig.savefig(path, dpi=110)
         written.append(path)
+    for name, result in results.items():
+        if "contact_link_estimate" in result.logs:
+            path = folder / estimate_file(name)
+            plot_contact_estimate(result).savefig(path, dpi=110)
+            written.append(path)
     return written
 
 
@@ -614,11 +631,16 @@ def write_comparison(results: dict, out_dir, second: dict | None = None) -> Path
 
 
 def expected_files(
-    names: Iterable[str] = PAPER_SCENARIOS, html: bool = True
+    names: Iterable[str] = PAPER_SCENARIOS, html: bool = True, estimates: bool = True
 ) -> list[str]:
-    """The files :func:`reproduce` writes (relative to its folder)."""
+    """The files :func:`reproduce` writes (relative to its folder).
+
+    ``estimates``: the runs have the contact estimator (the default).
+    """
     names = list(names)
     files = [f.file_name for f in paper.FIGURES if f.scenario in names]
+    if estimates:
+        files += [estimate_file(n) for n in names]
     files += [METRICS_FILE, COMPARISON_FILE]
     if html:
         files += [animation_file(n) for n in names]

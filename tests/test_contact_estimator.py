@@ -221,3 +221,54 @@ def test_at_the_paper_runs_peaks_the_estimate_matches_the_plant(paper_results):
             assert _angle_deg(F_est, F_true) < 10.0
             checked += 1
     assert checked >= 3
+
+
+class _RecordingMeshcat:
+    """Records what a visualizer sends, by path (a stand-in for Meshcat)."""
+
+    def __init__(self):
+        self.transforms, self.properties, self.objects = {}, {}, {}
+
+    def SetObject(self, path, shape, rgba):
+        self.objects[path] = shape
+
+    def SetTransform(self, path, X, time_in_recording=None):
+        self.transforms[path] = (X, time_in_recording)
+
+    def SetProperty(self, path, name, value, time_in_recording=None):
+        self.properties[(path, name)] = (value, time_in_recording)
+
+
+def test_the_animation_draws_the_estimate_at_its_point_along_its_force():
+    from lwr_safety.systems.contact_estimate_visualizer import (
+        ContactEstimateVisualizer,
+    )
+
+    meshcat = _RecordingMeshcat()
+    system = ContactEstimateVisualizer(meshcat, newtons_per_meter=200.0)
+    context = system.CreateDefaultContext()
+    context.SetTime(0.25)
+    p, f = np.array([0.3, -0.2, 0.5]), np.array([10.0, -20.0, 40.0])
+    system.GetInputPort("contact_point").FixValue(context, p)
+    system.GetInputPort("contact_force").FixValue(context, f)
+    system.GetInputPort("ambiguous").FixValue(context, [0.0])
+    system.ForcedPublish(context)
+    X_point, t = meshcat.transforms["contact_estimate/point"]
+    assert t == 0.25
+    assert np.allclose(X_point.translation(), p)
+    X_arrow, _ = meshcat.transforms["contact_estimate/force"]
+    (scale, _) = meshcat.properties[("contact_estimate/force/shaft", "scale")]
+    length = scale[2]
+    assert length == pytest.approx(np.linalg.norm(f) / 200.0)
+    axis = X_arrow.rotation().col(2)
+    assert np.allclose(axis, f / np.linalg.norm(f))
+    # The unit cylinder, centred on its origin, ends at the point.
+    assert np.allclose(X_arrow.translation() + 0.5 * length * axis, p)
+    assert meshcat.properties[("contact_estimate/point", "visible")][0] is True
+    assert (
+        meshcat.properties[("contact_estimate/ambiguous_point", "visible")][0] is False
+    )
+    # No estimate: nothing drawn.
+    system.GetInputPort("contact_force").FixValue(context, np.zeros(3))
+    system.ForcedPublish(context)
+    assert meshcat.properties[("contact_estimate/force", "visible")][0] is False

@@ -97,6 +97,7 @@ def test_short_reproduce_of_one_test(short_reproduce):
             "fig03_no_relaxation_orientation_errors.png",
             "fig04_no_relaxation_residuals.png",
             "fig05_no_relaxation_torques.png",
+            "estimate_no_relaxation.png",
             "metrics.json",
             "comparison.md",
         ]
