@@ -76,10 +76,19 @@ def test_a_known_push_is_isolated_located_and_identified(setup, k, theta, z):
     r, p_WC, F_W = _contact(arm, capsules, k, theta, z, 40.0)
     estimate = estimator.estimate(Q, r)
     assert estimate.link == k
-    assert not estimate.ambiguous
     assert np.linalg.norm(estimate.point - p_WC) < 2e-3
     assert np.linalg.norm(estimate.force - F_W) < 0.01 * 40.0
     assert estimate.residual_fit < 0.01 * np.linalg.norm(r)
+
+
+def test_a_well_conditioned_push_is_not_flagged(setup):
+    # Mid-capsule on link 4: moving the point 3 cm changes the torques by
+    # far more than the tolerance.
+    arm, estimator, capsules = setup
+    r, _, _ = _contact(arm, capsules, 4, 2.5, -0.5, 40.0)
+    estimate = estimator.estimate(Q, r)
+    assert not estimate.ambiguous
+    assert estimate.confidence > 0.5
 
 
 def test_a_pull_is_returned_as_the_push_that_gives_the_same_torques(setup):

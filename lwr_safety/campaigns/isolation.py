@@ -221,8 +221,11 @@ def summarize(frame, min_force: float = MIN_FORCE) -> dict:
         A JSON-ready dict: ``impacts`` (scored), ``runs``, ``failed_tasks``,
         ``link_correct_fraction``, ``ambiguous_fraction``,
         ``point_error_median``/``_p90`` (m), ``force_error_median`` (a
-        fraction), ``angle_error_median`` (deg), the same per true link, and
-        ``targets`` (each with its value and whether it is met).
+        fraction), ``angle_error_median`` (deg); the same over the impacts
+        not flagged ambiguous (``unambiguous``), over those where a single
+        link touches at the peak (``single_link``: a point contact, the
+        estimator's model) and per true link; and ``targets`` (each with its
+        value over all the scored impacts and whether it is met).
     """
     ok = frame[frame["error"] == ""] if "error" in frame else frame
     failed = (
@@ -251,6 +254,9 @@ def summarize(frame, min_force: float = MIN_FORCE) -> dict:
         "failed_tasks": failed,
         **figures(scored),
         "unambiguous": figures(scored[~scored["ambiguous"].astype(bool)])
+        if len(scored)
+        else {"impacts": 0},
+        "single_link": figures(scored[scored["links_in_contact"] == 1])
         if len(scored)
         else {"impacts": 0},
         "per_true_link": {

@@ -51,9 +51,9 @@ from lwr_safety.simulation import simulate
 
 SPHERE_LINKS = (2, 3, 4, 5, 6, 7)
 """The links a sphere can be placed for (link 1 barely moves off its axis)."""
-RADIUS_RANGE = (0.03, 0.12)
+RADIUS_RANGE = (0.03, 0.08)
 """Default range of the sphere's radius (m)."""
-DEPTH_RANGE = (0.003, 0.03)
+DEPTH_RANGE = (0.003, 0.02)
 """Default range of how deep the free-moving link would sink into it (m)."""
 TIME_WINDOW = (0.15, 0.9)
 """Default window of the free motion in which the sphere is placed (s)."""

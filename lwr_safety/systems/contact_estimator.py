@@ -341,7 +341,7 @@ class ContactEstimator(LeafSystem):
         spacing: float = 0.01,
         ambiguity_distance: float = 0.03,
         fit_tolerance: float = 0.05,
-        fit_tolerance_relative: float = 0.02,
+        fit_tolerance_relative: float = 0.01,
         observer_gain=None,
         search_every: int = 10,
         backend: str | None = None,
@@ -523,7 +523,8 @@ class ContactEstimator(LeafSystem):
                 tol = self._tol[0] + self._tol[1] * float(np.linalg.norm(rw))
                 if fit[0] <= tol:
                     e2 = last[_COMPETITOR]
-                    estimate = self._result(kin, link, fit, e2, tau, rw)
+                    owner = int(last[_TRACK_SHAPE])
+                    estimate = self._result(kin, link, owner, fit, e2, tau, rw)
                     track = (lowest, int(last[_TRACK_SHAPE]), fit[3], e2)
             if estimate is None:
                 estimate, track = self._search(q, tau, r)
@@ -562,16 +563,27 @@ class ContactEstimator(LeafSystem):
         )
         return X_WB.GetAsMatrix34(), J
 
-    def _fit(self, kin, p_B, n_B, rw):
-        """Fits every candidate: (weighted error, F_W, p_W) for (m, 3) points in B."""
+    def _unit_torques(self, kin, p_B, n_B):
+        """The weighted torques of a unit push -n at (m, 3) points of B.
+
+        Returns:
+            (a (m, n), p_BoC in W, n in W).
+        """
         X, J = kin
-        R, o = X[:, :3], X[:, 3]
+        R = X[:, :3]
         rel = p_B @ R.T  # p_BoC in W
         n_W = n_B @ R.T
         w = 1.0 / self._threshold
+        a = -(n_W @ (J[3:] * w) + _cross(rel, n_W) @ (J[:3] * w))
+        return a, rel, n_W
+
+    def _fit(self, kin, p_B, n_B, rw):
+        """Fits every candidate: (weighted error, F_W, p_W) for (m, 3) points in B."""
+        X, J = kin
+        o = X[:, 3]
+        w = 1.0 / self._threshold
         Jv, Jw = J[3:] * w, J[:3] * w  # weighted columns
-        # The torque of a unit push -n at each candidate (m, n).
-        a = -(n_W @ Jv + _cross(rel, n_W) @ Jw)
+        a, rel, n_W = self._unit_torques(kin, p_B, n_B)
         num = a @ rw
         den = np.einsum("ij,ij->i", a, a)
         f = np.where(den > 1e-18, num / np.maximum(den, 1e-18), 0.0)
@@ -639,10 +651,39 @@ class ContactEstimator(LeafSystem):
         above = np.flatnonzero(np.abs(detect) > self._threshold)
         return int(above[-1]) + 1 if above.size else 0
 
-    def _result(self, kin, link, fit, e2, r, rw) -> ContactEstimate:
-        """The estimate of a fit (error, F_W, p_W, p_B) with competitor error e2."""
-        e1, force, point, _ = fit
+    def _spread(self, kin, link: int, owner: int, p_B, magnitude: float) -> float:
+        """How much the weighted fit degrades when the point moves away.
+
+        The linearized change of the fitted torque when the point moves by
+        ``ambiguity_distance`` along the worst direction of the surface, the
+        magnitude re-fitted: small when the torques leave the point
+        undetermined (a valley of equally good points).
+        """
+        shape = self._shapes[link][owner]
+        R_BG, t_BG = shape.X_BG[:3, :3], shape.X_BG[:3, 3]
+        p_G = (p_B - t_BG) @ R_BG
+        _, n_G = _project(shape, p_G[None])
+        t1, t2 = _tangents(n_G[0])
+        step = 1e-3
+        x_G, nx_G = _project(shape, np.array([p_G, p_G + step * t1, p_G + step * t2]))
+        a = self._unit_torques(kin, x_G @ R_BG.T + t_BG, nx_G @ R_BG.T)[0]
+        norm = float(np.sqrt(a[0] @ a[0]))
+        if norm == 0:
+            return 0.0
+        a0 = a[0] / norm
+        P = (a[1:] - a[0]) * (magnitude * self._ambiguity_distance / step)  # (2, n)
+        P = P - np.outer(P @ a0, a0)  # what a change of magnitude cannot absorb
+        return float(np.sqrt(max(np.linalg.eigvalsh(P @ P.T)[0], 0.0)))
+
+    def _result(self, kin, link, owner, fit, e2, r, rw) -> ContactEstimate:
+        """The estimate of a fit (error, F_W, p_W, p_B) with competitor error e2.
+
+        The competitor error is also bounded by the local spread
+        (:meth:`_spread`): a valley of equally good points is ambiguous.
+        """
+        e1, force, point, p_B = fit
         X, J = kin
+        e2 = min(e2, e1 + self._spread(kin, link, owner, p_B, np.linalg.norm(force)))
         tau = J[3:].T @ force + J[:3].T @ np.cross(point - X[:, 3], force)
         tol = self._tol[0] + self._tol[1] * float(np.linalg.norm(rw))
         pushes = float(force @ force) > 0
@@ -712,7 +753,7 @@ class ContactEstimator(LeafSystem):
             e2 = min(e2, ek)
             if e2 <= e1 + tol:
                 break  # ambiguous: no need to look further
-        estimate = self._result(kin, best_link, best, e2, r, rw)
+        estimate = self._result(kin, best_link, int(owner[i]), best, e2, r, rw)
         return estimate, (lowest, int(owner[i]), best[3], e2)
 
     def _coarse_slack(self, rw) -> float:
