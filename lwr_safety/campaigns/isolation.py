@@ -12,6 +12,10 @@ simulated plant's contact results:
 
 - ``true_link``: the link carrying the largest contact force at the peak
   (1..7; 0 is the base); ``estimated_link`` (-1: none);
+  ``links_in_contact`` and ``touching_links``: the links touching at the
+  peak (a sphere near a joint touches both links' capsules: then the
+  contact is not the single point contact the estimator models), and
+  ``estimated_link_touching``: whether the estimated link is one of them;
 - ``point_error`` (m): |p_WC estimated - p_WC of the plant's main contact|;
 - ``force_error``: | |F estimated| - |F true| | / |F true| (a fraction), F
   the total contact force on the arm (``contact_force_vector``);
@@ -149,6 +153,10 @@ def score_impacts(logs: dict, impacts: list[dict]) -> list[dict]:
                 "peak_time": float(time[i]),
                 "true_link": int(np.argmax(links)),
                 "links_in_contact": int(np.sum(links > 0.1)),
+                "touching_links": json.dumps(np.flatnonzero(links > 0.1).tolist()),
+                "estimated_link_touching": bool(
+                    0 <= estimated < len(links) and links[estimated] > 0.1
+                ),
                 "estimated_link": estimated,
                 "peak_force": float(impact["peak_force"]),
                 "point_error": float(
@@ -219,7 +227,8 @@ def summarize(frame, min_force: float = MIN_FORCE) -> dict:
 
     Returns:
         A JSON-ready dict: ``impacts`` (scored), ``runs``, ``failed_tasks``,
-        ``link_correct_fraction``, ``ambiguous_fraction``,
+        ``link_correct_fraction``, ``link_touching_fraction`` (the
+        estimated link is one of those touching), ``ambiguous_fraction``,
         ``point_error_median``/``_p90`` (m), ``force_error_median`` (a
         fraction), ``angle_error_median`` (deg); the same over the impacts
         not flagged ambiguous (``unambiguous``), over those where a single
@@ -241,6 +250,9 @@ def summarize(frame, min_force: float = MIN_FORCE) -> dict:
         return {
             "impacts": n,
             "link_correct_fraction": float(correct.mean()),
+            "link_touching_fraction": float(
+                rows["estimated_link_touching"].astype(bool).mean()
+            ),
             "ambiguous_fraction": float(rows["ambiguous"].astype(bool).mean()),
             "point_error_median": float(np.nanmedian(rows["point_error"])),
             "point_error_p90": float(np.nanpercentile(rows["point_error"], 90)),
