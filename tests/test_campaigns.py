@@ -1,0 +1,62 @@
+"""Seeded random scenes and the isolation campaign's scoring, against the plant."""
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from lwr_safety.campaigns import isolation, scenes
+from lwr_safety.simulation import simulate
+
+
+@pytest.mark.slow
+def test_a_random_scene_is_first_touched_by_the_chosen_link():
+    scene = scenes.random_scene(np.random.default_rng(3), sphere_link=5)
+    assert scene.obstacle.enabled
+    assert scenes.RADIUS_RANGE[0] <= scene.obstacle.radius <= scenes.RADIUS_RANGE[1]
+    result = simulate(scene)
+    impacts = result.metrics["impacts"]
+    # The plant's own contact results: the first impact is on link 5 alone.
+    assert impacts and impacts[0]["links"] == ["link 5"]
+    assert impacts[0]["start"] >= scenes.TIME_WINDOW[0]
+    # Scored against the same truth, one row per impact.
+    rows = isolation.score_impacts(result.logs, impacts)
+    assert len(rows) == len(impacts)
+    first = rows[0]
+    assert first["true_link"] == 5
+    assert json.loads(first["touching_links"]) == [5]
+
+
+def test_random_scene_refuses_a_link_it_cannot_place():
+    with pytest.raises(ValueError, match="sphere_link"):
+        scenes.random_scene(np.random.default_rng(0), sphere_link=1)
+    with pytest.raises(ValueError, match="radius_range"):
+        scenes.random_scene(np.random.default_rng(0), radius_range=(0.1, 0.05))
+
+
+def test_the_summary_counts_and_compares_with_the_targets():
+    frame = pd.DataFrame(
+        {
+            "task": [0, 0, 1, 1],
+            "run": [0, 1, 6, 7],
+            "error": ["", "", "", ""],
+            "peak_force": [50.0, 5.0, 30.0, 20.0],
+            "true_link": [4, 4, 5, 2],
+            "estimated_link": [4, 3, 5, 3],
+            "estimated_link_touching": [True, False, True, False],
+            "links_in_contact": [1, 1, 1, 2],
+            "point_error": [0.01, 0.5, 0.03, 0.2],
+            "force_error": [0.05, 0.9, 0.02, 0.5],
+            "angle_error": [2.0, 90.0, 4.0, 30.0],
+            "ambiguous": [False, True, False, True],
+        }
+    )
+    summary = isolation.summarize(frame, min_force=10.0)
+    assert summary["impacts"] == 3  # the 5 N impact is not scored
+    assert summary["link_correct_fraction"] == pytest.approx(2 / 3)
+    assert summary["point_error_median"] == pytest.approx(0.03)
+    assert summary["single_link"]["impacts"] == 2
+    assert summary["single_link"]["link_correct_fraction"] == 1.0
+    assert summary["targets"]["link_correct_fraction"]["met"] is False
+    assert summary["targets"]["angle_error_median"]["met"] is True
