@@ -89,7 +89,9 @@ def _logs(parts: DiagramParts, context: Context) -> dict[str, np.ndarray]:
         logs["contact_link_estimate"] = data["estimate_contact_link"][:, 0].astype(int)
         logs["contact_point_estimate"] = data["estimate_contact_point"]
         logs["contact_force_estimate"] = data["estimate_contact_force"]
-        logs["contact_estimate_ambiguous"] = data["estimate_ambiguous"][:, 0] > 0.5
+        logs["contact_estimate_ambiguous"] = (
+            data["estimate_ambiguous"][:, 0] > 0.5
+        ).astype(int)
     return logs
 
 
