@@ -17,15 +17,17 @@ def test_a_random_scene_is_first_touched_by_the_chosen_link():
     assert scenes.RADIUS_RANGE[0] <= scene.obstacle.radius <= scenes.RADIUS_RANGE[1]
     result = simulate(scene)
     impacts = result.metrics["impacts"]
-    # The plant's own contact results: the first impact is on link 5 alone.
-    assert impacts and impacts[0]["links"] == ["link 5"]
-    assert impacts[0]["start"] >= scenes.TIME_WINDOW[0]
+    # The plant's own contact results: the first contact is on link 5 alone
+    # (the closed loop may bring a neighbour in later).
+    forces = result.logs["contact_force_links"]
+    first = int(np.flatnonzero(forces.max(axis=1) > 0.1)[0])
+    assert np.flatnonzero(forces[first] > 0.1).tolist() == [5]
+    assert impacts and "link 5" in impacts[0]["links"]
+    assert result.logs["time"][first] >= scenes.TIME_WINDOW[0]
     # Scored against the same truth, one row per impact.
     rows = isolation.score_impacts(result.logs, impacts)
     assert len(rows) == len(impacts)
-    first = rows[0]
-    assert first["true_link"] == 5
-    assert json.loads(first["touching_links"]) == [5]
+    assert all(row["true_link"] in json.loads(row["touching_links"]) for row in rows)
 
 
 def test_random_scene_refuses_a_link_it_cannot_place():

@@ -33,15 +33,21 @@ weighted by 1/threshold. The best candidate is refined on the surface
 The estimate is flagged ``ambiguous`` when another candidate, on another
 link or more than ``ambiguity_distance`` away on the same link, explains r
 within the tolerance ``fit_tolerance`` (weighted, absolute) +
-``fit_tolerance_relative`` |W r|: a contact whose torques leave the point
-undetermined (too few joints before it, a force through joint axes), which
-the estimator reports rather than guessing silently. ``confidence`` is the
-margin, (e_2 - e_1) / (e_2 + tol) in [0, 1], between the best fit's
+``fit_tolerance_relative`` |W r|, or when moving the point by
+``ambiguity_distance`` along the surface (the magnitude re-fitted, to first
+order) changes the fit by less than that: a contact whose torques leave the
+point undetermined (too few joints before it, a force through joint axes),
+which the estimator reports rather than guessing silently. ``confidence``
+is the margin, (e_2 - e_1) / (e_2 + tol) in [0, 1], between the best fit's
 weighted error e_1 and the best competitor's e_2.
 
 The estimator runs as a periodic discrete update (``period``, 1 ms by
 default): each update reads q and r, and does nothing beyond a threshold
-test while every |r_j| is below its threshold. The outputs hold the last
+test while every |r_j| is below its threshold. Between full searches (every
+``search_every`` updates, or as soon as the lowest admissible link changes
+or the tracked fit leaves the tolerance) an update refines the last contact
+on its link; the local test above runs at every update, the search for
+distant competitors only at full searches. The outputs hold the last
 update's estimate (an estimate logged at t comes from the inputs at
 t - period, as loggers publish before the update at t).
 """
