@@ -226,6 +226,11 @@ class SimulatorConfig:
     # (one compiled call per state), "drake" (Drake's queries through
     # pydrake), or "auto" (compiled when the kernel was built). Same values.
     backend: str = "auto"
+    # No-progress watchdog (s of wall time): a run whose simulated time has
+    # not advanced by one logging_period for this long stops with an error
+    # that gives the time reached and the step size, keeping the partial
+    # result. 0 = off.
+    watchdog: float = 60.0
 
 
 @dc.dataclass
@@ -304,6 +309,7 @@ _NONNEGATIVE = {
     "supervisor.hold_time",
     "observer.period",
     "controller.period",
+    "simulator.watchdog",
 }
 _CHOICES = {
     "obstacle.contact_model": ("hydroelastic", "point"),

@@ -3,7 +3,6 @@
 import os
 import sys
 import time as wall_clock
-import warnings
 from collections.abc import Callable
 from pathlib import Path
 
@@ -16,7 +15,17 @@ from lwr_safety.diagram import DiagramParts, build_diagram, check_meshcat
 from lwr_safety.metrics import compute_metrics
 from lwr_safety.results import SimulationResult
 from lwr_safety.scenario import Scenario, ScenarioError, as_scenario
+from lwr_safety.setup_checks import STRETCHED_ELBOW, check_reach, check_setup
 from lwr_safety.systems import contact_monitor as cm
+
+__all__ = [
+    "SimulationFailedError",
+    "check_reach",
+    "finish_progress_line",
+    "progress_printer",
+    "set_initial_state",
+    "simulate",
+]
 
 
 class SimulationFailedError(RuntimeError):
@@ -144,109 +153,41 @@ def progress_printer(duration: float, stream=None, width: int = 30) -> Callable:
     return report
 
 
-def _shoulder_and_reach(arm_plant) -> tuple[np.ndarray, float]:
-    """The shoulder (joint 2's origin, fixed in W) and the flange's reach (m).
+class _Watchdog:
+    """Stops a run whose simulated time stalls (``simulator.watchdog``).
 
-    The reach is the shoulder-to-flange distance with every joint at zero
-    (the arm stretched straight up): no flange point lies farther.
+    Called by the simulator's monitor after every step: progress is the
+    simulated time advancing by one logging period; no progress for
+    ``limit`` s of wall time makes :meth:`check` return the failure message.
     """
-    context = arm_plant.CreateDefaultContext()
-    arm_plant.SetPositions(context, np.zeros(arm_plant.num_positions()))
-    shoulder = arm_plant.GetBodyByName("lwr_link_2").EvalPoseInWorld(context)
-    flange = arm_plant.GetBodyByName("lwr_link_7").EvalPoseInWorld(context)
-    p_shoulder = shoulder.translation()
-    return p_shoulder, float(np.linalg.norm(flange.translation() - p_shoulder))
 
+    def __init__(self, limit: float, quantum: float):
+        self.limit = limit
+        self.quantum = quantum
+        self.t_progress = -np.inf
+        self.wall_progress = wall_clock.perf_counter()
+        self.t_last = None
+        self.step = float("nan")
+        self.fired = None
 
-REACH_MARGIN = 0.98
-"""A line point farther from the shoulder than this fraction of the reach
-is refused: there the arm is stretched, at its elbow singularity."""
-
-STRETCHED_ELBOW = 0.05
-"""|q_4| below this (rad): the arm is stretched (elbow singularity)."""
-
-
-def check_reach(scenario: Scenario, parts: DiagramParts) -> None:
-    """Refuses a line that leaves the arm's reachable workspace.
-
-    The distance from the fixed shoulder is largest at one end of a straight
-    line, so checking both ends checks the whole line.
-
-    Raises:
-        ScenarioError: naming the end, its distance and the reach.
-    """
-    p_shoulder, reach = _shoulder_and_reach(parts.arm_plant)
-    trajectory = parts.trajectory
-    for which, point in (
-        ("start", trajectory.start_position),
-        ("end", trajectory.end_position),
-    ):
-        distance = float(np.linalg.norm(point - p_shoulder))
-        if distance > REACH_MARGIN * reach:
-            raise ScenarioError(
-                f"scenario field 'trajectory.length': the line's {which} "
-                f"{np.round(point, 3).tolist()} m is {distance:.3f} m from the "
-                f"shoulder, beyond the arm's reach ({reach:.3f} m, stretched); "
-                "shorten trajectory.length or move trajectory.start"
-            )
-
-
-def check_initial_state(scenario: Scenario, parts: DiagramParts, context) -> None:
-    """Checks the set-up at t = 0, before the first step.
-
-    Raises:
-        ScenarioError: the sphere already touches (or lies inside) the arm
-            or its base at q0: the first contact would not be an impact.
-
-    Warns:
-        RuntimeWarning: an effort limit below the gravity torque at q0 (the
-            arm cannot even hold its start pose).
-    """
-    plant = parts.plant
-    plant_context = plant.GetMyContextFromRoot(context)
-    if scenario.obstacle.enabled:
-        contacts = plant.get_contact_results_output_port().Eval(plant_context)
-        inspector = parts.scene_graph.model_inspector()
-        touching = []
-        for k in range(contacts.num_point_pair_contacts()):
-            info = contacts.point_pair_contact_info(k)
-            depth = info.point_pair().depth
-            # The sphere is welded to the world: name it for what it is.
-            bodies = [
-                plant.get_body(index).name().replace("world", "the sphere")
-                for index in (info.bodyA_index(), info.bodyB_index())
-            ]
-            touching.append((depth, bodies))
-        for k in range(contacts.num_hydroelastic_contacts()):
-            info = contacts.hydroelastic_contact_info(k)
-            surface = info.contact_surface()
-            names = [
-                inspector.GetName(inspector.GetFrameId(g))
-                for g in (surface.id_M(), surface.id_N())
-            ]
-            touching.append((float("nan"), names))
-        if touching:
-            depth, bodies = max(touching, key=lambda item: np.nan_to_num(item[0]))
-            deep = "" if np.isnan(depth) else f", {depth * 1e3:.3g} mm deep"
-            raise ScenarioError(
-                "scenario field 'obstacle.position': the sphere touches the arm "
-                f"at t = 0 ({' and '.join(bodies)}{deep}); move it clear of the "
-                "start pose, or change robot.q0"
-            )
-    arm_context = parts.arm_plant.CreateDefaultContext()
-    parts.arm_plant.SetPositions(arm_context, np.asarray(scenario.robot.q0))
-    g = dynamics.gravity(parts.arm_plant, arm_context)
-    limits = np.asarray(scenario.robot.effort_limits)
-    weak = np.flatnonzero(np.abs(g) > limits)
-    if weak.size:
-        j = int(weak[0])
-        warnings.warn(
-            f"robot.effort_limits: joint {j + 1}'s limit {limits[j]:.3g} Nm is "
-            f"below the gravity torque at q0 ({abs(g[j]):.3g} Nm): the arm "
-            "cannot hold its start pose",
-            RuntimeWarning,
-            stacklevel=3,
+    def check(self, t: float) -> str | None:
+        now = wall_clock.perf_counter()
+        if self.t_last is not None and t > self.t_last:
+            self.step = t - self.t_last
+        self.t_last = t
+        if t >= self.t_progress + self.quantum:
+            self.t_progress, self.wall_progress = t, now
+            return None
+        if now - self.wall_progress <= self.limit:
+            return None
+        self.fired = (
+            f"no progress for {now - self.wall_progress:.3g} s of wall time "
+            f"(simulator.watchdog = {self.limit:g} s): the simulated time "
+            f"advanced by less than {self.quantum:g} s, the last step "
+            f"{self.step:.3g} s; a loop too stiff for the integrator (see "
+            "simulator.integrator, e.g. radau3) or a very slow system"
         )
+        return self.fired
 
 
 def _likely_cause(parts: DiagramParts, logs, error: str) -> str:
@@ -294,12 +235,15 @@ def simulate(
 ) -> SimulationResult:
     """Runs a scenario and returns its logs, transitions and metrics.
 
-    Before the first step the scenario is validated again, the line is
-    checked against the arm's reach (:func:`check_reach`) and the start
-    (:func:`check_initial_state`: no contact at t = 0; a warning for effort
-    limits below gravity). A run that fails
-    part-way (e.g. the controller at a singularity) raises
-    :class:`SimulationFailedError`, which holds the partial result.
+    Before the first step the scenario is validated again and the set-up
+    checked (:func:`lwr_safety.setup_checks.check_setup`): an error for a
+    line out of reach, a free-motion path through an unreachable pose or a
+    kinematic singularity, or an obstacle touching the arm at t = 0; a
+    RuntimeWarning for effort limits below gravity along the path, a point
+    stiffness that Drake lowers, or gains too stiff for an explicit
+    integrator. A run that fails part-way (e.g. the controller at a
+    singularity, or no progress for ``simulator.watchdog`` s of wall time)
+    raises :class:`SimulationFailedError`, which holds the partial result.
 
     Args:
         scenario: a :class:`~lwr_safety.scenario.Scenario`, a shipped
@@ -317,8 +261,9 @@ def simulate(
         The :class:`SimulationResult`.
 
     Raises:
-        ScenarioError: an invalid scenario argument or field, a line out of
-            reach, or the sphere touching the arm at t = 0.
+        ScenarioError: an invalid scenario argument or field, a line or
+            path out of reach or through a singularity, or an obstacle
+            touching the arm at t = 0.
         TypeError: ``progress``, ``meshcat`` or ``html_path`` of a wrong kind.
         SimulationFailedError: the run stopped before its end (a RuntimeError).
     """
@@ -331,11 +276,10 @@ def simulate(
 
         meshcat = Meshcat()
     diagram, parts = build_diagram(scenario, meshcat=meshcat)
-    check_reach(scenario, parts)
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
     set_initial_state(diagram, parts, context, scenario)
-    check_initial_state(scenario, parts, context)
+    check_setup(scenario, parts, context)
     sim = scenario.simulator
     ResetIntegratorFromFlags(simulator, sim.integrator, sim.max_step)
     integrator = simulator.get_mutable_integrator()
@@ -343,14 +287,19 @@ def simulate(
     if progress is True:
         progress = progress_printer(sim.duration)
     callback_errors = []
-    if progress:
+    watchdog = _Watchdog(sim.watchdog, sim.logging_period) if sim.watchdog > 0 else None
+    if progress or watchdog is not None:
 
         def monitor(root_context):
-            try:
-                progress(root_context.get_time())
-            except BaseException as e:
-                callback_errors.append(e)
-                raise
+            t = root_context.get_time()
+            if progress:
+                try:
+                    progress(t)
+                except BaseException as e:
+                    callback_errors.append(e)
+                    raise
+            if watchdog is not None and watchdog.check(t) is not None:
+                return EventStatus.Failed(diagram, watchdog.fired)
             return EventStatus.Succeeded()
 
         simulator.set_monitor(monitor)
@@ -365,7 +314,8 @@ def simulate(
             raise callback_errors[0] from None
         wall = wall_clock.perf_counter() - start
         finish_progress_line()
-        raise _failure(e, simulator, parts, context, scenario, wall) from e
+        cause = None if watchdog is None else watchdog.fired
+        raise _failure(e, simulator, parts, context, scenario, wall, cause) from e
     wall = wall_clock.perf_counter() - start
     if progress:
         progress(sim.duration)
@@ -412,8 +362,14 @@ def _result(simulator, parts, context, scenario, wall, error=None):
     )
 
 
-def _failure(error, simulator, parts, context, scenario, wall) -> SimulationFailedError:
-    """The :class:`SimulationFailedError` of a run stopped by ``error``."""
+def _failure(
+    error, simulator, parts, context, scenario, wall, cause=None
+) -> SimulationFailedError:
+    """The :class:`SimulationFailedError` of a run stopped by ``error``.
+
+    ``cause``, when given, replaces the likely cause read from the logs
+    (the watchdog knows why it stopped the run).
+    """
     t = float(context.get_time())
     first = str(error).strip().splitlines()[0] if str(error).strip() else ""
     detail = first or type(error).__name__
@@ -421,7 +377,8 @@ def _failure(error, simulator, parts, context, scenario, wall) -> SimulationFail
         logs = _logs(parts, context)
     except Exception:  # noqa: BLE001 - the logs may be unreadable: keep going.
         logs = None
-    cause = _likely_cause(parts, logs, detail)
+    if cause is None:
+        cause = _likely_cause(parts, logs, detail)
     integrator = simulator.get_integrator()
     steps = integrator.get_num_steps_taken()
     smallest = integrator.get_smallest_adapted_step_size_taken()
