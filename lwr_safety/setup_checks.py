@@ -117,6 +117,14 @@ def check_reach(scenario: Scenario, parts) -> None:
         ("end", trajectory.end_position),
     ):
         distance = float(np.linalg.norm(point - p_shoulder))
+        if distance > REACH_MARGIN * reach and which == "start":
+            if not scenario.trajectory.start:
+                raise ScenarioError(
+                    "scenario field 'robot.q0': the start pose puts the flange "
+                    f"{distance:.3f} m from the shoulder, at the arm's reach "
+                    f"({reach:.3f} m): the arm is stretched (the elbow "
+                    "singularity); bend the elbow (joint 4)"
+                )
         if distance > REACH_MARGIN * reach:
             raise ScenarioError(
                 f"scenario field 'trajectory.length': the line's {which} "
@@ -306,7 +314,7 @@ def check_path(scenario: Scenario, parts, path: PathSamples | None = None):
         )
         warnings.warn(
             f"{field}: the task's pitch {pitch:.4g} rad is within "
-            f"{math.degrees(math.acos(abs(math.cos(pitch)))):.2g} deg of the "
+            f"{math.degrees(math.asin(abs(math.cos(pitch)))):.2g} deg of the "
             "roll-pitch-yaw singularity (+-90 deg), where the orientation "
             "rows blow up; choose an orientation with |pitch| < 1 rad",
             RuntimeWarning,
@@ -437,9 +445,7 @@ def loop_rates(scenario: Scenario, parts) -> list[tuple[float, str]]:
             L_inv = np.linalg.inv(L)
             K_V = np.diag(scenario.controller.K_V)
             rate = float(np.max(np.linalg.eigvalsh(L_inv @ K_V @ L_inv.T)))
-            rates.append(
-                (rate, f"controller.K_V on M(q0) (the abort's damping, {rate:.3g} 1/s)")
-            )
+            rates.append((rate, "the abort's damping controller.K_V on M(q0)"))
     return rates
 
 
@@ -464,7 +470,8 @@ def check_integrator_stiffness(scenario: Scenario, parts) -> None:
         steps = sim.duration / h_stable
         warnings.warn(
             f"simulator.integrator: {sim.integrator} is explicit and the loop "
-            f"is stiff ({what}): its stable step is about {h_stable:.2g} s, "
+            f"is stiff ({what}: a rate of {rate:.3g} 1/s): its stable step is "
+            f"about {h_stable:.2g} s, "
             f"{sim.max_step / h_stable:.3g}x below simulator.max_step "
             f"({sim.max_step:g} s), so the run takes about {steps:.2g} steps; "
             "use simulator.integrator=radau3 (or implicit_euler), or lower the "
