@@ -29,6 +29,7 @@ import math
 import warnings
 
 import numpy as np
+from pydrake.math import RollPitchYaw
 from pydrake.multibody.tree import JacobianWrtVariable
 
 from lwr_safety import dynamics
@@ -99,6 +100,25 @@ def _shoulder_and_reach(arm_plant) -> tuple[np.ndarray, float]:
     flange = arm_plant.GetBodyByName("lwr_link_7").EvalPoseInWorld(context)
     p_shoulder = shoulder.translation()
     return p_shoulder, float(np.linalg.norm(flange.translation() - p_shoulder))
+
+
+WRIST_LINK = "lwr_link_6"
+"""The body whose origin is the wrist centre (joints 5-7's axes meet there)."""
+
+
+def _wrist(arm_plant) -> tuple[float, np.ndarray]:
+    """The shoulder-to-wrist reach (m) and the wrist centre in E, p_EW_E (m).
+
+    The reach is the shoulder-to-wrist distance, arm stretched (q = 0); the
+    wrist centre lies on joint 7's axis, so p_EW_E does not depend on q.
+    """
+    context = arm_plant.CreateDefaultContext()
+    arm_plant.SetPositions(context, np.zeros(arm_plant.num_positions()))
+    p_shoulder = arm_plant.GetBodyByName("lwr_link_2").EvalPoseInWorld(context)
+    X_WW6 = arm_plant.GetBodyByName(WRIST_LINK).EvalPoseInWorld(context)
+    X_WE = end_effector_frame(arm_plant).CalcPoseInWorld(context)
+    reach = float(np.linalg.norm(X_WW6.translation() - p_shoulder.translation()))
+    return reach, X_WE.inverse() @ X_WW6.translation()
 
 
 def check_reach(scenario: Scenario, parts) -> None:
@@ -289,10 +309,20 @@ def check_path(scenario: Scenario, parts, path: PathSamples | None = None):
 
     if path.failure is not None:
         t, error, q = path.failure
+        x_d = parts.trajectory.desired(t)[0]
+        wrist_reach, p_EW_E = _wrist(parts.arm_plant)
+        R_WE = RollPitchYaw(x_d[3:]).ToRotationMatrix().matrix()
+        wrist = float(np.linalg.norm(x_d[:3] + R_WE @ p_EW_E - p_shoulder))
+        why = (
+            f"the desired pose puts the wrist centre {wrist:.3f} m from the "
+            f"shoulder, beyond the arm's reach to it ({wrist_reach:.3f} m)"
+            if wrist > REACH_MARGIN * wrist_reach
+            else _why(q, flange_distance(q), reach)
+        )
         raise ScenarioError(
             "scenario field 'trajectory.length': the free-motion path leaves "
             f"the reachable workspace at t = {t:.4g} s (the desired pose missed "
-            f"by {error * 1e3:.3g} mm/mrad: {_why(q, flange_distance(q), reach)}); "
+            f"by {error * 1e3:.3g} mm/mrad: {why}); "
             "shorten trajectory.length, or move trajectory.start or robot.q0"
         )
     singular = np.flatnonzero(path.singular_value < SINGULAR_VALUE_FLOOR)

@@ -175,7 +175,8 @@ class _Watchdog:
         if self.t_last is not None and t > self.t_last:
             self.step = t - self.t_last
         self.t_last = t
-        if t >= self.t_progress + self.quantum:
+        # One logging period, to rounding (sample times are n * period).
+        if t - self.t_progress >= self.quantum * (1.0 - 1e-9):
             self.t_progress, self.wall_progress = t, now
             return None
         if now - self.wall_progress <= self.limit:
@@ -183,9 +184,10 @@ class _Watchdog:
         self.fired = (
             f"no progress for {now - self.wall_progress:.3g} s of wall time "
             f"(simulator.watchdog = {self.limit:g} s): the simulated time "
-            f"advanced by less than {self.quantum:g} s, the last step "
-            f"{self.step:.3g} s; a loop too stiff for the integrator (see "
-            "simulator.integrator, e.g. radau3) or a very slow system"
+            f"advanced by less than one logging period ({self.quantum:g} s), "
+            f"the last step {self.step:.3g} s; the loop is probably too stiff "
+            "for the integrator (try simulator.integrator=radau3) or a system "
+            "too slow"
         )
         return self.fired
 
