@@ -70,7 +70,7 @@ PAPER_SCENARIOS = ("no_relaxation", "orientation_relaxation", "task_abort")
 METRICS = (
     "peak_contact_force",
     "final_position_error",
-    "final_orientation_error_deg",
+    "final_orientation_error_rpy_norm_deg",
     "peak_residual_max",
 )
 
@@ -80,7 +80,9 @@ def _metrics(result) -> dict:
     return {
         "peak_contact_force": m["peak_contact_force"],
         "final_position_error": m["final_position_error"],
-        "final_orientation_error_deg": m["final_orientation_error_deg"],
+        "final_orientation_error_rpy_norm_deg": m[
+            "final_orientation_error_rpy_norm_deg"
+        ],
         "peak_residual_max": float(np.max(m["peak_residual"])),
     }
 
@@ -114,8 +116,8 @@ SAMPLED_METRICS = (
     "max_detection_delay",
     "peak_position_error",
     "final_position_error",
-    "peak_orientation_error_deg",
-    "final_orientation_error_deg",
+    "peak_orientation_error_rpy_norm_deg",
+    "final_orientation_error_rpy_norm_deg",
     "abort_time",
     "rest_time",
 )

@@ -5,6 +5,8 @@ record); nothing is copied from the paper. The paper's numbers live in
 :mod:`lwr_safety.paper` and appear only beside ours.
 """
 
+import warnings
+
 import numpy as np
 
 from lwr_safety.kinematics import wrap_angle
@@ -26,6 +28,63 @@ REST_FRACTION = 0.05
 own peak after the abort (dimensionless)."""
 
 BODY_LABELS = ["base"] + [f"link {i}" for i in range(1, 8)]
+
+RENAMED_KEYS = {
+    "peak_orientation_error_deg": "peak_orientation_error_rpy_norm_deg",
+    "final_orientation_error_deg": "final_orientation_error_rpy_norm_deg",
+}
+"""Old metric names and their new ones: the norm of the three roll-pitch-yaw
+angle errors is not a rotation angle (it exceeds 180 deg); the rotation
+angle is ``peak_orientation_geodesic_deg``. The old names still read, with a
+DeprecationWarning, for one release."""
+
+
+class Metrics(dict):
+    """The metrics of a run: a dict whose renamed keys still read, with a warning.
+
+    ``metrics["peak_orientation_error_deg"]`` (and ``get``, ``in``) gives
+    the value of its new name (:data:`RENAMED_KEYS`) and warns; iteration,
+    ``keys()`` and JSON show the new names only. A dict saved with an old
+    name (an older ``result.json``) is read under the new one.
+    """
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        for old, new in RENAMED_KEYS.items():
+            if dict.__contains__(self, old):
+                value = dict.pop(self, old)
+                dict.setdefault(self, new, value)
+
+    @staticmethod
+    def _new_name(key):
+        new = RENAMED_KEYS.get(key) if isinstance(key, str) else None
+        if new is not None:
+            hint = (
+                "; the rotation angle is peak_orientation_geodesic_deg"
+                if key.startswith("peak")
+                else "; the rotation angle is final_orientation_geodesic_deg"
+            )
+            warnings.warn(
+                f"metric '{key}' is renamed '{new}' (the norm of the three "
+                f"roll-pitch-yaw angle errors, not a rotation angle){hint}",
+                DeprecationWarning,
+                stacklevel=3,
+            )
+            return new
+        return key
+
+    def __getitem__(self, key):
+        return super().__getitem__(self._new_name(key))
+
+    def get(self, key, default=None):
+        """``dict.get``, a renamed key read under its new name."""
+        return super().get(self._new_name(key), default)
+
+    def __contains__(self, key):
+        return super().__contains__(self._new_name(key))
+
+    def __reduce__(self):
+        return (Metrics, (dict(self),))
 
 
 def position_error(logs: dict) -> np.ndarray:
@@ -151,7 +210,7 @@ def _rest_time(time: np.ndarray, after: np.ndarray, moving: np.ndarray, start):
     return None
 
 
-def compute_metrics(logs: dict, transitions: list[dict], r_low=None) -> dict:
+def compute_metrics(logs: dict, transitions: list[dict], r_low=None) -> Metrics:
     """Every metric of a run, as plain JSON-ready numbers.
 
     Each impact gets two detection delays: ``detection_delay``, from the
@@ -169,9 +228,14 @@ def compute_metrics(logs: dict, transitions: list[dict], r_low=None) -> dict:
             threshold-based delay.
 
     Returns:
-        A dict; forces in N, speeds in m/s, times in s, position errors in m,
-        orientation errors in deg, torques in Nm. Quantities that do not
-        apply to a run (no impact, no abort) are None.
+        A :class:`Metrics` dict; forces in N, speeds in m/s, times in s,
+        position errors in m, orientation errors in deg, torques in Nm.
+        Quantities that do not apply to a run (no impact, no abort) are
+        None. The orientation errors: ``*_orientation_geodesic_deg``, the
+        rotation angle between the desired and actual orientations;
+        ``peak_orientation_angle_deg``, the largest single roll, pitch or yaw
+        error; ``*_orientation_error_rpy_norm_deg``, the norm of the three
+        roll-pitch-yaw errors (not a rotation angle).
     """
     time = logs["time"]
     e_p = np.linalg.norm(position_error(logs), axis=1)
@@ -237,48 +301,57 @@ def compute_metrics(logs: dict, transitions: list[dict], r_low=None) -> dict:
         if i["detection_delay_from_threshold"] is not None
     ]
     first_detection = _first_time(time, detected)
-    return {
-        "peak_contact_force": float(np.max(logs["contact_force"])),
-        "peak_contact_force_time": float(time[np.argmax(logs["contact_force"])]),
-        "contact_speed_at_peak_impact": None if peak is None else peak["speed"],
-        "contact_speed_at_peak_force": None if peak is None else peak["speed_at_peak"],
-        "max_contact_speed_at_peak_impact": None if peak is None else peak["max_speed"],
-        "max_contact_speed": max((i["max_speed"] for i in impacts), default=None),
-        "approach_speed_at_peak_impact": None
-        if peak is None
-        else peak["approach_speed"],
-        "num_impacts": len(impacts),
-        "impacts": impacts,
-        "links_hit": sorted({link for i in impacts for link in i["links"]}),
-        "first_detection_time": first_detection,
-        "max_detection_delay": max(delays) if delays else None,
-        "max_detection_delay_from_threshold": max(delays_thr) if delays_thr else None,
-        "undetected_impacts": sum(i["detection_delay"] is None for i in impacts),
-        "peak_position_error": float(np.max(e_p)),
-        "final_position_error": float(e_p[-1]),
-        "peak_orientation_error_deg": float(np.max(e_o)),
-        # The largest single roll, pitch or yaw error: what the paper's
-        # orientation-error figures plot.
-        "peak_orientation_angle_deg": float(
-            np.degrees(np.max(np.abs(orientation_error(logs))))
-        ),
-        "final_orientation_error_deg": float(e_o[-1]),
-        # The geodesic angle between the desired and actual orientations.
-        "peak_orientation_geodesic_deg": float(np.degrees(np.max(e_geo))),
-        "final_orientation_geodesic_deg": float(np.degrees(e_geo[-1])),
-        "peak_residual": np.max(np.abs(logs["residual"]), axis=0).tolist(),
-        "peak_contact_torque": np.max(np.abs(logs["tau_contact"]), axis=0).tolist(),
-        "modes_visited": modes,
-        "abort_time": abort_time,
-        # The joint (1-based) whose residual decided the abort, its value
-        # (Nm) and the impact (1-based, in time order) it happened in.
-        "abort_joint": None if abort is None else abort["joint"],
-        "abort_residual": None if abort is None else abort["value"],
-        "abort_impact": abort_impact,
-        "rest_time": rest_time,
-        "rest_time_relative": rest_time_relative,
-        "final_joint_speed": float(np.max(np.abs(logs["v"][-1]))),
-        "saturated_fraction": float(
-            np.mean(np.any(logs["tau"] != logs["tau_unsaturated"], axis=1))
-        ),
-    }
+    return Metrics(
+        {
+            "peak_contact_force": float(np.max(logs["contact_force"])),
+            "peak_contact_force_time": float(time[np.argmax(logs["contact_force"])]),
+            "contact_speed_at_peak_impact": None if peak is None else peak["speed"],
+            "contact_speed_at_peak_force": None
+            if peak is None
+            else peak["speed_at_peak"],
+            "max_contact_speed_at_peak_impact": None
+            if peak is None
+            else peak["max_speed"],
+            "max_contact_speed": max((i["max_speed"] for i in impacts), default=None),
+            "approach_speed_at_peak_impact": None
+            if peak is None
+            else peak["approach_speed"],
+            "num_impacts": len(impacts),
+            "impacts": impacts,
+            "links_hit": sorted({link for i in impacts for link in i["links"]}),
+            "first_detection_time": first_detection,
+            "max_detection_delay": max(delays) if delays else None,
+            "max_detection_delay_from_threshold": max(delays_thr)
+            if delays_thr
+            else None,
+            "undetected_impacts": sum(i["detection_delay"] is None for i in impacts),
+            "peak_position_error": float(np.max(e_p)),
+            "final_position_error": float(e_p[-1]),
+            # The norm of the three roll-pitch-yaw errors (not a rotation angle).
+            "peak_orientation_error_rpy_norm_deg": float(np.max(e_o)),
+            # The largest single roll, pitch or yaw error: what the paper's
+            # orientation-error figures plot.
+            "peak_orientation_angle_deg": float(
+                np.degrees(np.max(np.abs(orientation_error(logs))))
+            ),
+            "final_orientation_error_rpy_norm_deg": float(e_o[-1]),
+            # The geodesic angle between the desired and actual orientations.
+            "peak_orientation_geodesic_deg": float(np.degrees(np.max(e_geo))),
+            "final_orientation_geodesic_deg": float(np.degrees(e_geo[-1])),
+            "peak_residual": np.max(np.abs(logs["residual"]), axis=0).tolist(),
+            "peak_contact_torque": np.max(np.abs(logs["tau_contact"]), axis=0).tolist(),
+            "modes_visited": modes,
+            "abort_time": abort_time,
+            # The joint (1-based) whose residual decided the abort, its value
+            # (Nm) and the impact (1-based, in time order) it happened in.
+            "abort_joint": None if abort is None else abort["joint"],
+            "abort_residual": None if abort is None else abort["value"],
+            "abort_impact": abort_impact,
+            "rest_time": rest_time,
+            "rest_time_relative": rest_time_relative,
+            "final_joint_speed": float(np.max(np.abs(logs["v"][-1]))),
+            "saturated_fraction": float(
+                np.mean(np.any(logs["tau"] != logs["tau_unsaturated"], axis=1))
+            ),
+        }
+    )

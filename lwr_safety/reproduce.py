@@ -328,9 +328,10 @@ def _test2(r) -> dict:
             "",
         ),
         "peak_orientation_error": (
-            m["peak_orientation_angle_deg"],
-            "largest single roll, pitch or yaw error (as the paper's Fig. 7 "
-            f"plots); geodesic angle {m['peak_orientation_geodesic_deg']:.1f} deg",
+            m["peak_orientation_geodesic_deg"],
+            "geodesic angle between the desired and actual orientations; the "
+            "largest single roll, pitch or yaw error (the curves of the paper's "
+            f"Fig. 7) {m['peak_orientation_angle_deg']:.1f} deg",
         ),
         "orientation_recovered": (
             m["final_orientation_geodesic_deg"],
@@ -425,14 +426,15 @@ def _ours(results: dict) -> dict:
             ),
             "orientation_ratio": (
                 _ratio(
-                    m2["peak_orientation_angle_deg"], m1["peak_orientation_angle_deg"]
+                    m2["peak_orientation_geodesic_deg"],
+                    m1["peak_orientation_geodesic_deg"],
                 ),
-                "largest single-angle orientation error of test 2 / test 1 "
-                "(ratio of the geodesic angles: "
+                "geodesic orientation error of test 2 / test 1 (ratio of the "
+                "largest single roll, pitch or yaw errors: "
                 + _fmt(
                     _ratio(
-                        m2["peak_orientation_geodesic_deg"],
-                        m1["peak_orientation_geodesic_deg"],
+                        m2["peak_orientation_angle_deg"],
+                        m1["peak_orientation_angle_deg"],
                     ),
                     "",
                 )

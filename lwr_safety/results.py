@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lwr_safety.metrics import Metrics
 from lwr_safety.output import atomic_folder
 from lwr_safety.scenario import (
     Scenario,
@@ -53,6 +54,11 @@ class SimulationResult:
     stats: dict
     partial: bool = False
     error: str | None = None
+
+    def __post_init__(self):
+        # Renamed metric keys keep reading, with a DeprecationWarning.
+        if isinstance(self.metrics, dict) and not isinstance(self.metrics, Metrics):
+            self.metrics = Metrics(self.metrics)
 
     def save(self, path, force: bool = False) -> Path:
         """Writes the result into the folder ``path``, atomically.

@@ -97,7 +97,7 @@ def test_errors_wrap_angles_and_rest_time():
         }
     ]
     m = compute_metrics(logs, transitions)
-    assert m["peak_orientation_error_deg"] == pytest.approx(np.degrees(0.02))
+    assert m["peak_orientation_error_rpy_norm_deg"] == pytest.approx(np.degrees(0.02))
     assert m["peak_position_error"] == pytest.approx(0.003)
     assert m["abort_time"] == 0.3
     assert m["rest_time"] == pytest.approx(0.5)
@@ -199,3 +199,37 @@ def test_relative_rest_time_and_abort_joint_and_impact():
         0.5e-3 + 0.02 * np.log(20), abs=DT
     )
     assert m["rest_time"] - abort == pytest.approx(0.02 * np.log(100), abs=DT)
+
+
+def test_the_rpy_norm_is_named_for_what_it_is_and_the_old_name_still_reads():
+    """Roll and yaw errors of 2.5 rad each: their norm, 203 deg, is no
+    rotation angle; the geodesic angle (from Drake's rotations) is below
+    180 deg. The old key reads the norm, with a DeprecationWarning."""
+    import pickle
+
+    from pydrake.math import RollPitchYaw, RotationMatrix
+
+    logs = _logs(3)
+    logs["x_desired"][:, 3:] = [2.5, 0.0, 2.5]
+    m = compute_metrics(logs, [])
+    norm = np.degrees(np.hypot(2.5, 2.5))
+    assert norm > 180.0
+    assert m["peak_orientation_error_rpy_norm_deg"] == pytest.approx(norm)
+    R_WD = RotationMatrix(RollPitchYaw([2.5, 0.0, 2.5]))
+    geodesic = np.degrees(R_WD.ToAngleAxis().angle())
+    assert m["peak_orientation_geodesic_deg"] == pytest.approx(geodesic, abs=1e-6)
+    assert geodesic < 180.0
+    assert "peak_orientation_error_deg" not in list(m)
+    with pytest.warns(DeprecationWarning, match="renamed.*rpy_norm.*geodesic"):
+        assert m["peak_orientation_error_deg"] == pytest.approx(norm)
+    with pytest.warns(DeprecationWarning):
+        assert m.get("final_orientation_error_deg") == pytest.approx(norm)
+    with pytest.warns(DeprecationWarning):
+        assert "final_orientation_error_deg" in m
+    # An older result's old key is read under the new name; pickling (the
+    # study's workers) keeps the type.
+    from lwr_safety.metrics import Metrics
+
+    old = Metrics({"peak_orientation_error_deg": 7.0})
+    assert dict(old) == {"peak_orientation_error_rpy_norm_deg": 7.0}
+    assert type(pickle.loads(pickle.dumps(m))) is Metrics

@@ -217,7 +217,8 @@ def test_relaxation_happens_only_below_the_peak_residual(relax_sweep, compare_ro
     assert "RELAXED" in row_low["modes_visited"]
     assert row_low["peak_residual_max"] > low
     assert (
-        row_low["peak_orientation_error_deg"] > no_relax["peak_orientation_error_deg"]
+        row_low["peak_orientation_geodesic_deg"]
+        > no_relax["peak_orientation_geodesic_deg"]
     )
 
 
