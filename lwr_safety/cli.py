@@ -37,6 +37,7 @@ from lwr_safety.output import atomic_folder, check_writable_target, safe_name
 from lwr_safety.scenario import (
     ScenarioError,
     apply_overrides,
+    is_scenario_path,
     load_scenario,
     scenario_dir,
     scenario_names,
@@ -135,6 +136,25 @@ def format_transitions(transitions: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def _load_named(text: str):
+    """``load_scenario(text)``, saying which was taken if both exist.
+
+    A local file or folder with a shipped scenario's name does not shadow it:
+    the shipped one is taken, and a note on stderr says how to read the
+    local one.
+    """
+    scenario = load_scenario(text)
+    if not is_scenario_path(text):
+        local = [p for p in (Path(text), Path(f"{text}.yaml")) if p.exists()]
+        if local:
+            print(
+                f"lwr-safety: note: '{text}' is the shipped scenario; the local "
+                f"'{local[0]}' is read when written as ./{local[0]}",
+                file=sys.stderr,
+            )
+    return scenario
+
+
 def _cmd_list(args) -> int:
     names = scenario_names()
     width = max(len(n) for n in names)
@@ -148,7 +168,7 @@ def _cmd_list(args) -> int:
 def _cmd_simulate(args) -> int:
     from lwr_safety.reproduce import ensure_writable_dir
 
-    scenario = apply_overrides(load_scenario(args.scenario), args.overrides)
+    scenario = apply_overrides(_load_named(args.scenario), args.overrides)
     out = Path(args.out) if args.out else Path("results") / safe_name(scenario.name)
     html = Path(args.html) if args.html else None
     if html is not None and html.is_dir():
@@ -236,7 +256,7 @@ def _write_study(rows, out: Path, stem: str, force: bool) -> None:
 def _cmd_sweep(args) -> int:
     from lwr_safety.study import sweep, sweep_scenarios
 
-    scenario = apply_overrides(load_scenario(args.scenario), args.overrides)
+    scenario = apply_overrides(_load_named(args.scenario), args.overrides)
     sweep_scenarios(scenario, args.field, args.values)  # validates every value
     default = Path("results") / safe_name(f"sweep_{scenario.name}_{args.field}")
     out = check_writable_target(args.out or default, force=args.force)
@@ -250,7 +270,7 @@ def _cmd_sweep(args) -> int:
 def _cmd_compare(args) -> int:
     from lwr_safety.study import compare_strategies, strategy_scenarios
 
-    base = apply_overrides(load_scenario(args.base), args.overrides)
+    base = apply_overrides(_load_named(args.base), args.overrides)
     strategy_scenarios(base)  # validates every strategy on this base
     out = check_writable_target(args.out or "results/compare", force=args.force)
     rows = compare_strategies(base, progress=not args.quiet, jobs=args.jobs)

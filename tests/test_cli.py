@@ -264,6 +264,11 @@ def test_a_result_folder_named_like_a_scenario_does_not_shadow_it(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr
     assert SimulationResult.load(tmp_path / "run").scenario.name == "task_abort"
+    # Which one was taken is said.
+    assert (
+        "note: 'task_abort' is the shipped scenario; the local 'task_abort' is "
+        "read when written as ./task_abort"
+    ) in proc.stderr
 
 
 def test_debug_is_accepted_after_the_verb():

@@ -257,3 +257,22 @@ def test_the_watchdog_field_is_validated():
     with pytest.raises(ScenarioError, match=r"simulator\.watchdog.*>= 0"):
         scenario("simulator.watchdog=-1")
     assert scenario("simulator.watchdog=0").simulator.watchdog == 0.0
+
+
+def test_a_path_at_a_stretched_elbow_is_a_kinematic_singularity():
+    """With joint 4 at 0 the elbow is stretched and the Jacobian loses rank
+    (joints 1-3 and 5-7 meet on the same line): the path check refuses it at
+    t = 0; bent (joint 4 at 1 rad), the same pose family passes."""
+    q0 = [0.0, 0.5, 0.0, 0.0, 0.0, 0.5, 0.0]
+    s = scenario(f"robot.q0={q0}", "trajectory.length=0", "obstacle.enabled=false")
+    parts, _ = at_start(s)
+    with pytest.raises(ScenarioError) as info:
+        checks.check_path(s, parts)
+    message = str(info.value)
+    assert "kinematic singularity at t = 0 s" in message
+    assert "joint 4 at 0 rad" in message
+    q0[3] = 1.0
+    s = scenario(f"robot.q0={q0}", "trajectory.length=0", "obstacle.enabled=false")
+    parts, _ = at_start(s)
+    path = checks.check_path(s, parts)
+    assert np.min(path.singular_value) > checks.SINGULAR_VALUE_FLOOR
