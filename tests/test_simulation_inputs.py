@@ -150,7 +150,9 @@ def test_cli_interrupted_is_on_its_own_line(monkeypatch, capsys):
 
 def test_a_sphere_touching_the_arm_at_the_start_is_refused():
     s = apply_overrides(short(), ["obstacle.position=[0, 0, 0.05]"])
-    with pytest.raises(ScenarioError, match=r"obstacle\.position.*at t = 0.*lwr_"):
+    with pytest.raises(
+        ScenarioError, match=r"obstacle\.position.*overlaps lwr_base_link at t = 0"
+    ):
         simulate(s)
 
 
