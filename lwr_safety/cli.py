@@ -31,6 +31,7 @@ import argparse
 import signal
 import sys
 import threading
+import warnings
 from pathlib import Path
 
 from lwr_safety.output import atomic_folder, check_writable_target, safe_name
@@ -468,6 +469,16 @@ def _error(message: str) -> None:
     print(f"{PROG}: error: {' '.join(message.split())}", file=sys.stderr)
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    """A warning as one line on stderr (the set-up checks' warnings)."""
+    simulation = sys.modules.get("lwr_safety.simulation")
+    finish = getattr(simulation, "finish_progress_line", None)
+    if finish is not None:
+        finish()
+    text = " ".join(str(message).split())
+    print(f"{PROG}: warning: {text}", file=sys.stderr if file is None else file)
+
+
 def _exit_on_sigterm(signum, frame) -> None:
     # kill, timeout and batch schedulers send SIGTERM: leave through the
     # normal exits, so that a parallel study ends its worker processes.
@@ -481,7 +492,10 @@ def main(argv=None) -> int:
     parser = make_parser()
     args = parser.parse_args(argv)
     try:
-        return args.func(args)
+        with warnings.catch_warnings():
+            if not args.debug:
+                warnings.showwarning = _show_warning
+            return args.func(args)
     except ScenarioError as e:
         if args.debug:
             raise

@@ -358,3 +358,21 @@ def test_a_second_writer_of_the_same_folder_is_refused(tmp_path):
     assert proc.returncode == cli.EXIT_USAGE, proc.stderr
     assert "being written by another run" in proc.stderr
     assert not (tmp_path / "run").exists()
+
+
+def test_a_set_up_warning_is_one_line(tmp_path):
+    proc = run_cli(
+        "simulate",
+        "no_relaxation",
+        "--set",
+        SHORT,
+        "--set",
+        "obstacle.point_stiffness=1e12",
+        "--out",
+        str(tmp_path / "r"),
+        "--quiet",
+    )
+    assert proc.returncode == 0, proc.stderr
+    lines = [line for line in proc.stderr.splitlines() if "point_stiffness" in line]
+    assert len(lines) == 1 and lines[0].startswith("lwr-safety: warning: obstacle.")
+    assert "RuntimeWarning" not in proc.stderr and "simulate(" not in proc.stderr
