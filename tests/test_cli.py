@@ -361,17 +361,9 @@ def test_a_second_writer_of_the_same_folder_is_refused(tmp_path):
 
 
 def test_a_set_up_warning_is_one_line(tmp_path):
-    proc = run_cli(
-        "simulate",
-        "no_relaxation",
-        "--set",
-        SHORT,
-        "--set",
-        "obstacle.point_stiffness=1e12",
-        "--out",
-        str(tmp_path / "r"),
-        "--quiet",
-    )
+    stiff = ["--set", "obstacle.point_stiffness=1e12"]
+    out = ["--out", str(tmp_path / "r"), "--quiet"]
+    proc = run_cli("simulate", "no_relaxation", "--set", SHORT, *stiff, *out)
     assert proc.returncode == 0, proc.stderr
     lines = [line for line in proc.stderr.splitlines() if "point_stiffness" in line]
     assert len(lines) == 1 and lines[0].startswith("lwr-safety: warning: obstacle.")
