@@ -227,9 +227,9 @@ class SimulatorConfig:
     # pydrake), or "auto" (compiled when the kernel was built). Same values.
     backend: str = "auto"
     # No-progress watchdog (s of wall time): a run whose simulated time has
-    # not advanced by one logging_period for this long stops with an error
-    # that gives the time reached and the step size, keeping the partial
-    # result. 0 = off.
+    # not advanced by 1 ms (or one logging_period, if shorter) for this long
+    # stops with an error that gives the time reached and the step size,
+    # keeping the partial result. 0 = off.
     watchdog: float = 60.0
 
 

@@ -153,12 +153,17 @@ def progress_printer(duration: float, stream=None, width: int = 30) -> Callable:
     return report
 
 
+WATCHDOG_PROGRESS = 1e-3
+"""The watchdog's unit of progress (s of simulated time), or one logging
+period if shorter."""
+
+
 class _Watchdog:
     """Stops a run whose simulated time stalls (``simulator.watchdog``).
 
     Called by the simulator's monitor after every step: progress is the
-    simulated time advancing by one logging period; no progress for
-    ``limit`` s of wall time makes :meth:`check` return the failure message.
+    simulated time advancing by ``quantum`` s; no progress for ``limit`` s
+    of wall time makes :meth:`check` return the failure message.
     """
 
     def __init__(self, limit: float, quantum: float):
@@ -175,7 +180,7 @@ class _Watchdog:
         if self.t_last is not None and t > self.t_last:
             self.step = t - self.t_last
         self.t_last = t
-        # One logging period, to rounding (sample times are n * period).
+        # One quantum, to rounding (sample times are n * period).
         if t - self.t_progress >= self.quantum * (1.0 - 1e-9):
             self.t_progress, self.wall_progress = t, now
             return None
@@ -184,7 +189,7 @@ class _Watchdog:
         self.fired = (
             f"no progress for {now - self.wall_progress:.3g} s of wall time "
             f"(simulator.watchdog = {self.limit:g} s): the simulated time "
-            f"advanced by less than one logging period ({self.quantum:g} s), "
+            f"advanced by less than {self.quantum:g} s, "
             f"the last step {self.step:.3g} s; the loop is probably too stiff "
             "for the integrator (try simulator.integrator=radau3) or a system "
             "too slow"
@@ -289,7 +294,8 @@ def simulate(
     if progress is True:
         progress = progress_printer(sim.duration)
     callback_errors = []
-    watchdog = _Watchdog(sim.watchdog, sim.logging_period) if sim.watchdog > 0 else None
+    progress_unit = min(sim.logging_period, WATCHDOG_PROGRESS)
+    watchdog = _Watchdog(sim.watchdog, progress_unit) if sim.watchdog > 0 else None
     if progress or watchdog is not None:
 
         def monitor(root_context):
