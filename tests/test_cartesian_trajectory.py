@@ -140,3 +140,26 @@ def test_bad_inputs_are_refused():
         CartesianTrajectory(TrajectoryConfig(), [0.0] * 5)
     with pytest.raises(ValueError, match="ramp_fraction"):
         CartesianTrajectory(dc.replace(TrajectoryConfig(), ramp_fraction=0.7), X_START)
+
+
+@pytest.mark.parametrize(
+    "ramp_fraction, rest_before", [(0.25, 0.1), (0.5, 0.1), (0.1, 0.0)]
+)
+def test_outputs_are_the_closed_form_profile(ramp_fraction, rest_before):
+    # The ports come from Drake's TrajectorySource on polynomial pieces; the
+    # closed form of trapezoidal_acceleration_profile is the reference,
+    # between the pieces' breaks and on them.
+    config = dc.replace(
+        TrajectoryConfig(direction=[1.0, -2.0, 0.5]),
+        ramp_fraction=ramp_fraction,
+        rest_before=rest_before,
+    )
+    system = CartesianTrajectory(config, X_START)
+    context = system.CreateDefaultContext()
+    h = 0.5 * config.duration
+    tau = ramp_fraction * h
+    breaks = rest_before + np.array([0, tau, h - tau, h, h + tau, 2 * h - tau, 2 * h])
+    times = np.concatenate([np.linspace(0.0, 1.3, 401), breaks, [5.0]])
+    for t in times:
+        for got, want in zip(_outputs(system, context, t), system.desired(t)):
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)

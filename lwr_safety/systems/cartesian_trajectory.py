@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
-from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
+from pydrake.polynomial import Polynomial
+from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import Demultiplexer, TrajectorySource
+from pydrake.trajectories import PiecewisePolynomial
 
 from lwr_safety.kinematics import TASK_SIZE
 from lwr_safety.scenario import TrajectoryConfig
@@ -72,7 +74,7 @@ def _first_half(t, length, h, tau):
     )
 
 
-class CartesianTrajectory(LeafSystem):
+class CartesianTrajectory(Diagram):
     """The desired task x_d(t): a straight line, constant orientation.
 
     The position moves along ``config.direction`` (normalised) from the start
@@ -81,6 +83,12 @@ class CartesianTrajectory(LeafSystem):
     orientation (the task's roll-pitch-yaw angles, see
     :mod:`lwr_safety.kinematics`) is constant. The outputs depend on time
     only.
+
+    s(t) is piecewise cubic (the jerk is piecewise constant), so x_d(t) is
+    exactly a ``PiecewisePolynomial`` of cubic pieces: the outputs come from
+    Drake's
+    ``TrajectorySource`` (and a ``Demultiplexer``), in C++, with no Python
+    call per evaluation. :meth:`desired` evaluates the closed form.
 
     .. pydrake_system::
 
@@ -134,28 +142,53 @@ class CartesianTrajectory(LeafSystem):
         self._at_rest = np.zeros((3, TASK_SIZE))
         self._at_rest[0] = np.concatenate([self._p_start, self._rpy])
         self._task_direction = np.concatenate([self._direction, np.zeros(3)])
-        time_only = {self.time_ticket()}
-        # The three outputs share one evaluation of the profile per time.
-        self._desired_cache = self.DeclareCacheEntry(
-            description="desired",
-            value_producer=ValueProducer(
-                allocate=AbstractValue.Make(np.zeros((3, TASK_SIZE))).Clone,
-                calc=lambda context, value: value.set_value(
-                    self._desired_rows(context.get_time())
-                ),
-            ),
-            prerequisites_of_calc=time_only,
+
+        builder = DiagramBuilder()
+        source = builder.AddNamedSystem(
+            "x_desired(t)",
+            TrajectorySource(self._polynomial(), output_derivative_order=2),
         )
-        cache_only = {self._desired_cache.ticket()}
-        self._x_port = self.DeclareVectorOutputPort(
-            "x_desired", BasicVector(TASK_SIZE), self._calc_x, cache_only
-        )
-        self._xdot_port = self.DeclareVectorOutputPort(
-            "xdot_desired", BasicVector(TASK_SIZE), self._calc_xdot, cache_only
-        )
-        self._xddot_port = self.DeclareVectorOutputPort(
-            "xddot_desired", BasicVector(TASK_SIZE), self._calc_xddot, cache_only
-        )
+        split = builder.AddNamedSystem("split", Demultiplexer(3 * TASK_SIZE, TASK_SIZE))
+        builder.Connect(source.get_output_port(), split.get_input_port())
+        for i, name in enumerate(("x_desired", "xdot_desired", "xddot_desired")):
+            builder.ExportOutput(split.get_output_port(i), name)
+        builder.BuildInto(self)
+
+    def _polynomial(self) -> PiecewisePolynomial:
+        """x_d(t) as a PiecewisePolynomial, one cubic per piece of s(t).
+
+        The pieces are those of the profile (where the jerk changes), with a
+        constant piece before the motion and one after it, so that the
+        polynomial's extrapolation beyond its ends stays at rest. Each
+        piece's coefficients are the profile's s, sdot and sddot at the
+        piece's start and its constant jerk, so the rests are exact.
+        """
+        c = self._config
+        h = 0.5 * c.duration
+        tau = c.ramp_fraction * h
+        t0 = c.rest_before
+        motion = (0.0, tau, h - tau, h, h + tau, c.duration - tau, c.duration)
+        breaks = []
+        for t in sorted([t0 - 1.0, *(t0 + t for t in motion), t0 + c.duration + 1.0]):
+            if not breaks or t > breaks[-1] + 1e-12:  # a triangle: tau = h - tau.
+                breaks.append(t)
+        x_rest = self._at_rest[0]
+        pieces = []
+        for start, end in zip(breaks[:-1], breaks[1:], strict=True):
+            s, sd, sdd = self.profile(start)
+            jerk = (self.profile(end)[2] - sdd) / (end - start)
+            coefficients = np.array([s, sd, 0.5 * sdd, jerk / 6.0])  # in t - start
+            pieces.append(
+                np.array(
+                    [
+                        [Polynomial(d * coefficients + [x_rest[k], 0.0, 0.0, 0.0])]
+                        if d != 0.0
+                        else [Polynomial([x_rest[k]])]
+                        for k, d in enumerate(self._task_direction)
+                    ]
+                )
+            )
+        return PiecewisePolynomial(pieces, breaks)
 
     @property
     def start_position(self) -> np.ndarray:
@@ -195,17 +228,8 @@ class CartesianTrajectory(LeafSystem):
         return x, xd, xdd
 
     def _desired_rows(self, t: float) -> np.ndarray:
-        """x_d, xdot_d, xddot_d as the rows of one 3 x 6 array (3 numpy calls)."""
+        """x_d, xdot_d, xddot_d as the rows of one 3 x 6 array."""
         return self._at_rest + np.array([self.profile(t)]).T * self._task_direction
-
-    def _calc_x(self, context, output):
-        output.SetFromVector(self._desired_cache.Eval(context)[0])
-
-    def _calc_xdot(self, context, output):
-        output.SetFromVector(self._desired_cache.Eval(context)[1])
-
-    def _calc_xddot(self, context, output):
-        output.SetFromVector(self._desired_cache.Eval(context)[2])
 
 
 def profile_peaks(config: TrajectoryConfig) -> tuple[float, float]:
