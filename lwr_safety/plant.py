@@ -15,6 +15,7 @@ two models agree exactly.
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -63,13 +64,20 @@ def models_dir() -> Path:
     )
 
 
+_HYDROELASTIC_TAGS = r"\s*<drake:(rigid_hydroelastic|mesh_resolution_hint)\b[^>]*/>"
+"""The URDF's rigid hydroelastic properties (see :func:`add_arm`)."""
+
+
 def arm_model_path() -> Path:
     """The path of the arm's URDF."""
     return models_dir() / "lwr.urdf"
 
 
 def add_arm(
-    plant: MultibodyPlant, robot: RobotConfig | None = None
+    plant: MultibodyPlant,
+    robot: RobotConfig | None = None,
+    *,
+    hydroelastic: bool = True,
 ) -> ModelInstanceIndex:
     """Adds the LWR to ``plant`` (not finalized), its base welded to the world.
 
@@ -77,12 +85,19 @@ def add_arm(
         plant: a plant that is not finalized yet.
         robot: the scenario's robot options (reflected inertias); None for the
             model file as it is.
+        hydroelastic: False drops the capsules' rigid hydroelastic
+            properties (their point-contact properties stay), so that a
+            SceneGraph does not mesh them.
 
     Returns:
         The arm's model instance.
     """
     parser = Parser(plant)
-    (instance,) = parser.AddModels(str(arm_model_path()))
+    if hydroelastic:
+        (instance,) = parser.AddModels(str(arm_model_path()))
+    else:
+        text = re.sub(_HYDROELASTIC_TAGS, "", arm_model_path().read_text())
+        (instance,) = parser.AddModelsFromString(text, "urdf")
     plant.WeldFrames(
         plant.world_frame(), plant.GetFrameByName(BASE_LINK, instance), RigidTransform()
     )
@@ -169,9 +184,15 @@ def add_scene_plant(builder: DiagramBuilder, scenario):
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
     plant.set_name("plant")
     plant.set_contact_model(ContactModel.kHydroelasticWithFallback)
-    instance = add_arm(plant, scenario.robot)
-    if scenario.obstacle.enabled:
-        add_obstacle(plant, scenario.obstacle)
+    obstacle = scenario.obstacle
+    # With a point-contact sphere no pair uses the capsules' rigid
+    # hydroelastic meshes (every pair with the sphere falls back to point
+    # contact, the arm's self-contact is filtered); making them costs about
+    # 0.2 s a run.
+    hydroelastic = obstacle.enabled and obstacle.contact_model == "hydroelastic"
+    instance = add_arm(plant, scenario.robot, hydroelastic=hydroelastic)
+    if obstacle.enabled:
+        add_obstacle(plant, obstacle)
     plant.Finalize()
     _exclude_arm_self_contact(plant, scene_graph, instance)
     return plant, scene_graph, instance

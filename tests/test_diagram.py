@@ -204,3 +204,45 @@ def test_contact_monitor_and_supervisor_run_only_at_their_samples(monkeypatch):
     assert counts["monitor"] == samples
     # Updates at t = 0, 1 ms, ..., before the final time (not at it).
     assert counts["supervisor"] == round(0.42 / scenario.supervisor.period)
+
+
+def _comparable(props, group, name):
+    if name == "compliance_type":
+        return None  # Drake binds no Python type for it: its presence counts.
+    value = props.GetProperty(group, name)
+    if name == "coulomb_friction":
+        return (value.static_friction(), value.dynamic_friction())
+    return value
+
+
+def _arm_proximity(contact_model):
+    scenario = apply_overrides(
+        load_scenario("no_relaxation"), [f"obstacle.contact_model={contact_model}"]
+    )
+    _, parts = build_diagram(scenario)
+    plant, inspector = parts.plant, parts.scene_graph.model_inspector()
+    result = {}
+    for body_index in plant.GetBodyIndices(parts.arm_instance):
+        body = plant.get_body(body_index)
+        for geometry in plant.GetCollisionGeometriesForBody(body):
+            props = inspector.GetProximityProperties(geometry)
+            result[inspector.GetName(geometry)] = {
+                (group, name): _comparable(props, group, name)
+                for group in props.GetGroupNames()
+                for name in props.GetPropertiesInGroup(group)
+            }
+    return result
+
+
+def test_point_contact_arm_keeps_its_contact_properties_without_meshes():
+    # The point-contact scene drops only the capsules' rigid hydroelastic
+    # properties (no pair with a point sphere uses them): every other
+    # property of every capsule is the model file's, as the hydroelastic
+    # scene has them.
+    point, hydroelastic = _arm_proximity("point"), _arm_proximity("hydroelastic")
+    assert point.keys() == hydroelastic.keys() and len(point) >= 7
+    for name, props in hydroelastic.items():
+        assert ("hydroelastic", "compliance_type") in props, name
+        kept = {k: v for k, v in props.items() if k[0] != "hydroelastic"}
+        assert point[name] == kept, name
+        assert ("material", "point_contact_stiffness") in kept
