@@ -117,12 +117,14 @@ class CollisionSupervisor(LeafSystem):
         self._mode_port = self.DeclareVectorOutputPort(
             "mode", 1, self._calc_mode, prerequisites_of_calc=state_ticket
         )
+        residual_only = {self.input_port_ticket(self._residual_port.get_index())}
         self.DeclareVectorOutputPort(
             "collision_index",
             1,
             lambda context, out: out.SetAtIndex(
                 0, self._indices(self._residual(context))[0]
             ),
+            prerequisites_of_calc=residual_only,
         )
         self.DeclareVectorOutputPort(
             "residual_max",
@@ -130,6 +132,7 @@ class CollisionSupervisor(LeafSystem):
             lambda context, out: out.SetAtIndex(
                 0, self._indices(self._residual(context))[2]
             ),
+            prerequisites_of_calc=residual_only,
         )
 
     @property

@@ -74,7 +74,15 @@ class ContactMonitor(LeafSystem):
             ),
             prerequisites_of_calc={self.nothing_ticket()},
         )
-        self.DeclareVectorOutputPort("contact", SIZE, self._calc)
+        self.DeclareVectorOutputPort(
+            "contact",
+            SIZE,
+            self._calc,
+            prerequisites_of_calc={
+                self.input_port_ticket(self._results_port.get_index()),
+                self.input_port_ticket(self._state_port.get_index()),
+            },
+        )
 
     def _geometry_slot(self, geometry_id):
         frame_id = self._inspector.GetFrameId(geometry_id)
