@@ -161,5 +161,14 @@ def test_outputs_are_the_closed_form_profile(ramp_fraction, rest_before):
     breaks = rest_before + np.array([0, tau, h - tau, h, h + tau, 2 * h - tau, 2 * h])
     times = np.concatenate([np.linspace(0.0, 1.3, 401), breaks, [5.0]])
     for t in times:
-        for got, want in zip(_outputs(system, context, t), system.desired(t)):
+        outputs = zip(_outputs(system, context, t), system.desired(t), strict=True)
+        for got, want in outputs:
             np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+
+
+def test_every_port_has_its_getter(trajectory):
+    _, system, _ = trajectory
+    for i in range(system.num_output_ports()):
+        name = system.get_output_port(i).get_name()
+        port = getattr(system, f"get_{name}_output_port")()
+        assert (port.get_name(), port.get_index()) == (name, i)

@@ -604,3 +604,20 @@ def test_full_task_at_orientation_singularity_is_a_clear_error():
     _fix(controller, context, q, np.zeros(N), Mode.NOMINAL)
     with pytest.raises(RuntimeError, match="roll-pitch-yaw singularity"):
         controller.GetOutputPort("actuation").Eval(context)
+
+
+def test_every_port_has_its_getter():
+    # get_<name>_<kind>_port returns the port of that name, for every port.
+    from lwr_safety.plant import make_arm_plant
+    from lwr_safety.scenario import ControllerConfig
+
+    controller = TaskSpaceController(make_arm_plant(), ControllerConfig())
+    for kind, count, get in (
+        ("input", controller.num_input_ports(), controller.get_input_port),
+        ("output", controller.num_output_ports(), controller.get_output_port),
+    ):
+        assert count == {"input": 6, "output": 5}[kind]  # The README's table.
+        for i in range(count):
+            name = get(i).get_name()
+            port = getattr(controller, f"get_{name}_{kind}_port")()
+            assert (port.get_name(), port.get_index()) == (name, i)

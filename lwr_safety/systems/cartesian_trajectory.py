@@ -190,6 +190,18 @@ class CartesianTrajectory(Diagram):
             )
         return PiecewisePolynomial(pieces, breaks)
 
+    def get_x_desired_output_port(self):
+        """The ``x_desired`` output port (6)."""
+        return self.GetOutputPort("x_desired")
+
+    def get_xdot_desired_output_port(self):
+        """The ``xdot_desired`` output port (6)."""
+        return self.GetOutputPort("xdot_desired")
+
+    def get_xddot_desired_output_port(self):
+        """The ``xddot_desired`` output port (6)."""
+        return self.GetOutputPort("xddot_desired")
+
     @property
     def start_position(self) -> np.ndarray:
         """The start point of the line in W (m)."""

@@ -482,9 +482,37 @@ class TaskSpaceController(LeafSystem):
         """The ``residual`` input port."""
         return self._residual_port
 
+    def get_x_desired_input_port(self):
+        """The ``x_desired`` input port (6)."""
+        return self._x_desired_port
+
+    def get_xdot_desired_input_port(self):
+        """The ``xdot_desired`` input port (6)."""
+        return self._xdot_desired_port
+
+    def get_xddot_desired_input_port(self):
+        """The ``xddot_desired`` input port (6)."""
+        return self._xddot_desired_port
+
     def get_actuation_output_port(self):
         """The ``actuation`` output port (saturated torque)."""
         return self._actuation_port
+
+    def get_actuation_unsaturated_output_port(self):
+        """The ``actuation_unsaturated`` output port (the law's torque)."""
+        return self._actuation_unsaturated_port
+
+    def get_x_output_port(self):
+        """The ``x`` output port: the task coordinates at the state (6)."""
+        return self._x_port
+
+    def get_task_error_output_port(self):
+        """The ``task_error`` output port: x_d - x, angles wrapped (6)."""
+        return self._task_error_port
+
+    def get_task_error_rate_output_port(self):
+        """The ``task_error_rate`` output port: xdot_d - xdot (6)."""
+        return self._task_error_rate_port
 
     @property
     def backend(self) -> str:
