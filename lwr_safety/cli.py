@@ -8,9 +8,11 @@
     lwr-safety reproduce [--out DIR] [--force] [--no-html] [--no-hydroelastic]
                          [--set FIELD=VALUE ...]
     lwr-safety sweep SCENARIO FIELD VALUE [VALUE ...] [--set FIELD=VALUE ...]
-                     [--out DIR] [--force] [--jobs N]
+                     [--out DIR] [--force] [--jobs N | --scheduler ADDRESS]
+                     [--save-results] [--quiet]
     lwr-safety compare [--base SCENARIO] [--set FIELD=VALUE ...] [--out DIR]
-                       [--force] [--jobs N]
+                       [--force] [--jobs N | --scheduler ADDRESS]
+                       [--save-results] [--quiet]
 
 SCENARIO is a shipped scenario's name (``lwr-safety list``) or a path to a
 YAML file: text with a folder separator or ending in ``.yaml``/``.yml`` is a
@@ -25,15 +27,22 @@ line on stderr with exit status 2, before any simulation; a simulation that
 fails reports one line with status 1 and saves what it computed, marked
 partial (``--debug``, accepted before or after the command, shows the
 traceback instead).
+
+The study verbs (``sweep``, ``compare``) run on Dask distributed
+(:mod:`lwr_safety.engine`) and write their table into ``--out`` as the runs
+finish: a rerun of the same command resumes (``--force`` starts afresh); a
+run that fails is recorded with its error, the others go on, and the exit
+status is 1.
 """
 
 import argparse
+import os
 import signal
 import sys
 import threading
 from pathlib import Path
 
-from lwr_safety.output import atomic_folder, check_writable_target, safe_name
+from lwr_safety.output import check_writable_target, safe_name
 from lwr_safety.scenario import (
     ScenarioError,
     apply_overrides,
@@ -74,6 +83,10 @@ METRIC_UNITS = {
     "final_torque_minus_gravity": "Nm",
 }
 """The unit of each metric of :func:`lwr_safety.metrics.compute_metrics`."""
+
+
+class UsageError(Exception):
+    """A command line that cannot run as given (exit status 2)."""
 
 
 def _format_value(value) -> str:
@@ -223,14 +236,52 @@ def _cmd_reproduce(args) -> int:
     return 0
 
 
-def _write_study(rows, out: Path, stem: str, force: bool) -> None:
-    from lwr_safety.study import format_table, plot_sweep, write_table
+def _study_options(args) -> dict:
+    """The engine's options of a study verb; refuses --jobs with a scheduler."""
+    from lwr_safety.engine import SCHEDULER_ENV
+
+    scheduler = args.scheduler
+    if scheduler is None and os.environ.get(SCHEDULER_ENV, "").strip():
+        scheduler = os.environ[SCHEDULER_ENV]
+    if scheduler is not None and args.jobs is not None:
+        raise UsageError(
+            f"--jobs sets the size of the local cluster; the cluster at "
+            f"{scheduler} (--scheduler or {SCHEDULER_ENV}) runs the study on "
+            "its own workers: give one or the other"
+        )
+    return {
+        "progress": not args.quiet,
+        "jobs": args.jobs,
+        "scheduler": scheduler,
+        "save_results": args.save_results,
+        "force": args.force,
+    }
+
+
+def _finish_study(rows, scenario, out: Path, stem: str) -> int:
+    """Prints the table, writes the figure and the scenario; 1 if a run failed."""
+    from lwr_safety.output import atomic_file, atomic_write_text
+    from lwr_safety.scenario import scenario_to_yaml
+    from lwr_safety.study import failed_rows, format_table, plot_sweep
 
     print(format_table(rows))
-    with atomic_folder(out, force=force) as tmp:
-        write_table(rows, tmp / f"{stem}.csv")
-        plot_sweep(rows, "value").savefig(tmp / f"{stem}.png", dpi=110)
-    print(f"table in {out / f'{stem}.csv'}, figure in {out / f'{stem}.png'}")
+    atomic_write_text(out / "scenario.yaml", scenario_to_yaml(scenario))
+    with atomic_file(out / f"{stem}.png") as tmp:
+        plot_sweep(rows, "value").savefig(tmp, dpi=110, format="png")
+    print(
+        f"table in {out / f'{stem}.csv'} and {stem}.parquet, figure in "
+        f"{out / f'{stem}.png'}, base scenario in {out / 'scenario.yaml'}"
+    )
+    failed = failed_rows(rows)
+    if failed:
+        first = failed[0]
+        _error(
+            f"{len(failed)} of {len(rows)} runs failed, the first "
+            f"{first['overrides']}: {first['error']} (rerun the same command to "
+            "run the failed ones again)"
+        )
+        return EXIT_FAILURE
+    return 0
 
 
 def _cmd_sweep(args) -> int:
@@ -239,12 +290,10 @@ def _cmd_sweep(args) -> int:
     scenario = apply_overrides(load_scenario(args.scenario), args.overrides)
     sweep_scenarios(scenario, args.field, args.values)  # validates every value
     default = Path("results") / safe_name(f"sweep_{scenario.name}_{args.field}")
-    out = check_writable_target(args.out or default, force=args.force)
-    rows = sweep(
-        scenario, args.field, args.values, progress=not args.quiet, jobs=args.jobs
-    )
-    _write_study(rows, out, "sweep", args.force)
-    return 0
+    out = Path(args.out or default)
+    options = _study_options(args)
+    rows = sweep(scenario, args.field, args.values, out=out, **options)
+    return _finish_study(rows, scenario, out, "sweep")
 
 
 def _cmd_compare(args) -> int:
@@ -252,10 +301,10 @@ def _cmd_compare(args) -> int:
 
     base = apply_overrides(load_scenario(args.base), args.overrides)
     strategy_scenarios(base)  # validates every strategy on this base
-    out = check_writable_target(args.out or "results/compare", force=args.force)
-    rows = compare_strategies(base, progress=not args.quiet, jobs=args.jobs)
-    _write_study(rows, out, "compare", args.force)
-    return 0
+    out = Path(args.out or "results/compare")
+    options = _study_options(args)
+    rows = compare_strategies(base, out=out, **options)
+    return _finish_study(rows, base, out, "compare")
 
 
 def _jobs(text: str) -> int:
@@ -270,15 +319,35 @@ def _jobs(text: str) -> int:
         ) from None
 
 
-def _add_jobs_option(parser: argparse.ArgumentParser) -> None:
-    """The ``--jobs N`` option of the study verbs."""
+def _add_study_options(parser: argparse.ArgumentParser) -> None:
+    """The options of the study verbs: where the runs go, what is kept."""
     parser.add_argument(
         "--jobs",
         type=_jobs,
-        default=1,
+        default=None,
         metavar="N",
-        help="runs at a time, one process each (default 1; up to the number "
-        "of cores pays: each run uses one)",
+        help="worker processes of the local Dask cluster (default: one per "
+        "usable core; each run uses one)",
+    )
+    parser.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="run on the Dask cluster of this scheduler, tcp://HOST:PORT "
+        "(default: $LWR_SAFETY_SCHEDULER, else a local cluster)",
+    )
+    parser.add_argument(
+        "--save-results",
+        action="store_true",
+        help="save each run's result folder in OUT/<table>_runs/<key>",
+    )
+    parser.add_argument(
+        "--force",
+        action="store_true",
+        help="discard the runs already in the output folder and start afresh "
+        "(without it a rerun skips the runs done)",
+    )
+    parser.add_argument(
+        "--quiet", action="store_true", help="no progress bar and no summary"
     )
 
 
@@ -412,11 +481,10 @@ def make_parser() -> argparse.ArgumentParser:
     p_sweep.add_argument(
         "--out",
         metavar="DIR",
-        help="where sweep.csv and sweep.png go (default results/sweep_<name>_<field>)",
+        help="where sweep.parquet, sweep.csv and sweep.png go (default "
+        "results/sweep_<name>_<field>); a rerun resumes",
     )
-    _add_force_option(p_sweep)
-    p_sweep.add_argument("--quiet", action="store_true", help="no progress lines")
-    _add_jobs_option(p_sweep)
+    _add_study_options(p_sweep)
     p_sweep.set_defaults(func=_cmd_sweep)
 
     p_cmp = sub.add_parser(
@@ -434,11 +502,10 @@ def make_parser() -> argparse.ArgumentParser:
     p_cmp.add_argument(
         "--out",
         metavar="DIR",
-        help="where compare.csv and compare.png go (default results/compare)",
+        help="where compare.parquet, compare.csv and compare.png go (default "
+        "results/compare); a rerun resumes",
     )
-    _add_force_option(p_cmp)
-    p_cmp.add_argument("--quiet", action="store_true", help="no progress lines")
-    _add_jobs_option(p_cmp)
+    _add_study_options(p_cmp)
     p_cmp.set_defaults(func=_cmd_compare)
     return parser
 
@@ -462,7 +529,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except ScenarioError as e:
+    except (ScenarioError, UsageError) as e:
         if args.debug:
             raise
         _error(str(e))

@@ -283,7 +283,7 @@ def connect(
         _announce(announce, client, "the given client")
         yield client
         return
-    source = "scheduler"
+    source = "the scheduler given"
     if scheduler is None and os.environ.get(SCHEDULER_ENV, "").strip():
         scheduler, source = os.environ[SCHEDULER_ENV], SCHEDULER_ENV
     from distributed import Client
@@ -300,7 +300,8 @@ def connect(
         except OSError as e:
             raise SchedulerError(
                 f"cannot reach a Dask scheduler at {address} ({source}) within "
-                f"{CONNECT_TIMEOUT:g} s: {_one_line(e)}"
+                f"{CONNECT_TIMEOUT:g} s: is it running, and is its port open "
+                f"from here? ({_one_line(e)})"
             ) from None
         try:
             _announce(announce, remote, f"the cluster at {address}")
@@ -310,7 +311,7 @@ def connect(
         return
     from distributed import LocalCluster
 
-    with warnings.catch_warnings():
+    with warnings.catch_warnings(), _sigint_ignored():
         # A busy 8787 moves the dashboard to another port, which is printed.
         warnings.filterwarnings("ignore", message="Port .* is already in use")
         cluster = LocalCluster(
@@ -318,6 +319,7 @@ def connect(
             threads_per_worker=1,
             processes=True,
             dashboard_address=":8787",
+            preload=["lwr_safety.engine"],  # dask_setup: Ctrl-C is ours
         )
     try:
         local = Client(cluster)
@@ -333,6 +335,45 @@ def connect(
             local.close()
     finally:
         cluster.close()
+
+
+@contextlib.contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """Ignores Ctrl-C while a local cluster starts: its workers inherit that.
+
+    Ctrl-C in a terminal reaches every process of the foreground group: the
+    local cluster's workers would each print a traceback. This process
+    handles it (cancels the runs, closes the cluster) and the workers, which
+    keep the ignored signal from their start, stay quiet.
+    """
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def dask_setup(worker) -> None:
+    """Worker preload of the local cluster: its workers ignore Ctrl-C.
+
+    Run by Dask in each worker process as it starts, restarted ones (after a
+    worker was killed) included, which do not inherit
+    :func:`_sigint_ignored`'s setting.
+    """
+    import logging
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # The runs cancelled by Ctrl-C are expected: no warning for each.
+    logging.getLogger("distributed.worker.state_machine").setLevel(logging.ERROR)
 
 
 def _announce(announce: bool, client, where: str) -> None:
@@ -573,6 +614,7 @@ class _Progress:
         return "~" + _clock(elapsed / finished * (self.total - self.done))
 
     def started(self) -> None:
+        self.start = time.perf_counter()  # the runs' clock, not the cluster's
         if self.progress is True and self.first:
             print(
                 f"{self.first} of {self.total} runs done already (kept); "
@@ -798,6 +840,11 @@ class _Batch:
         self.progress = _check_progress(progress)
         self.options = {"client": client, "scheduler": scheduler}
         self.workers = _check_workers(workers)
+        address = scheduler
+        if client is None and address is None:
+            address = os.environ.get(SCHEDULER_ENV, "").strip() or None
+        if address is not None:  # refused before any file is touched
+            check_scheduler_address(address)
         self.save_results = bool(save_results)
         self.labels = [dict(labels(t)) if labels else {} for t in self.tasks]
         self.table = (
@@ -816,6 +863,16 @@ class _Batch:
                 self._write(final=False)
                 try:
                     self._run()
+                except KeyboardInterrupt:
+                    if self.progress is True:
+                        print(
+                            f"interrupted: the {len(self.rows)} runs done are kept "
+                            f"in {self.table.shown / self.table.parquet.name}; the "
+                            "same call (command) again runs the others",
+                            file=sys.stderr,
+                            flush=True,
+                        )
+                    raise
                 finally:
                     self._write(final=True)
         return self._ordered()
