@@ -476,7 +476,10 @@ class _Table:
         self.errors = self.folder / f"{name}_errors.log"
 
     def check(self) -> None:
-        """Refuses a file, or a non-empty folder that is not a study's."""
+        """Refuses a file, a non-empty folder that is not a study's, no access.
+
+        Creates the missing parents, not the folder itself.
+        """
         folder = self.folder
         if folder.exists() and not folder.is_dir():
             raise OSError(
@@ -490,14 +493,18 @@ class _Table:
                 "lwr-safety result: it is never written into; choose a new or "
                 "empty folder",
             )
-        probe_writable(folder, self.shown)
+        probe_writable(folder if folder.is_dir() else folder.parent, self.shown)
 
-    def load(self, keys: Sequence[str]) -> dict[str, list[dict]]:
-        """The rows of the runs done already (failed ones are run again)."""
+    def load(self, keys: Sequence[str], clear: bool = False) -> dict[str, list[dict]]:
+        """The rows of the runs done already (failed ones are run again).
+
+        With ``force``, none; ``clear`` then removes the old table.
+        """
         if self.force:
-            for path in (self.parquet, self.csv, self.errors):
-                path.unlink(missing_ok=True)
-            shutil.rmtree(self.runs, ignore_errors=True)
+            if clear:
+                for path in (self.parquet, self.csv, self.errors):
+                    path.unlink(missing_ok=True)
+                shutil.rmtree(self.runs, ignore_errors=True)
             return {}
         if not self.parquet.exists():
             if self.csv.exists():
@@ -854,34 +861,62 @@ class _Batch:
         self.failures: list[tuple] = []
 
     def run(self) -> list[dict]:
-        if self.table is None:
-            self._run()
-        else:
-            self.table.check()
-            with folder_lock(self.table.folder):
-                self.rows = self.table.load(self.keys)
-                self._write(final=False)
-                try:
-                    self._run()
-                except KeyboardInterrupt:
-                    if self.progress is True:
-                        print(
-                            f"interrupted: the {len(self.rows)} runs done are kept "
-                            f"in {self.table.shown / self.table.parquet.name}; the "
-                            "same call (command) again runs the others",
-                            file=sys.stderr,
-                            flush=True,
-                        )
-                    raise
-                finally:
-                    self._write(final=True)
+        table = self.table
+        if table is not None:
+            table.check()
+            self.rows = table.load(self.keys)  # read only: what is left to do
+        todo = [i for i, key in enumerate(self.keys) if key not in self.rows]
+        bar = _Progress(self.progress, len(self.tasks), len(self.tasks) - len(todo))
+        if not todo:
+            bar.started()
+            self._summary()
+            return self._ordered()
+        # The cluster first: an unreachable scheduler leaves ``out`` untouched.
+        with self._client(len(todo)) as client:
+            if table is None:
+                self._on(client, todo, bar)
+            else:
+                with folder_lock(table.folder):
+                    self.rows = table.load(self.keys, clear=True)  # under the lock
+                    todo = [i for i, k in enumerate(self.keys) if k not in self.rows]
+                    self._write(final=False)
+                    try:
+                        self._on(client, todo, bar)
+                    except KeyboardInterrupt:
+                        self._interrupted()
+                        raise
+                    finally:
+                        self._write(final=True)
+        self._summary()
         return self._ordered()
+
+    def _client(self, n_todo: int):
+        workers = self.workers
+        local = (
+            self.options["client"] is None
+            and self.options["scheduler"] is None
+            and not os.environ.get(SCHEDULER_ENV, "").strip()
+        )
+        if local:  # no more workers than runs to do: each costs a start-up
+            workers = min(workers or usable_cores(), n_todo)
+        return connect(workers=workers, announce=self.progress is True, **self.options)
+
+    def _interrupted(self) -> None:
+        if self.progress is True:
+            print(
+                f"interrupted: the {len(self.rows)} runs done are kept in "
+                f"{self.table.shown / self.table.parquet.name}; the same call "
+                "(command) again runs the others",
+                file=sys.stderr,
+                flush=True,
+            )
 
     def _ordered(self) -> list[dict]:
         return [r for key in self.keys if key in self.rows for r in self.rows[key]]
 
     def _write(self, final: bool) -> None:
         table = self.table
+        table.folder.mkdir(exist_ok=True)
         records = self._ordered()
         if self.rows or final:
             table.write(records)
@@ -916,27 +951,6 @@ class _Batch:
             what = _describe(self.labels[i], key)
             self.failures.append((key, what, outcome["error"], outcome["traceback"]))
         return rows
-
-    def _run(self) -> None:
-        todo = [i for i, key in enumerate(self.keys) if key not in self.rows]
-        bar = _Progress(self.progress, len(self.tasks), len(self.tasks) - len(todo))
-        if not todo:
-            bar.started()
-            self._summary()
-            return
-        workers = self.workers
-        local = (
-            self.options["client"] is None
-            and self.options["scheduler"] is None
-            and not os.environ.get(SCHEDULER_ENV, "").strip()
-        )
-        if local:  # no more workers than runs to do: each costs a start-up
-            workers = min(workers or usable_cores(), len(todo))
-        with connect(
-            workers=workers, announce=self.progress is True, **self.options
-        ) as client:
-            self._on(client, todo, bar)
-        self._summary()
 
     def _on(self, client, todo: list[int], bar: _Progress) -> None:
         from distributed import as_completed

@@ -1,8 +1,17 @@
 """Shared fixtures."""
 
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
 import pytest
 
 from lwr_safety.scenario import load_scenario
+
+TESTS_DIR = Path(__file__).parent
 
 
 def _backend_line() -> str:
@@ -62,3 +71,107 @@ def paper_results(reproduce_dir):
     return {
         name: SimulationResult.load(reproduce_dir / name) for name in PAPER_SCENARIOS
     }
+
+
+def dask_command(name: str) -> list[str]:
+    """The ``dask NAME`` command of this interpreter's environment (not PATH's)."""
+    return [str(Path(sys.executable).parent / "dask"), name]
+
+
+def _stop(processes) -> None:
+    """Ends the processes started by a fixture: SIGTERM, then SIGKILL."""
+    for process in processes:
+        if process.poll() is None:
+            process.terminate()
+    for process in processes:
+        try:
+            process.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait(timeout=15)
+
+
+@pytest.fixture(scope="session")
+def dask_scheduler(tmp_path_factory):
+    """The address of a real ``dask scheduler`` with two ``dask worker``s.
+
+    All three are processes of their own on 127.0.0.1, started from this
+    interpreter's environment, the workers with one thread each, a nanny
+    (which restarts a killed worker) and this folder on their PYTHONPATH (for
+    ``study_tasks``). Their logs are in the fixture's temporary folder.
+    """
+    folder = tmp_path_factory.mktemp("dask")
+    env = dict(os.environ)
+    env.pop("LWR_SAFETY_SCHEDULER", None)
+    env["PYTHONPATH"] = os.pathsep.join(
+        p for p in (str(TESTS_DIR), env.get("PYTHONPATH")) if p
+    )
+    file = folder / "scheduler.json"
+    started = []
+
+    def start(args, log):
+        started.append(
+            subprocess.Popen(
+                args,
+                cwd=folder,
+                env=env,
+                stdin=subprocess.DEVNULL,
+                stdout=(folder / log).open("w"),
+                stderr=subprocess.STDOUT,
+            )
+        )
+
+    try:
+        start(
+            [
+                *dask_command("scheduler"),
+                "--host",
+                "127.0.0.1",
+                "--port",
+                "0",
+                "--no-dashboard",
+                "--scheduler-file",
+                str(file),
+            ],
+            "scheduler.log",
+        )
+        deadline = time.monotonic() + 120
+        while not file.exists() and time.monotonic() < deadline:
+            assert started[0].poll() is None, (folder / "scheduler.log").read_text()
+            time.sleep(0.2)
+        address = json.loads(file.read_text())["address"]
+        for i in range(2):
+            start(
+                [
+                    *dask_command("worker"),
+                    address,
+                    "--nthreads",
+                    "1",
+                    "--nworkers",
+                    "1",
+                    "--host",
+                    "127.0.0.1",
+                    "--no-dashboard",
+                    "--name",
+                    f"w{i}",
+                    "--local-directory",
+                    str(folder),
+                ],
+                f"worker{i}.log",
+            )
+        from distributed import Client
+
+        with Client(address, timeout=60) as client:
+            client.wait_for_workers(2, timeout=180)
+        yield address
+    finally:
+        _stop(reversed(started))
+
+
+@pytest.fixture(scope="session")
+def dask_client(dask_scheduler):
+    """A client of :func:`dask_scheduler`'s cluster."""
+    from distributed import Client
+
+    with Client(dask_scheduler, timeout=60) as client:
+        yield client
