@@ -1,5 +1,6 @@
 """Test-only helpers shared by several test files (not fixtures)."""
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -52,17 +53,19 @@ TESTS_DIR = Path(__file__).parent
 the installed package (from the checkout's root it would import the sources)."""
 
 
-def run_cli(*args, cwd=None):
+def run_cli(*args, cwd=None, env=None):
     """Runs ``python -m lwr_safety ARGS`` and returns the completed process.
 
     Args:
         args: the command line's arguments.
         cwd: the working folder; by default the tests' folder (see TESTS_DIR).
+        env: environment variables to set for it (on top of this process's).
     """
     return subprocess.run(
         [sys.executable, "-m", "lwr_safety", *args],
         capture_output=True,
         text=True,
         cwd=TESTS_DIR if cwd is None else cwd,
+        env=None if env is None else {**os.environ, **env},
         timeout=300,
     )

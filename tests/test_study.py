@@ -1,15 +1,15 @@
 """lwr_safety.study: sweeps, the comparison of strategies and the sweep verbs.
 
 The runs are short (0.45 s): through the first strike of link 4 on the sphere
-at t = 0.40 s, so that every reaction is exercised.
+at t = 0.40 s, so that every reaction is exercised. They run on the test
+session's Dask cluster (the ``dask_client`` fixture), the CLI's on a local
+cluster of their own.
 """
 
 import csv
-import os
-import signal
-from concurrent.futures.process import BrokenProcessPool
 
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 from helpers import run_cli
 from matplotlib.figure import Figure
@@ -26,6 +26,7 @@ from lwr_safety.study import (
     compare_strategies,
     format_table,
     plot_sweep,
+    row_from_result,
     strategy_scenarios,
     sweep,
     sweep_scenarios,
@@ -51,8 +52,8 @@ def same_metrics(row, result):
 
 
 @pytest.fixture(scope="module")
-def compare_rows():
-    return compare_strategies(short("no_relaxation"))
+def compare_rows(dask_client):
+    return compare_strategies(short("no_relaxation"), client=dask_client)
 
 
 @pytest.fixture(scope="module")
@@ -61,12 +62,18 @@ def reflex_run():
 
 
 @pytest.fixture(scope="module")
-def relax_sweep(compare_rows):
+def relax_sweep(compare_rows, dask_client):
     """orientation_relaxation with r_relax above the peak residual, then 3 Nm."""
     no_relax = compare_rows[0]
     above = 2.0 * no_relax["peak_residual_max"]
     values = [above, 3.0]
-    return values, sweep(short("orientation_relaxation"), "supervisor.r_relax", values)
+    rows = sweep(
+        short("orientation_relaxation"),
+        "supervisor.r_relax",
+        values,
+        client=dask_client,
+    )
+    return values, rows
 
 
 def test_sweep_scenarios_override_one_field_in_order():
@@ -119,75 +126,90 @@ def test_sweep_rows_are_the_direct_runs_in_order(relax_sweep, compare_rows):
     values, rows = relax_sweep
     assert [r["value"] for r in rows] == values
     assert all(r["field"] == "supervisor.r_relax" for r in rows)
-    assert all(list(r) == list(ROW_KEYS) for r in rows)
-    direct = simulate(
-        apply_overrides(
-            short("orientation_relaxation"), [f"supervisor.r_relax={values[0]}"]
-        )
-    )
-    same_metrics(rows[0], direct)
+    assert all(list(r)[: len(ROW_KEYS) - 1] == UNTIMED for r in rows)
+    assert all(r["error"] == "" and r["wall_time"] > 0 for r in rows)
+    assert rows[1]["overrides"] == "supervisor.r_relax=3.0"
+    # The rows of a sequential run, one simulate after another, here.
+    base = short("orientation_relaxation")
+    for row, value in zip(rows, values, strict=True):
+        direct = simulate(apply_overrides(base, [f"supervisor.r_relax={value}"]))
+        same_metrics(row, direct)
+        expected = row_from_result(direct, "supervisor.r_relax", value)
+        for key in UNTIMED:
+            assert row[key] == expected[key], key
     # r_relax = 3 Nm is the shipped orientation_relaxation: the same run.
     for key in UNTIMED[3:]:
         assert rows[1][key] == compare_rows[1][key], key
 
 
-def test_parallel_sweep_gives_the_sequential_rows_in_order(relax_sweep):
+def test_progress_is_called_once_per_run(relax_sweep, dask_client):
     values, rows = relax_sweep
     finished = []
-    parallel = sweep(
+    again = sweep(
         short("orientation_relaxation"),
         "supervisor.r_relax",
         values,
         progress=lambda k, n, row: finished.append((k, n, row["value"])),
-        jobs=2,
+        client=dask_client,
     )
-    assert [r["value"] for r in parallel] == values
-    for ours, theirs in zip(parallel, rows, strict=True):
+    assert [k for k, _, _ in finished] == [1, 2] and {n for _, n, _ in finished} == {2}
+    assert sorted(v for _, _, v in finished) == sorted(values)
+    for ours, theirs in zip(again, rows, strict=True):
         for key in UNTIMED:
             assert ours[key] == theirs[key], key
-    assert [k for k, _, _ in finished] == [1, 2]
-    assert sorted(v for _, _, v in finished) == sorted(values)
 
 
-def test_a_failing_run_in_a_worker_raises_in_the_caller(monkeypatch):
-    # The workers are forks (Linux), so they see this stand-in for one run.
-    def fake_row(scenario, field, value):
-        if value == 4.0:
-            raise RuntimeError("run 4 failed")
-        return {"value": value}
+def test_a_failing_run_is_a_row_and_the_others_go_on(dask_client, tmp_path):
+    # 3 m of line is out of the arm's reach: simulate refuses it as it starts.
+    rows = sweep(
+        apply_overrides(load_scenario("no_relaxation"), ["simulator.duration=0.05"]),
+        "trajectory.length",
+        [0.89, 3.0],
+        client=dask_client,
+        out=tmp_path / "out",
+    )
+    assert rows[0]["error"] == "" and rows[0]["peak_contact_force"] == 0.0
+    assert rows[1]["error"].startswith("ScenarioError: ")
+    assert "trajectory.length" in rows[1]["error"] and "reach" in rows[1]["error"]
+    assert rows[1]["value"] == 3.0 and rows[1]["field"] == "trajectory.length"
+    assert all(rows[1][k] is None for k in UNTIMED[3:])
+    assert study.failed_rows(rows) == [rows[1]]
+    text = format_table(rows)  # a failed run's metrics are "-"
+    assert text.splitlines()[2].split()[:3] == ["3", "-", "-"]
+    assert plot_sweep(rows).axes  # the failed row left out of each panel
+    table = pq.read_table(tmp_path / "out" / "sweep.parquet").to_pylist()
+    assert [r["error"] for r in table] == [r["error"] for r in rows]
 
-    monkeypatch.setattr(study, "_row", fake_row)
-    values = [2.5, 3.0, 4.0, 6.0]
-    with pytest.raises(RuntimeError, match="run 4 failed"):
-        sweep("orientation_relaxation", "supervisor.r_relax", values, jobs=2)
-    rows = sweep("orientation_relaxation", "supervisor.r_relax", [2.5, 3.0], jobs=2)
-    assert rows == [{"value": 2.5}, {"value": 3.0}]
+
+def test_save_results_keeps_each_runs_result(dask_client, tmp_path):
+    from lwr_safety.results import SimulationResult
+
+    base = apply_overrides(load_scenario("no_relaxation"), ["simulator.duration=0.05"])
+    values = [0.0, 0.002]
+    rows = sweep(
+        base,
+        "supervisor.hold_time",
+        values,
+        client=dask_client,
+        out=tmp_path / "out",
+        save_results=True,
+    )
+    for row, value in zip(rows, values, strict=True):
+        assert row["result"] == f"sweep_runs/{row['key']}"
+        saved = SimulationResult.load(tmp_path / "out" / row["result"])
+        assert saved.scenario.supervisor.hold_time == value
+        assert saved.metrics["peak_position_error"] == row["peak_position_error"]
+    # Without out, the rows hold the results themselves.
+    rows = sweep(
+        base, "supervisor.hold_time", values[:1], client=dask_client, save_results=True
+    )
+    assert isinstance(rows[0]["result"], SimulationResult)
+    assert rows[0]["result"].scenario.supervisor.hold_time == 0.0
 
 
-class _TwoArgumentError(Exception):
-    def __init__(self, code, text):
-        super().__init__(f"{code}: {text}")
-
-
-def test_worker_failures_that_cannot_travel_still_end_the_sweep(monkeypatch):
-    # A worker killed mid-run, and an exception that cannot be unpickled,
-    # raise in the caller instead of leaving it waiting forever.
-    def killed(scenario, field, value):
-        if value == 4.0:
-            os.kill(os.getpid(), signal.SIGKILL)
-        return {"value": value}
-
-    values = [2.5, 3.0, 4.0, 6.0]
-    monkeypatch.setattr(study, "_row", killed)
-    with pytest.raises(BrokenProcessPool):
-        sweep("orientation_relaxation", "supervisor.r_relax", values, jobs=2)
-
-    def odd(scenario, field, value):
-        raise _TwoArgumentError(7, "odd")
-
-    monkeypatch.setattr(study, "_row", odd)
-    with pytest.raises(RuntimeError, match="_TwoArgumentError: 7: odd"):
-        sweep("orientation_relaxation", "supervisor.r_relax", values, jobs=2)
+def test_the_same_run_twice_is_refused():
+    with pytest.raises(ScenarioError, match="give the same run"):
+        sweep("orientation_relaxation", "supervisor.r_relax", [3.0, "3.0"])
 
 
 def test_no_strategies_is_no_rows():
@@ -201,8 +223,20 @@ def test_jobs_must_be_a_whole_number_of_at_least_one(jobs):
         ValueError, match=f"jobs must be a whole number >= 1, not {jobs!r}"
     ):
         check_jobs(jobs)
-    with pytest.raises(ValueError, match="jobs"):
-        sweep("orientation_relaxation", "supervisor.r_relax", [3.0], jobs=jobs)
+    if jobs is not None:  # None: the default, one worker per core
+        with pytest.raises(ValueError, match="jobs"):
+            sweep("orientation_relaxation", "supervisor.r_relax", [3.0], jobs=jobs)
+
+
+def test_jobs_with_a_client_is_refused(dask_client):
+    with pytest.raises(ValueError, match="either a client"):
+        sweep(
+            "orientation_relaxation",
+            "supervisor.r_relax",
+            [3.0],
+            jobs=2,
+            client=dask_client,
+        )
 
 
 def test_relaxation_happens_only_below_the_peak_residual(relax_sweep, compare_rows):
@@ -326,6 +360,8 @@ def test_cli_sweep_writes_table_and_figure(tmp_path):
         "simulator.duration=0.03",
         "--out",
         str(out),
+        "--jobs",
+        "1",
         "--quiet",
     )
     assert proc.returncode == 0, proc.stderr
@@ -335,20 +371,29 @@ def test_cli_sweep_writes_table_and_figure(tmp_path):
     assert all(r["field"] == "observer.K_I" for r in table)
     assert (out / "sweep.png").stat().st_size > 0
     assert "observer.K_I" in proc.stdout.splitlines()[0]
+    stored = pq.read_table(out / "sweep.parquet").to_pylist()
+    assert [r["key"] for r in stored] == [r["key"] for r in table]
+    assert [repr(r["peak_residual_max"]) for r in stored] == [
+        r["peak_residual_max [Nm]"] for r in table
+    ]
+    # The same command again: nothing to run, the same table.
+    again = run_cli(*proc.args[3:-3])  # no --jobs 1 --quiet
+    assert again.returncode == 0, again.stderr
+    assert "2 of 2 runs done already" in again.stderr
+    assert pq.read_table(out / "sweep.parquet").to_pylist() == stored
 
 
-def test_cli_compare_writes_one_row_per_strategy(tmp_path):
+def test_cli_compare_writes_one_row_per_strategy(tmp_path, dask_scheduler):
     proc = run_cli(
         "compare",
         "--set",
         "simulator.duration=0.03",
         "--out",
         str(tmp_path),
-        "--quiet",
-        "--jobs",
-        "2",
+        env={"LWR_SAFETY_SCHEDULER": dask_scheduler},
     )
     assert proc.returncode == 0, proc.stderr
+    assert f"runs on the cluster at {dask_scheduler}" in proc.stderr
     with (tmp_path / "compare.csv").open(newline="") as f:
         table = list(csv.DictReader(f))
     assert [r["value"] for r in table] == list(STRATEGIES)
