@@ -309,8 +309,34 @@ def connect(
         finally:
             remote.close()
         return
-    from distributed import LocalCluster
+    local = local_client(workers)
+    try:
+        n = len(local.cluster.workers)
+        where = f"a local cluster of {n} worker process{'es' if n > 1 else ''}"
+        _announce(announce, local, where)
+        yield local
+    finally:
+        local.close()
+        local.cluster.close()
 
+
+def local_client(workers: int | None = None):
+    """A ``distributed.Client`` of a new local cluster, as studies use it.
+
+    One single-threaded worker process per usable core (or ``workers``),
+    which ignore Ctrl-C (this process handles it), the dashboard on port 8787
+    or, if that is taken, another (``client.dashboard_link``). For a notebook
+    or a script that runs several studies on one cluster::
+
+        client = local_client()
+        rows = sweep(..., client=client)
+
+    Close it with ``client.close(); client.cluster.close()`` (or let the
+    interpreter end).
+    """
+    from distributed import Client, LocalCluster
+
+    workers = _check_workers(workers)
     with warnings.catch_warnings(), _sigint_ignored():
         # A busy 8787 moves the dashboard to another port, which is printed.
         warnings.filterwarnings("ignore", message="Port .* is already in use")
@@ -322,19 +348,10 @@ def connect(
             preload=["lwr_safety.engine"],  # dask_setup: Ctrl-C is ours
         )
     try:
-        local = Client(cluster)
-        try:
-            n = len(cluster.workers)
-            _announce(
-                announce,
-                local,
-                f"a local cluster of {n} worker process{'es' if n > 1 else ''}",
-            )
-            yield local
-        finally:
-            local.close()
-    finally:
+        return Client(cluster)
+    except BaseException:
         cluster.close()
+        raise
 
 
 @contextlib.contextmanager
@@ -1017,6 +1034,7 @@ __all__ = [
     "check_scheduler_address",
     "connect",
     "failed_rows",
+    "local_client",
     "run_records",
     "run_tasks",
     "task_key",
