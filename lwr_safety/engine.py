@@ -538,7 +538,8 @@ class _Table:
         done: dict[str, list[dict]] = {}
         for record in pq.read_table(self.parquet).to_pylist():
             done.setdefault(record.get("key"), []).append(record)
-        foreign = [k for k in done if k not in set(keys)]
+        wanted = set(keys)
+        foreign = [k for k in done if k not in wanted]
         if foreign:
             raise OutputExistsError(
                 errno.EEXIST,
@@ -981,19 +982,22 @@ class _Batch:
             pure=False,
         )
         index = {f.key: i for f, i in zip(futures, todo, strict=True)}
+        finished = set()
         bar.started()
         try:
             for batch in as_completed(futures).batches():
                 for future in batch:
+                    finished.add(future.key)
                     i = index[future.key]
                     outcome = _outcome(future)
+                    future.release()  # the workers may forget the result
                     self.rows[self.keys[i]] = rows = self._record(i, outcome)
                     bar.update(_describe(self.labels[i], self.keys[i]), outcome, rows)
                 if self.table is not None:
                     self._write(final=False)
         finally:
             bar.close()
-            pending = [f for f in futures if not f.done()]
+            pending = [f for f in futures if f.key not in finished]
             if pending:
                 with contextlib.suppress(Exception):
                     client.cancel(pending)

@@ -167,28 +167,20 @@ def test_table_is_written_and_a_rerun_runs_only_what_is_missing(dask_client, tmp
 
 def test_a_failed_run_is_run_again_by_a_rerun(dask_client, tmp_path):
     out = tmp_path / "study"
-    tasks = [{"x": 1}, {"x": 2}]
-    first = run_tasks(
-        study_tasks.square,
-        [tasks[0], {"x": 2, "fail": True}],
-        out=out,
-        client=dask_client,
-        progress=False,
+    tasks = [{"x": 1}, {"x": 2, "fail": True}]
+    first, rerun = (
+        run_tasks(
+            study_tasks.square, tasks, out=out, client=dask_client, progress=False
+        )
+        for _ in range(2)
     )
     assert list(first["error"] != "") == [False, True]
-    assert (
-        "RuntimeError: task 2 asked to fail" in (out / "study_errors.log").read_text()
-    )
-    # The failed task itself, run again: still failing, still one row.
-    rerun = run_tasks(
-        study_tasks.square,
-        [tasks[0], {"x": 2, "fail": True}],
-        out=out,
-        client=dask_client,
-        progress=False,
-    )
+    log = (out / "study_errors.log").read_text()
+    assert "RuntimeError: task 2 asked to fail" in log and "Traceback" in log
+    # The failed task, run again (still failing: one row); the other kept.
     assert len(rerun) == 2 and rerun["error"].iloc[1].startswith("RuntimeError")
     assert rerun["wall_time"].iloc[0] == first["wall_time"].iloc[0]
+    assert rerun["wall_time"].iloc[1] != first["wall_time"].iloc[1]
 
 
 def test_a_worker_killed_mid_run_has_its_run_done_again(dask_client, tmp_path):
