@@ -361,7 +361,10 @@ def _sigint_ignored() -> Iterator[None]:
     Ctrl-C in a terminal reaches every process of the foreground group: the
     local cluster's workers would each print a traceback. This process
     handles it (cancels the runs, closes the cluster) and the workers, which
-    keep the ignored signal from their start, stay quiet.
+    keep the ignored signal from their start, stay quiet. A Ctrl-C during the
+    cluster's start (seconds) is lost: press it again once the runs go.
+    (Blocking the signal instead would not do: the threads that distributed
+    has started by then would still take it.)
     """
     import signal
     import threading
@@ -440,6 +443,9 @@ def write_csv(records: Sequence[dict], path, columns: Sequence[str], units=None)
     import io
 
     units = units or {}
+    records = [
+        {c: v for c, v in r.items() if not _is_result_object(c, v)} for r in records
+    ]
     text = io.StringIO(newline="")
     writer = csv.writer(text)
     writer.writerow([f"{c} [{units[c]}]" if c in units else c for c in columns])
