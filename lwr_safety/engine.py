@@ -26,6 +26,10 @@ worker) and ``worker`` (the worker's address). With ``out`` it is written as
 rewrite atomic, so that a killed study loses only the runs in flight), and a
 rerun with the same ``out`` skips the runs already done.
 
+A run's warnings (the set-up checks', for instance) are shown by the
+process that runs the study, each once, as a :class:`RunWarning` naming the
+run; the workers print none.
+
 Faults: a run that raises gives a row with its error (one line; the
 tracebacks go to ``out/NAME_errors.log``) and the other runs go on; a worker
 process that dies mid-run (killed, out of memory) has its task run again by
@@ -83,6 +87,10 @@ MANIFEST = "study.json"
 
 class SchedulerError(ConnectionError):
     """The scheduler's address is malformed, or nothing answers there."""
+
+
+class RunWarning(UserWarning):
+    """A warning raised in a run, shown once by the study (not by each run)."""
 
 
 def usable_cores() -> int:
@@ -179,12 +187,21 @@ def _execute(function, task, keep_results: bool) -> dict:
     """Runs one task, in a worker: its rows, or its error, and how it went."""
     start = time.perf_counter()
     error, trace, rows = "", "", [{}]
-    try:
-        rows = _as_rows(function(task))
-    except Exception as e:
-        error = _one_line(f"{type(e).__name__}: {e}")
-        trace = traceback.format_exc()
+    # The run's warnings go back to the driver, which shows each once, instead
+    # of every worker printing them (a worker runs one task at a time).
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("default")
+        try:
+            rows = _as_rows(function(task))
+        except Exception as e:
+            error = _one_line(f"{type(e).__name__}: {e}")
+            trace = traceback.format_exc()
     wall = time.perf_counter() - start
+    said = []
+    for w in caught:
+        text = _one_line(f"{w.category.__name__}: {w.message}")
+        if text not in said:
+            said.append(text)
     results = []
     for row in rows:
         result = row.pop(RESULT_COLUMN, None)
@@ -200,6 +217,7 @@ def _execute(function, task, keep_results: bool) -> dict:
         "traceback": trace,
         "wall_time": wall,
         "worker": _worker_name(),
+        "warnings": said,
     }
 
 
@@ -883,6 +901,7 @@ class _Batch:
         )
         self.rows: dict[str, list[dict]] = {}
         self.failures: list[tuple] = []
+        self.warned: set[str] = set()
 
     def run(self) -> list[dict]:
         table = self.table
@@ -974,6 +993,11 @@ class _Batch:
         if outcome["error"]:
             what = _describe(self.labels[i], key)
             self.failures.append((key, what, outcome["error"], outcome["traceback"]))
+        for text in outcome.get("warnings", ()):
+            if text not in self.warned:
+                self.warned.add(text)
+                what = _describe(self.labels[i], key)
+                warnings.warn(f"{what}: {text}", RunWarning, stacklevel=2)
         return rows
 
     def _on(self, client, todo: list[int], bar: _Progress) -> None:
@@ -1040,6 +1064,7 @@ __all__ = [
     "ENGINE_COLUMNS",
     "RESULT_COLUMN",
     "SCHEDULER_ENV",
+    "RunWarning",
     "SchedulerError",
     "check_scheduler_address",
     "connect",

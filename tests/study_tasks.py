@@ -49,3 +49,11 @@ def calls(folder) -> list[tuple[int, int]]:
     if not path.exists():
         return []
     return [tuple(map(int, line.split())) for line in path.read_text().splitlines()]
+
+
+def warns(task: dict) -> dict:
+    """Warns (the same text for every task), then gives one row."""
+    import warnings
+
+    warnings.warn("the same set-up remark", UserWarning, stacklevel=1)
+    return {"x": task["x"]}

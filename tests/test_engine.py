@@ -24,6 +24,7 @@ from lwr_safety import apply_overrides, load_scenario, simulate
 from lwr_safety.cli import EXIT_FAILURE, EXIT_USAGE, main
 from lwr_safety.engine import (
     ENGINE_COLUMNS,
+    RunWarning,
     SchedulerError,
     check_scheduler_address,
     run_tasks,
@@ -357,3 +358,13 @@ def test_cli_scheduler_errors_are_one_line_exit_2(
     for word in words:
         assert word in lines[0]
     assert not out.exists()  # nothing written
+
+
+def test_a_runs_warnings_are_shown_once_by_the_driver(dask_client):
+    tasks = [{"x": x} for x in range(3)]
+    with pytest.warns(RunWarning) as caught:
+        frame = run_tasks(study_tasks.warns, tasks, client=dask_client, progress=False)
+    assert list(frame["x"]) == [0, 1, 2]
+    texts = [str(w.message) for w in caught if w.category is RunWarning]
+    assert len(texts) == 1
+    assert texts[0].endswith("UserWarning: the same set-up remark")
