@@ -42,7 +42,9 @@ UNTIMED = [k for k in ROW_KEYS if k != "wall_time"]
 
 
 def warm_up() -> None:
-    """In a worker: the package imported and one 10 ms run."""
+    """In a worker: the study's modules imported and one 10 ms run."""
+    import lwr_safety.study  # noqa: F401  (what the tasks' function needs)
+
     simulate(
         apply_overrides(load_scenario("no_relaxation"), ["simulator.duration=0.01"])
     )

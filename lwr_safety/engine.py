@@ -902,6 +902,7 @@ class _Batch:
         self.rows: dict[str, list[dict]] = {}
         self.failures: list[tuple] = []
         self.warned: set[str] = set()
+        self.bar: _Progress | None = None
 
     def run(self) -> list[dict]:
         table = self.table
@@ -909,7 +910,9 @@ class _Batch:
             table.check()
             self.rows = table.load(self.keys)  # read only: what is left to do
         todo = [i for i, key in enumerate(self.keys) if key not in self.rows]
-        bar = _Progress(self.progress, len(self.tasks), len(self.tasks) - len(todo))
+        self.bar = bar = _Progress(
+            self.progress, len(self.tasks), len(self.tasks) - len(todo)
+        )
         if not todo:
             bar.started()
             self._summary()
@@ -996,6 +999,8 @@ class _Batch:
         for text in outcome.get("warnings", ()):
             if text not in self.warned:
                 self.warned.add(text)
+                if self.bar is not None:
+                    self.bar.close()  # the warning on a line of its own
                 what = _describe(self.labels[i], key)
                 warnings.warn(f"{what}: {text}", RunWarning, stacklevel=2)
         return rows
