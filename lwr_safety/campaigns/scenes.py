@@ -8,7 +8,9 @@ kind on which a campaign runs one closed loop:
    azimuth uniformly in [0, 2 pi), horizontal, with the base scenario's
    length and duration (the paper's 0.89 m in 0.9 s). A draw is kept if the
    wrist reaches the whole line, no two non-adjacent links touch at q0
-   (:func:`lwr_safety.scene_search.start_pose_clear`), and the free motion
+   (:func:`lwr_safety.scene_search.start_pose_clear`), the task's pitch is
+   within :data:`MAX_PITCH` (away from the roll-pitch-yaw singularity), and
+   the free motion
    (the base scenario without the sphere, simulated) tracks the line within
    :data:`lwr_safety.scene_search.MAX_FREE_ERROR` with every joint within
    ``max_limit_fraction`` of its position limits (default 1: within them;
@@ -35,6 +37,7 @@ import math
 
 import numpy as np
 
+from lwr_safety.kinematics import task_pose
 from lwr_safety.plant import make_arm_plant
 from lwr_safety.scenario import Scenario, ScenarioError, load_scenario
 from lwr_safety.scene_search import (
@@ -57,6 +60,9 @@ DEPTH_RANGE = (0.003, 0.02)
 """Default range of how deep the free-moving link would sink into it (m)."""
 TIME_WINDOW = (0.15, 0.9)
 """Default window of the free motion in which the sphere is placed (s)."""
+MAX_PITCH = 1.0
+"""Largest |pitch| of the task's orientation at q0 (rad): the roll-pitch-yaw
+angles are singular at +-pi/2 (see :mod:`lwr_safety.kinematics`)."""
 MIN_START_GAP = 0.02
 """Smallest gap between the sphere and the arm at the start pose (m)."""
 
@@ -98,6 +104,10 @@ def _free_motion(rng, base: Scenario, max_attempts: int, max_fraction) -> _FreeM
         direction = np.array([math.cos(azimuth), math.sin(azimuth), 0.0])
         if not start_pose_clear(arm_plant, geometry, q0, direction, length):
             continue
+        context = arm_plant.CreateDefaultContext()
+        arm_plant.SetPositions(context, q0)
+        if abs(task_pose(arm_plant, context)[4]) > MAX_PITCH:
+            continue  # near the roll-pitch-yaw singularity of the task
         try:
             free = simulate(scene_scenario(base, q0, direction))
         except (RuntimeError, ScenarioError):
