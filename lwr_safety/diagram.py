@@ -12,6 +12,17 @@ The plant (arm + sphere) is simulated; the observer, the controller and the
 contact monitor get their own arm-only plant (the robot does not know where
 the sphere is). Loggers sample every signal at the scenario's logging period.
 
+Real-robot conditions, each off by default (the diagram is then the one
+above): with ``sensing`` options a JointSensing block between the plant's
+state and the controller, the observer (and a dynamic threshold) makes them
+all see the same measured state; with torque noise or delay an
+ActuatorModel between the controller's hold and the plant applies a torque
+other than the commanded one, which the observer keeps integrating (as on
+the real robot); ``model_error`` puts a payload and JointFriction in the
+simulated plant and the errors on the inertias in the robot's model
+(:mod:`lwr_safety.model_error`); ``supervisor.threshold: dynamic`` adds a
+DynamicThreshold feeding the supervisor's ``threshold`` input.
+
 With ``controller.period`` > 0 the controller is sampled: Drake
 ZeroOrderHolds between its ``actuation`` (and ``actuation_unsaturated``)
 and the plant (and the loggers) latch the torque computed at each sample
@@ -25,6 +36,7 @@ the coming period (the plant's net actuation still holds the previous one).
 """
 
 import dataclasses as dc
+import functools
 
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
@@ -37,11 +49,16 @@ from pydrake.systems.primitives import (
 )
 
 from lwr_safety.kinematics import task_pose
+from lwr_safety.model_error import friction_coefficients, robot_model
 from lwr_safety.plant import add_scene_plant, make_arm_plant
-from lwr_safety.scenario import Scenario, as_scenario
+from lwr_safety.scenario import Scenario, as_scenario, sensing_needs_samples
+from lwr_safety.systems.actuator_model import ActuatorModel
 from lwr_safety.systems.cartesian_trajectory import CartesianTrajectory
 from lwr_safety.systems.collision_supervisor import CollisionSupervisor
 from lwr_safety.systems.contact_monitor import ContactMonitor
+from lwr_safety.systems.dynamic_threshold import DynamicThreshold
+from lwr_safety.systems.joint_friction import JointFriction, friction_torque
+from lwr_safety.systems.joint_sensing import JointSensing
 from lwr_safety.systems.momentum_observer import MomentumObserver
 from lwr_safety.systems.task_space_controller import TaskSpaceController
 
@@ -61,6 +78,12 @@ class DiagramParts:
         holds: with a sampled controller, the ZeroOrderHolds of its
             ``actuation`` and ``actuation_unsaturated`` outputs, by output
             name; empty otherwise.
+        sensing: the JointSensing block, when the scenario measures the
+            state with error; None otherwise.
+        actuator: the ActuatorModel, with torque noise or delay; else None.
+        friction: the plant's JointFriction, with ``model_error.friction``.
+        threshold: the DynamicThreshold, with ``supervisor.threshold:
+            dynamic``; else None.
     """
 
     plant: MultibodyPlant
@@ -75,6 +98,10 @@ class DiagramParts:
     loggers: dict[str, VectorLogSink]
     meshcat: object = None
     holds: dict[str, ZeroOrderHold] = dc.field(default_factory=dict)
+    sensing: JointSensing | None = None
+    actuator: ActuatorModel | None = None
+    friction: JointFriction | None = None
+    threshold: DynamicThreshold | None = None
 
 
 def initial_task_pose(arm_plant: MultibodyPlant, q0) -> np.ndarray:
@@ -117,8 +144,9 @@ def build_diagram(scenario: Scenario, meshcat=None) -> tuple[Diagram, DiagramPar
     check_meshcat(meshcat, "build_diagram")
     builder = DiagramBuilder()
     plant, scene_graph, arm = add_scene_plant(builder, scenario)
-    arm_plant = make_arm_plant(scenario.robot)
+    arm_plant = make_arm_plant(*robot_model(scenario))
     n = arm_plant.num_velocities()
+    model_error = scenario.model_error
 
     x_start = initial_task_pose(arm_plant, scenario.robot.q0)
     backend = scenario.simulator.backend
@@ -126,6 +154,15 @@ def build_diagram(scenario: Scenario, meshcat=None) -> tuple[Diagram, DiagramPar
     trajectory = builder.AddNamedSystem(
         "trajectory", CartesianTrajectory(scenario.trajectory, x_start)
     )
+    observer_friction = None
+    if scenario.observer.friction:
+        viscous, coulomb = friction_coefficients(model_error, with_error=False)
+        observer_friction = functools.partial(
+            friction_torque,
+            viscous=viscous,
+            coulomb=coulomb,
+            velocity=model_error.friction_velocity,
+        )
     observer = builder.AddNamedSystem(
         "observer",
         MomentumObserver(
@@ -133,6 +170,7 @@ def build_diagram(scenario: Scenario, meshcat=None) -> tuple[Diagram, DiagramPar
             np.asarray(scenario.observer.K_I),
             backend=backend,
             period=scenario.observer.period,
+            friction=observer_friction,
         ),
     )
     controller = builder.AddNamedSystem(
@@ -153,6 +191,38 @@ def build_diagram(scenario: Scenario, meshcat=None) -> tuple[Diagram, DiagramPar
     )
 
     state = plant.get_state_output_port(arm)
+    # What the robot measures: the controller, the observer and the dynamic
+    # threshold read the same measured state.
+    measured = state
+    sensing_config = scenario.sensing
+    sensing = None
+    if sensing_config.encoder_resolution > 0 or sensing_needs_samples(sensing_config):
+        sensing = builder.AddNamedSystem(
+            "joint_sensing",
+            JointSensing(
+                n,
+                scenario.controller.period or scenario.supervisor.period,
+                encoder_resolution=sensing_config.encoder_resolution,
+                velocity=sensing_config.velocity,
+                velocity_noise=sensing_config.velocity_noise,
+                velocity_cutoff=sensing_config.velocity_cutoff,
+                seed=sensing_config.seed,
+            ),
+        )
+        builder.Connect(state, sensing.get_input_port())
+        measured = sensing.GetOutputPort("measured_state")
+    friction = None
+    if model_error.friction:
+        viscous, coulomb = friction_coefficients(model_error, with_error=True)
+        friction = builder.AddNamedSystem(
+            "joint_friction",
+            JointFriction(viscous, coulomb, model_error.friction_velocity),
+        )
+        builder.Connect(state, friction.get_input_port())
+        builder.Connect(
+            friction.get_output_port(),
+            plant.get_applied_generalized_force_input_port(),
+        )
     actuation = controller.GetOutputPort("actuation")
     actuation_unsaturated = controller.GetOutputPort("actuation_unsaturated")
     residual = observer.GetOutputPort("residual")
@@ -186,13 +256,48 @@ def build_diagram(scenario: Scenario, meshcat=None) -> tuple[Diagram, DiagramPar
         builder.Connect(
             trajectory.GetOutputPort(port_name), controller.GetInputPort(port_name)
         )
-    builder.Connect(state, controller.GetInputPort("state"))
-    builder.Connect(state, observer.GetInputPort("state"))
+    builder.Connect(measured, controller.GetInputPort("state"))
+    builder.Connect(measured, observer.GetInputPort("state"))
     builder.Connect(state, monitor.GetInputPort("state"))
-    builder.Connect(actuation, plant.get_actuation_input_port(arm))
+    actuator = None
+    if any(v > 0 for v in sensing_config.torque_noise) or sensing_config.torque_delay:
+        # Between the hold and the plant: the observer keeps the commanded
+        # torque (``applied`` above), as the real robot's does.
+        actuator = builder.AddNamedSystem(
+            "actuator_model",
+            ActuatorModel(
+                n,
+                scenario.controller.period,
+                torque_noise=sensing_config.torque_noise,
+                delay=sensing_config.torque_delay,
+                seed=sensing_config.seed,
+            ),
+        )
+        builder.Connect(actuation, actuator.get_input_port())
+        builder.Connect(actuator.get_output_port(), plant.get_actuation_input_port(arm))
+    else:
+        builder.Connect(actuation, plant.get_actuation_input_port(arm))
     builder.Connect(applied, observer.GetInputPort("actuation"))
     builder.Connect(residual, controller.GetInputPort("residual"))
     builder.Connect(residual, supervisor.GetInputPort("residual"))
+    threshold = None
+    sup_config = scenario.supervisor
+    if sup_config.threshold == "dynamic":
+        threshold = builder.AddNamedSystem(
+            "dynamic_threshold",
+            DynamicThreshold(
+                sup_config.r_low,
+                sup_config.threshold_velocity_gain,
+                sup_config.threshold_torque_gain,
+                scenario.observer.K_I,
+                sup_config.period,
+            ),
+        )
+        builder.Connect(measured, threshold.GetInputPort("state"))
+        builder.Connect(applied, threshold.GetInputPort("actuation"))
+        builder.Connect(
+            threshold.get_output_port(), supervisor.GetInputPort("threshold")
+        )
     builder.Connect(supervisor.GetOutputPort("mode"), controller.GetInputPort("mode"))
     builder.Connect(
         plant.get_contact_results_output_port(),
@@ -214,6 +319,13 @@ def build_diagram(scenario: Scenario, meshcat=None) -> tuple[Diagram, DiagramPar
         "collision_index": supervisor.GetOutputPort("collision_index"),
         "residual_max": supervisor.GetOutputPort("residual_max"),
     }
+    # Logged only when they differ from the signals above.
+    if sensing is not None:
+        sources["measured_state"] = measured
+    if actuator is not None:
+        sources["tau_applied"] = actuator.get_output_port()
+    if threshold is not None:
+        sources["threshold"] = threshold.get_output_port()
     loggers = {}
     for name, port in sources.items():
         logger = LogVectorOutput(port, builder, period)
@@ -254,5 +366,9 @@ def build_diagram(scenario: Scenario, meshcat=None) -> tuple[Diagram, DiagramPar
         loggers=loggers,
         meshcat=meshcat,
         holds=holds,
+        sensing=sensing,
+        actuator=actuator,
+        friction=friction,
+        threshold=threshold,
     )
     return diagram, parts

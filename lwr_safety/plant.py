@@ -69,7 +69,9 @@ def arm_model_path() -> Path:
 
 
 def add_arm(
-    plant: MultibodyPlant, robot: RobotConfig | None = None
+    plant: MultibodyPlant,
+    robot: RobotConfig | None = None,
+    model_text: str | None = None,
 ) -> ModelInstanceIndex:
     """Adds the LWR to ``plant`` (not finalized), its base welded to the world.
 
@@ -77,12 +79,17 @@ def add_arm(
         plant: a plant that is not finalized yet.
         robot: the scenario's robot options (reflected inertias); None for the
             model file as it is.
+        model_text: the URDF text to parse instead of the model file (e.g.
+            with the masses of :func:`lwr_safety.model_error.robot_model`).
 
     Returns:
         The arm's model instance.
     """
     parser = Parser(plant)
-    (instance,) = parser.AddModels(str(arm_model_path()))
+    if model_text is None:
+        (instance,) = parser.AddModels(str(arm_model_path()))
+    else:
+        (instance,) = parser.AddModelsFromString(model_text, "urdf")
     plant.WeldFrames(
         plant.world_frame(), plant.GetFrameByName(BASE_LINK, instance), RigidTransform()
     )
@@ -164,12 +171,18 @@ def add_scene_plant(builder: DiagramBuilder, scenario):
         scenario: a :class:`lwr_safety.scenario.Scenario`.
 
     Returns:
-        (plant, scene_graph, arm instance), the plant finalized.
+        (plant, scene_graph, arm instance), the plant finalized. A payload
+        (``model_error.payload_mass`` > 0) is welded to the flange.
     """
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
     plant.set_name("plant")
     plant.set_contact_model(ContactModel.kHydroelasticWithFallback)
     instance = add_arm(plant, scenario.robot)
+    model_error = scenario.model_error
+    if model_error.payload_mass > 0:
+        from lwr_safety.model_error import add_payload
+
+        add_payload(plant, instance, model_error.payload_mass, model_error.payload_com)
     if scenario.obstacle.enabled:
         add_obstacle(plant, scenario.obstacle)
     plant.Finalize()
@@ -177,15 +190,19 @@ def add_scene_plant(builder: DiagramBuilder, scenario):
     return plant, scene_graph, instance
 
 
-def make_arm_plant(robot: RobotConfig | None = None) -> MultibodyPlant:
+def make_arm_plant(
+    robot: RobotConfig | None = None, model_text: str | None = None
+) -> MultibodyPlant:
     """Builds the finalized arm-only plant the controller and observer use.
 
     Args:
         robot: the scenario's robot options; None for the model file as is.
+        model_text: URDF text to use instead of the model file (see
+            :func:`add_arm`).
     """
     plant = MultibodyPlant(time_step=0.0)
     plant.set_name("arm_model")
-    add_arm(plant, robot)
+    add_arm(plant, robot, model_text)
     plant.Finalize()
     return plant
 

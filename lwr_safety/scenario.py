@@ -148,6 +148,10 @@ class ObserverConfig:
     # then equal controller.period, as the observer integrates the torque
     # held over each period.
     period: float = 0.0
+    # Whether f of eq. (7) includes the joint friction model (viscous and
+    # Coulomb, Jubien et al.'s values times model_error.friction_scale):
+    # the observer then cancels the friction it knows of.
+    friction: bool = False
 
 
 @dc.dataclass
@@ -202,6 +206,122 @@ class SupervisorConfig:
     # lower level only after the residual has stayed below that level's
     # threshold for this long. 0 = return at once.
     hold_time: float = 0.0
+    # Detection threshold: "fixed" (r_low, the paper's) or "dynamic" (r_low
+    # plus a bound on the residual's model error that grows with the motion:
+    # r_thr,i = r_low,i + F[k_v,i |qd_i| + k_tau,i |tau_i|], F the observer's
+    # filter K_I / (s + K_I); see DynamicThreshold).
+    threshold: str = "fixed"
+    # Dynamic threshold: gain on the measured joint speed |qd_i| (Nm s/rad),
+    # 7 values.
+    threshold_velocity_gain: list[float] = _vec(*[0.0] * NUM_JOINTS)
+    # Dynamic threshold: gain on the commanded torque |tau_i|
+    # (dimensionless), 7 values: the residual's share of tau that model
+    # error leaves, e.g. 0.1 for +-10 % masses and inertias.
+    threshold_torque_gain: list[float] = _vec(*[0.0] * NUM_JOINTS)
+    # Whether the controller reacts. False = detect only: the supervisor
+    # records its modes (transitions, CD) but its mode output stays NOMINAL,
+    # so that the motion, and the residual, are those of the free task (what
+    # a detection campaign measures).
+    react: bool = True
+
+
+ENCODER_RESOLUTION_MOTOR_SIDE = 2.0 * math.pi / (2**14 * 160)
+"""Assumed link-side resolution of the LWR's motor position sensor (rad):
+2^14 counts per motor turn (an assumption; DLR does not publish the count)
+through the 160:1 gear, 2.4e-6 rad."""
+
+ENCODER_RESOLUTION_LINK_SIDE = math.radians(0.01)
+"""Resolution of the DLR LWR's link-side absolute position sensor (rad):
+0.01 deg, as DLR's description of the arm's sensors gives it."""
+
+
+@dc.dataclass
+class SensingConfig:
+    """What the robot measures and the torque its motors apply.
+
+    Every option is off by default (the paper's perfect measurements). The
+    controller and the observer both see the measured state; the observer
+    integrates the commanded torque, as on the real robot. Noise and delay
+    need the sampled loop (controller.period = observer.period > 0).
+    """
+
+    # Seed of the measurement and actuator noise (integer >= 0): the same
+    # seed gives the same noise, sample by sample.
+    seed: int = 0
+    # Encoder resolution (rad): measured positions are rounded to multiples
+    # of it; 0 = exact. The LWR's motor sensor through its gear: about
+    # 2.4e-6 rad (ENCODER_RESOLUTION_MOTOR_SIDE, assumed); its link-side
+    # sensor: 1.75e-4 rad (0.01 deg).
+    encoder_resolution: float = 0.0
+    # Measured velocity: "true" (the plant's, plus velocity_noise) or
+    # "differentiated" (backward difference of the measured positions at
+    # each sample, through a first-order low-pass at velocity_cutoff).
+    velocity: str = "true"
+    # Standard deviation of the white noise added to the true velocity
+    # (rad/s), with velocity "true"; one draw per sample.
+    velocity_noise: float = 0.0
+    # Cut-off frequency of the differentiated velocity's low-pass (Hz).
+    velocity_cutoff: float = 100.0
+    # Standard deviation of the white noise on the torque the motors apply
+    # (Nm), 7 values; one draw per sample. The observer does not see it.
+    torque_noise: list[float] = _vec(*[0.0] * NUM_JOINTS)
+    # Whether the motors apply the torque one sample late (the commanded
+    # torque of t_k acts over [t_k+1, t_k+2)).
+    torque_delay: bool = False
+
+
+JUBIEN_COULOMB = [11.9, 11.5, 8.98, 8.35, 8.31, 4.72, 6.04]
+"""The LWR's Coulomb friction F_S per joint (Nm), as identified by Jubien,
+Gautier and Janot (2014); taken link side (see ModelErrorConfig)."""
+
+JUBIEN_VISCOUS = [14.4, 15.3, 6.55, 11.0, 4.29, 2.26, 1.6]
+"""The LWR's viscous friction F_V per joint (Nm s/rad), Jubien, Gautier and
+Janot (2014); taken link side (see ModelErrorConfig)."""
+
+
+@dc.dataclass
+class ModelErrorConfig:
+    """What the robot's model gets wrong, seeded. Off by default.
+
+    The payload and the friction are in the simulated plant only (the robot
+    does not know of them); the errors on the links and the reflected
+    inertias are in the robot's model (controller and observer), so that the
+    simulated arm, its contact geometry and the scene stay the same.
+
+    Friction: Jubien et al.'s F_S and F_V are used as link-side torques. As
+    motor-side values they would be 160x larger at the joint (1,900 Nm of
+    Coulomb friction on joint 1, ten times the arm's torque limits), which
+    no arm that moves could have; they are the joint-space coefficients of
+    the same identified model whose reflected inertias this project uses
+    link side.
+    """
+
+    # Seed of the random errors (integer >= 0).
+    seed: int = 0
+    # Payload at the flange (kg), in the simulated plant only; 0 = none.
+    payload_mass: float = 0.0
+    # The payload's centre of mass in the flange frame E, p_EP (m), 3 values.
+    payload_com: list[float] = _vec(0, 0, 0)
+    # Error on every link's mass and rotational inertia in the robot's model
+    # (fraction): each is scaled by 1 + u, u uniform in [-x, x], drawn per
+    # link and per quantity. 0.1 = +-10 %.
+    inertia: float = 0.0
+    # Error on the reflected actuator inertias in the robot's model
+    # (fraction): each joint's scaled by 1 + u, u uniform in [-x, x].
+    reflected_inertia: float = 0.0
+    # Whether the simulated plant has joint friction, viscous and Coulomb:
+    # tau_f,i = -(F_V,i qd_i + F_S,i tanh(qd_i / friction_velocity)).
+    friction: bool = False
+    # The plant's (and observer.friction's) friction as a multiple of
+    # Jubien et al.'s coefficients (dimensionless).
+    friction_scale: float = 1.0
+    # Error of the friction the plant has against the model of it
+    # (fraction): each joint's F_S and F_V in the plant are scaled by 1 + u,
+    # u uniform in [-x, x]; observer.friction keeps the unscaled model.
+    friction_error: float = 0.0
+    # Smoothing speed of the Coulomb term (rad/s): tanh(qd / friction_velocity)
+    # replaces sign(qd), so that the error-controlled integrator copes.
+    friction_velocity: float = 0.01
 
 
 @dc.dataclass
@@ -243,6 +363,8 @@ class Scenario:
     controller: ControllerConfig = dc.field(default_factory=ControllerConfig)
     supervisor: SupervisorConfig = dc.field(default_factory=SupervisorConfig)
     simulator: SimulatorConfig = dc.field(default_factory=SimulatorConfig)
+    sensing: SensingConfig = dc.field(default_factory=SensingConfig)
+    model_error: ModelErrorConfig = dc.field(default_factory=ModelErrorConfig)
 
 
 class ScenarioError(ValueError):
@@ -267,6 +389,10 @@ _LENGTHS = {
     "controller.K_R": NUM_JOINTS,
     "controller.K_V": NUM_JOINTS,
     "supervisor.r_low": NUM_JOINTS,
+    "supervisor.threshold_velocity_gain": NUM_JOINTS,
+    "supervisor.threshold_torque_gain": NUM_JOINTS,
+    "sensing.torque_noise": NUM_JOINTS,
+    "model_error.payload_com": 3,
 }
 # Fields that must be > 0 (every element for vectors).
 _POSITIVE = {
@@ -289,6 +415,8 @@ _POSITIVE = {
     "simulator.logging_period",
     "supervisor.r_relax",
     "supervisor.r_abort",
+    "sensing.velocity_cutoff",
+    "model_error.friction_velocity",
 }
 # Fields that must be >= 0.
 _NONNEGATIVE = {
@@ -304,10 +432,24 @@ _NONNEGATIVE = {
     "supervisor.hold_time",
     "observer.period",
     "controller.period",
+    "supervisor.threshold_velocity_gain",
+    "supervisor.threshold_torque_gain",
+    "sensing.seed",
+    "sensing.encoder_resolution",
+    "sensing.velocity_noise",
+    "sensing.torque_noise",
+    "model_error.seed",
+    "model_error.payload_mass",
+    "model_error.inertia",
+    "model_error.reflected_inertia",
+    "model_error.friction_scale",
+    "model_error.friction_error",
 }
 _CHOICES = {
     "obstacle.contact_model": ("hydroelastic", "point"),
     "supervisor.strategy": ("redundancy", "reflex"),
+    "supervisor.threshold": ("dynamic", "fixed"),
+    "sensing.velocity": ("differentiated", "true"),
     "simulator.backend": ("auto", "compiled", "drake"),
     "simulator.integrator": (
         "runge_kutta3",
@@ -400,6 +542,11 @@ def _check_value(tp, value, name: str) -> None:
             raise ScenarioError(
                 f"scenario field '{name}': expected a number, got {value!r}"
             )
+    elif tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ScenarioError(
+                f"scenario field '{name}': expected an integer, got {value!r}"
+            )
     elif tp is bool:
         if not isinstance(value, bool):
             raise ScenarioError(
@@ -468,6 +615,14 @@ def _check_python_types(obj, schema, prefix: str) -> None:
                 raise ScenarioError(
                     f"scenario field '{name}': expected a number, got {value!r}"
                 )
+        elif tp is int:
+            if isinstance(value, (bool, np.bool_)) or not isinstance(
+                value, (int, np.integer)
+            ):
+                raise ScenarioError(
+                    f"scenario field '{name}': expected an integer, got {value!r}"
+                )
+            setattr(obj, field.name, int(value))
         elif tp is bool:
             if not isinstance(value, (bool, np.bool_)):
                 raise ScenarioError(
@@ -573,12 +728,47 @@ def validate_scenario(scenario: Scenario) -> Scenario:
             f"controller.period ({sampled[0]} s), the discrete observer needing "
             f"the torque held over its period; got {sampled[1]}"
         )
+    _check_sensing(scenario)
     if sim.logging_period > sim.duration:
         raise ScenarioError(
             "scenario field 'simulator.logging_period': must not exceed "
             f"simulator.duration ({sim.duration} s), got {sim.logging_period}"
         )
     return scenario
+
+
+def sensing_needs_samples(sensing: SensingConfig) -> bool:
+    """Whether the sensing options need the sampled loop (noise, delay, differences)."""
+    return (
+        sensing.velocity == "differentiated"
+        or sensing.velocity_noise > 0
+        or any(v > 0 for v in sensing.torque_noise)
+        or sensing.torque_delay
+    )
+
+
+def _check_sensing(scenario: Scenario) -> None:
+    """Noise, delays and differentiated velocities exist at the samples only."""
+    sensing = scenario.sensing
+    if not sensing_needs_samples(sensing):
+        return
+    periods = (scenario.controller.period, scenario.observer.period)
+    if periods[0] > 0 and periods[1] == periods[0]:
+        return
+    name = (
+        "sensing.velocity"
+        if sensing.velocity == "differentiated"
+        else "sensing.velocity_noise"
+        if sensing.velocity_noise > 0
+        else "sensing.torque_noise"
+        if any(v > 0 for v in sensing.torque_noise)
+        else "sensing.torque_delay"
+    )
+    raise ScenarioError(
+        f"scenario field '{name}': needs the sampled loop, controller.period = "
+        f"observer.period > 0 (e.g. 1e-3, the LWR's 1 kHz); got controller."
+        f"period {periods[0]}, observer.period {periods[1]}"
+    )
 
 
 def scenario_dir() -> Path:

@@ -51,9 +51,18 @@ def set_initial_state(
     parts.plant.SetVelocities(plant_context, parts.arm_instance, v0)
     observer_context = parts.observer.GetMyMutableContextFromRoot(context)
     parts.observer.set_initial_state(observer_context, q0, v0)
+    if parts.sensing is not None:
+        parts.sensing.set_initial_state(
+            parts.sensing.GetMyMutableContextFromRoot(context), q0, v0
+        )
     for hold in parts.holds.values():
         hold_context = hold.GetMyMutableContextFromRoot(context)
         hold_context.SetDiscreteState(0, hold.get_input_port().Eval(hold_context))
+    if parts.actuator is not None:
+        actuator_context = parts.actuator.GetMyMutableContextFromRoot(context)
+        parts.actuator.set_initial_state(
+            actuator_context, parts.actuator.get_input_port().Eval(actuator_context)
+        )
 
 
 def _logs(parts: DiagramParts, context: Context) -> dict[str, np.ndarray]:
@@ -84,6 +93,13 @@ def _logs(parts: DiagramParts, context: Context) -> dict[str, np.ndarray]:
         "collision_index": data["collision_index"][:, 0],
         "residual_max": data["residual_max"][:, 0],
     }
+    # The real-robot conditions' signals, when the scenario has them.
+    if "measured_state" in data:
+        logs["q_measured"] = data["measured_state"][:, :n]
+        logs["v_measured"] = data["measured_state"][:, n:]
+    for name in ("tau_applied", "threshold"):
+        if name in data:
+            logs[name] = data[name]
     return logs
 
 

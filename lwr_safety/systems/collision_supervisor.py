@@ -80,8 +80,16 @@ class CollisionSupervisor(LeafSystem):
     Every change is recorded as a :class:`Transition` in the system's state
     (so each context has its own record); read it with :meth:`transitions`.
 
+    With ``config.threshold == "dynamic"`` the thresholds r_low,i of eq. (23)
+    are read, at each update, from a second input ``threshold`` (n, Nm,
+    e.g. a :class:`~lwr_safety.systems.dynamic_threshold.DynamicThreshold`)
+    instead of ``config.r_low``. With ``config.react`` false the supervisor
+    only detects: it records its modes as above, but its ``mode`` output
+    stays NOMINAL.
+
     Input ports:
         residual: r (Nm), n.
+        threshold: r_thr (Nm), n; only with ``config.threshold == "dynamic"``.
 
     Output ports:
         mode: the Mode code as a 1-vector.
@@ -109,6 +117,10 @@ class CollisionSupervisor(LeafSystem):
             raise ValueError("CollisionSupervisor: r_low and period must be > 0")
         self._r_low_list = self._r_low.tolist()
         self._residual_port = self.DeclareVectorInputPort("residual", n)
+        self._threshold_port = None
+        if getattr(config, "threshold", "fixed") == "dynamic":
+            self._threshold_port = self.DeclareVectorInputPort("threshold", n)
+        self._react = getattr(config, "react", True)
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(_State()))
         self.DeclarePeriodicUnrestrictedUpdateEvent(
             period_sec=config.period, offset_sec=0.0, update=self._update
@@ -121,14 +133,14 @@ class CollisionSupervisor(LeafSystem):
             "collision_index",
             1,
             lambda context, out: out.SetAtIndex(
-                0, self._indices(self._residual(context))[0]
+                0, self._indices(self._residual(context), self._thresholds(context))[0]
             ),
         )
         self.DeclareVectorOutputPort(
             "residual_max",
             1,
             lambda context, out: out.SetAtIndex(
-                0, self._indices(self._residual(context))[2]
+                0, self._indices(self._residual(context), self._thresholds(context))[2]
             ),
         )
 
@@ -142,7 +154,7 @@ class CollisionSupervisor(LeafSystem):
 
     def _calc_mode(self, context, output: BasicVector) -> None:
         state = context.get_abstract_state(self._state_index).get_value()
-        output.SetAtIndex(0, float(state.mode))
+        output.SetAtIndex(0, float(state.mode) if self._react else 0.0)
 
     def mode(self, context) -> Mode:
         """The current mode held in ``context``."""
@@ -154,24 +166,31 @@ class CollisionSupervisor(LeafSystem):
             context.get_abstract_state(self._state_index).get_value().transitions
         )
 
-    def _indices(self, r: np.ndarray) -> tuple[float, int, float, int]:
+    def _thresholds(self, context) -> list[float]:
+        """r_low (fixed), or the ``threshold`` input's values (dynamic)."""
+        if self._threshold_port is None:
+            return self._r_low_list
+        return self._threshold_port.Eval(context).tolist()
+
+    def _indices(self, r: np.ndarray, r_low=None) -> tuple[float, int, float, int]:
         """CD and its joint (eq. 23), r_CD and its joint (eq. 25).
 
-        collision_index and residual_max on Python floats (the thresholds
+        collision_index and residual_max on Python floats (fixed thresholds
         were checked once): a few microseconds per update.
         """
+        r_low = self._r_low_list if r_low is None else r_low
         magnitudes = [abs(x) for x in r.tolist()]
-        if not math.isfinite(sum(magnitudes)):
-            return (*collision_index(r, self._r_low), *residual_max(r))
-        ratios = [x / low for x, low in zip(magnitudes, self._r_low_list, strict=True)]
+        if not math.isfinite(sum(magnitudes)) or self._threshold_port is not None:
+            return (*collision_index(r, r_low), *residual_max(r))
+        ratios = [x / low for x, low in zip(magnitudes, r_low, strict=True)]
         cd = max(ratios)
         r_cd = max(magnitudes)
         return cd, ratios.index(cd), r_cd, magnitudes.index(r_cd)
 
-    def _level(self, r: np.ndarray) -> tuple[Mode, int, str]:
+    def _level(self, r: np.ndarray, r_low=None) -> tuple[Mode, int, str]:
         """The mode that the residual alone asks for, its joint and cause."""
         config = self._config
-        cd, cd_joint, r_cd, r_joint = self._indices(r)
+        cd, cd_joint, r_cd, r_joint = self._indices(r, r_low)
         if config.strategy == "reflex":
             if cd > 1.0:
                 return Mode.REFLEX, cd_joint, "CD > 1"
@@ -184,10 +203,10 @@ class CollisionSupervisor(LeafSystem):
             return Mode.REACTING, cd_joint, "CD > 1"
         return Mode.NOMINAL, cd_joint, "CD <= 1"
 
-    def _next(self, state: _State, t: float, r: np.ndarray) -> _State:
+    def _next(self, state: _State, t: float, r: np.ndarray, r_low=None) -> _State:
         if state.mode in (Mode.ABORTED, Mode.REFLEX):
             return state  # latched
-        level, joint, cause = self._level(r)
+        level, joint, cause = self._level(r, r_low)
         if level >= state.mode:
             new_mode, last_high = level, t
         elif t - state.last_high >= self._config.hold_time:
@@ -207,7 +226,13 @@ class CollisionSupervisor(LeafSystem):
 
     def _update(self, context, discrete_state) -> None:
         state = context.get_abstract_state(self._state_index).get_value()
-        new_state = self._next(state, context.get_time(), self._residual(context))
+        r = self._residual(context)
+        if self._threshold_port is None:
+            new_state = self._next(state, context.get_time(), r)
+        else:
+            new_state = self._next(
+                state, context.get_time(), r, self._thresholds(context)
+            )
         if new_state is not state:
             discrete_state.get_mutable_abstract_state(self._state_index).set_value(
                 new_state

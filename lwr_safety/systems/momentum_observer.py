@@ -135,6 +135,11 @@ class MomentumObserver(LeafSystem):
             gravity and joint damping, drake otherwise (a RuntimeWarning says
             when the kernel is missing). The backend used is
             :attr:`backend`.
+        friction: None, or a callable v -> the generalized force (Nm, n
+            values) that a friction the plant does not model applies at
+            joint velocities v, e.g. :func:`lwr_safety.systems.joint_friction.
+            friction_torque` with identified coefficients: it is added to
+            the plant's force elements in f.
 
     Raises:
         ValueError: if K_I is not positive and finite, or has the wrong length,
@@ -148,8 +153,10 @@ class MomentumObserver(LeafSystem):
         K_I,
         backend: str | None = None,
         period: float = 0.0,
+        friction=None,
     ):
         super().__init__()
+        self._friction = friction
         if not plant.is_finalized():
             raise ValueError("MomentumObserver needs a finalized plant")
         n = plant.num_velocities()
@@ -259,6 +266,8 @@ class MomentumObserver(LeafSystem):
             terms = self._observer_terms(x[:n], x[n:])
             scratch.p = terms[:n]
             scratch.terms = terms[n:]
+            if self._friction is not None:
+                scratch.terms = scratch.terms + self._friction(x[n:])
             return
         plant.SetPositionsAndVelocities(plant_context, x)
         v = x[n:]
@@ -266,6 +275,8 @@ class MomentumObserver(LeafSystem):
         # -g - f: every force element (gravity, damping, ...), Drake's sign.
         forces = dynamics.force_element_forces(plant, plant_context, scratch.forces)
         scratch.terms = self._coriolis_transpose(plant_context, v) + forces
+        if self._friction is not None:
+            scratch.terms = scratch.terms + self._friction(v)
 
     def _eval_scratch(self, context) -> _Scratch:
         return self._scratch.Eval(context)

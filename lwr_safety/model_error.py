@@ -1,0 +1,137 @@
+"""Seeded model error: what the robot's model gets wrong about the arm.
+
+:class:`~lwr_safety.scenario.ModelErrorConfig` says how much; this module
+draws it (the same seed gives the same errors) and builds it in:
+
+- the errors on the links' masses and inertias and on the reflected
+  inertias go into the robot's model (:func:`robot_model`), the arm-only
+  plant of the controller and the observer;
+- the payload (:func:`add_payload`) and the friction
+  (:func:`friction_coefficients`, :class:`~lwr_safety.systems.joint_friction.
+  JointFriction`) go into the simulated plant only.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import xml.etree.ElementTree as ET
+
+import numpy as np
+from pydrake.math import RigidTransform
+from pydrake.multibody.tree import RotationalInertia, SpatialInertia
+
+from lwr_safety.scenario import (
+    JUBIEN_COULOMB,
+    JUBIEN_VISCOUS,
+    ModelErrorConfig,
+    RobotConfig,
+    Scenario,
+)
+
+PAYLOAD_BODY = "payload"
+_INERTIA_KEYS = ("ixx", "iyy", "izz", "ixy", "ixz", "iyz")
+# One stream of random numbers per kind of error.
+_STREAM_MASS, _STREAM_INERTIA, _STREAM_REFLECTED, _STREAM_FRICTION = range(4)
+
+
+def error_factors(seed: int, stream: int, fraction: float, size: int) -> np.ndarray:
+    """1 + u, u uniform in [-fraction, fraction]: ``size`` seeded factors."""
+    rng = np.random.default_rng([int(seed), int(stream)])
+    return 1.0 + rng.uniform(-fraction, fraction, size)
+
+
+def link_factors(config: ModelErrorConfig, num_links: int = 7):
+    """(mass factors, rotational inertia factors) of links 1..num_links."""
+    return (
+        error_factors(config.seed, _STREAM_MASS, config.inertia, num_links),
+        error_factors(config.seed, _STREAM_INERTIA, config.inertia, num_links),
+    )
+
+
+def scaled_model_text(text: str, mass_factors, inertia_factors) -> str:
+    """The URDF ``text`` with link i's mass and inertia (about its COM) scaled.
+
+    Links are ``lwr_link_1`` .. ``lwr_link_n``, n = len(mass_factors); the
+    centres of mass stay where they are. Scaling the inertia about the COM
+    by a positive factor keeps it physically valid.
+    """
+    root = ET.fromstring(text)
+    for i, (fm, fi) in enumerate(zip(mass_factors, inertia_factors, strict=True)):
+        link = root.find(f"link[@name='lwr_link_{i + 1}']")
+        if link is None:
+            raise ValueError(f"the arm's model has no link lwr_link_{i + 1}")
+        mass = link.find("inertial/mass")
+        mass.set("value", repr(float(mass.get("value")) * float(fm)))
+        inertia = link.find("inertial/inertia")
+        for key in _INERTIA_KEYS:
+            inertia.set(key, repr(float(inertia.get(key)) * float(fi)))
+    return ET.tostring(root, encoding="unicode")
+
+
+def robot_model(scenario: Scenario) -> tuple[RobotConfig, str | None]:
+    """The robot's own model of the arm: (robot options, URDF text or None).
+
+    With no error the scenario's robot and None (the model file as it is):
+    the same model as the simulated plant's.
+    """
+    config = scenario.model_error
+    robot = scenario.robot
+    if config.reflected_inertia > 0:
+        factors = error_factors(
+            config.seed, _STREAM_REFLECTED, config.reflected_inertia, 7
+        )
+        robot = dc.replace(
+            robot,
+            reflected_inertia=(np.asarray(robot.reflected_inertia) * factors).tolist(),
+        )
+    if config.inertia == 0:
+        return robot, None
+    from lwr_safety.plant import arm_model_path
+
+    text = scaled_model_text(arm_model_path().read_text(), *link_factors(config))
+    return robot, text
+
+
+def friction_coefficients(
+    config: ModelErrorConfig, with_error: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
+    """(F_V in Nm s/rad, F_S in Nm), link side, per joint.
+
+    Jubien et al.'s values times ``friction_scale``; with ``with_error``
+    (the simulated plant's) each joint's pair is scaled by its seeded factor
+    of ``friction_error`` too; without it, the model of the friction that
+    ``observer.friction`` uses.
+    """
+    viscous = config.friction_scale * np.asarray(JUBIEN_VISCOUS)
+    coulomb = config.friction_scale * np.asarray(JUBIEN_COULOMB)
+    if with_error and config.friction_error > 0:
+        factors = error_factors(
+            config.seed, _STREAM_FRICTION, config.friction_error, len(viscous)
+        )
+        viscous, coulomb = viscous * factors, coulomb * factors
+    return viscous, coulomb
+
+
+def add_payload(plant, arm_instance, mass: float, p_EP) -> None:
+    """Welds a point-mass payload to the flange (``lwr_link_7``) of ``plant``.
+
+    Args:
+        plant: a plant that is not finalized yet.
+        arm_instance: the arm's model instance.
+        mass: the payload's mass (kg), > 0.
+        p_EP: its centre of mass in the flange frame E (m), 3 values.
+    """
+    from lwr_safety.plant import END_EFFECTOR_LINK
+
+    instance = plant.AddModelInstance(PAYLOAD_BODY)
+    body = plant.AddRigidBody(
+        PAYLOAD_BODY,
+        instance,
+        SpatialInertia.MakeFromCentralInertia(
+            float(mass), np.zeros(3), RotationalInertia(0.0, 0.0, 0.0)
+        ),
+    )
+    flange = plant.GetFrameByName(END_EFFECTOR_LINK, arm_instance)
+    plant.WeldFrames(
+        flange, body.body_frame(), RigidTransform(np.asarray(p_EP, dtype=float))
+    )

@@ -1,0 +1,174 @@
+"""JointSensing: the joint positions and velocities the robot measures."""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+VELOCITY_MODES = ("true", "differentiated")
+
+
+def seeded_normal(seed: int, stream: int, k: int, scale) -> np.ndarray:
+    """The k-th draw of a seeded stream of zero-mean Gaussian noise.
+
+    The draw depends on (seed, stream, k) alone, never on how often or in
+    which order a system is evaluated: the same seed gives the same noise,
+    sample by sample, in every context and every run.
+
+    Args:
+        seed: the scenario's seed (integer >= 0).
+        stream: which noise this is (one integer per signal).
+        k: the sample index (>= 0).
+        scale: the standard deviations, one per element.
+    """
+    scale = np.asarray(scale, dtype=float)
+    rng = np.random.default_rng([int(seed), int(stream), int(k)])
+    return scale * rng.standard_normal(scale.shape)
+
+
+def quantize(q: np.ndarray, resolution: float) -> np.ndarray:
+    """Rounds q to the nearest multiple of ``resolution`` (q itself for 0)."""
+    if resolution <= 0:
+        return np.asarray(q, dtype=float)
+    return resolution * np.round(np.asarray(q, dtype=float) / resolution)
+
+
+class JointSensing(LeafSystem):
+    r"""The measured state [q_m; v_m] of an n-joint arm, from its true state.
+
+    - Positions: the true q rounded to the encoder resolution
+      (:func:`quantize`), at every instant.
+    - Velocities, with ``velocity="true"``: the true qd plus white Gaussian
+      noise of standard deviation ``velocity_noise``, one draw per sample,
+      held over the period. With ``velocity="differentiated"``: the backward
+      difference of the measured positions over one period, through a
+      first-order low-pass of cut-off f_c (exactly discretized),
+
+      .. math::
+          v_{m,k} = v_{m,k-1} + a\,\left(\frac{q_{m,k} - q_{m,k-1}}{T}
+                    - v_{m,k-1}\right),\quad a = 1 - e^{-2\pi f_c T}.
+
+    The output at a sample instant t_k is the measurement of t_k (it reads
+    the true state at t_k directly), so that a controller and an observer
+    sampled at the same instants see it without delay; the discrete state
+    (q_m,k-1, v_m,k-1, the current noise draw, k) moves on at t_k, after
+    they read it. Between samples the output of a differentiated velocity
+    is not a measurement: use it at the samples only, as a sampled loop
+    does (the scenario requires one for noise and differences).
+
+    The noise of sample k is :func:`seeded_normal` (seed, 0, k): the same
+    seed gives the same measurements.
+
+    .. pydrake_system::
+
+        name: JointSensing
+        input_ports:
+        - state
+        output_ports:
+        - measured_state
+
+    Args:
+        num_joints: n.
+        period: the sampling period T (s), > 0.
+        encoder_resolution: the position quantum (rad); 0 = exact.
+        velocity: ``"true"`` or ``"differentiated"``.
+        velocity_noise: standard deviation of the velocity noise (rad/s),
+            with ``velocity="true"``.
+        velocity_cutoff: cut-off frequency f_c of the differentiated
+            velocity's low-pass (Hz), > 0.
+        seed: the noise seed (integer >= 0).
+
+    Raises:
+        ValueError: a period, resolution, noise or cut-off out of range, or
+            an unknown velocity mode.
+    """
+
+    def __init__(
+        self,
+        num_joints: int,
+        period: float,
+        encoder_resolution: float = 0.0,
+        velocity: str = "true",
+        velocity_noise: float = 0.0,
+        velocity_cutoff: float = 100.0,
+        seed: int = 0,
+    ):
+        super().__init__()
+        n = int(num_joints)
+        if not (np.isfinite(period) and period > 0):
+            raise ValueError(f"JointSensing: period must be > 0, got {period}")
+        if not (np.isfinite(encoder_resolution) and encoder_resolution >= 0):
+            raise ValueError(
+                "JointSensing: encoder_resolution must be >= 0, got "
+                f"{encoder_resolution}"
+            )
+        if velocity not in VELOCITY_MODES:
+            raise ValueError(
+                f"JointSensing: velocity must be one of {', '.join(VELOCITY_MODES)}, "
+                f"got {velocity!r}"
+            )
+        if not (np.isfinite(velocity_noise) and velocity_noise >= 0):
+            raise ValueError(
+                f"JointSensing: velocity_noise must be >= 0, got {velocity_noise}"
+            )
+        if not (np.isfinite(velocity_cutoff) and velocity_cutoff > 0):
+            raise ValueError(
+                f"JointSensing: velocity_cutoff must be > 0, got {velocity_cutoff}"
+            )
+        self._n = n
+        self._period = float(period)
+        self._resolution = float(encoder_resolution)
+        self._velocity = velocity
+        self._noise = np.full(n, float(velocity_noise))
+        self._alpha = -np.expm1(-2.0 * np.pi * velocity_cutoff * period)
+        self._seed = int(seed)
+        self._state_port = self.DeclareVectorInputPort("state", 2 * n)
+        # [q_m,k-1 (n), v_m,k-1 (n), noise (n), k (1)].
+        self.DeclareDiscreteState(3 * n + 1)
+        self.DeclarePeriodicDiscreteUpdateEvent(
+            period_sec=period, offset_sec=0.0, update=self._update
+        )
+        self.DeclareVectorOutputPort(
+            "measured_state", BasicVector(2 * n), self._calc_output
+        )
+
+    @property
+    def period(self) -> float:
+        """The sampling period T (s)."""
+        return self._period
+
+    def _measure(self, context) -> tuple[np.ndarray, np.ndarray]:
+        n = self._n
+        x = self._state_port.Eval(context)
+        z = context.get_discrete_state(0).get_value()
+        q_m = quantize(x[:n], self._resolution)
+        if self._velocity == "true":
+            return q_m, x[n:] + z[2 * n : 3 * n]
+        raw = (q_m - z[:n]) / self._period
+        v_prev = z[n : 2 * n]
+        return q_m, v_prev + self._alpha * (raw - v_prev)
+
+    def _calc_output(self, context, output) -> None:
+        q_m, v_m = self._measure(context)
+        output.SetFromVector(np.concatenate([q_m, v_m]))
+
+    def _update(self, context, discrete_state) -> None:
+        q_m, v_m = self._measure(context)
+        k = int(round(context.get_discrete_state(0).get_value()[-1])) + 1
+        noise = seeded_normal(self._seed, 0, k, self._noise)
+        discrete_state.get_mutable_vector(0).SetFromVector(
+            np.concatenate([q_m, v_m, noise, [k]])
+        )
+
+    def set_initial_state(self, context, q0, v0) -> None:
+        """Starts from a history moving at v0: q_m,-1 = q_m(0) - T v0, v_m,-1 = v0.
+
+        The measured velocity at t = 0 is then v0 (differentiated) or v0
+        plus the first noise draw (``true``).
+        """
+        v0 = np.asarray(v0, dtype=float)
+        q_m = quantize(np.asarray(q0, dtype=float), self._resolution)
+        noise = seeded_normal(self._seed, 0, 0, self._noise)
+        context.SetDiscreteState(
+            0, np.concatenate([q_m - self._period * v0, v0, noise, [0.0]])
+        )
