@@ -1,0 +1,438 @@
+"""Real-robot conditions: sensing, actuators, model error, friction, thresholds.
+
+Ground truth: the analytic behaviour of each block (the quantum of a
+rounding, the statistics of seeded Gaussian noise, a delay of one sample,
+the friction law, the exact discretization of a first-order filter), the
+lever arm of a point mass under gravity, and the scenario's own numbers.
+"""
+
+import dataclasses as dc
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import (
+    ConstantVectorSource,
+    LogVectorOutput,
+    TrajectorySource,
+    ZeroOrderHold,
+)
+from pydrake.trajectories import PiecewisePolynomial
+
+from lwr_safety import apply_overrides, build_diagram, load_scenario, simulate
+from lwr_safety.model_error import error_factors, friction_coefficients, robot_model
+from lwr_safety.modes import Mode
+from lwr_safety.plant import LINK_NAMES, make_arm_plant
+from lwr_safety.scenario import (
+    JUBIEN_COULOMB,
+    JUBIEN_VISCOUS,
+    ModelErrorConfig,
+    Scenario,
+    ScenarioError,
+    SupervisorConfig,
+)
+from lwr_safety.systems import (
+    ActuatorModel,
+    CollisionSupervisor,
+    DynamicThreshold,
+    JointFriction,
+    JointSensing,
+    MomentumObserver,
+)
+
+T = 1e-3
+N = 7
+SAMPLED = ["controller.period=1e-3", "observer.period=1e-3"]
+
+
+def _sensing_log(sensing, q_traj, steps, q0=None, v0=None):
+    """Runs a JointSensing on a position trajectory; its output at the samples."""
+    builder = DiagramBuilder()
+    source = builder.AddSystem(TrajectorySource(q_traj, output_derivative_order=1))
+    system = builder.AddSystem(sensing)
+    builder.Connect(source.get_output_port(), system.get_input_port())
+    logger = LogVectorOutput(system.get_output_port(), builder, T)
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    if q0 is not None:
+        system.set_initial_state(system.GetMyMutableContextFromRoot(context), q0, v0)
+    simulator.AdvanceTo(steps * T)
+    log = logger.FindLog(simulator.get_context())
+    return log.sample_times(), log.data().T
+
+
+def _line(q0, qdot, duration=5.0):
+    """q(t) = q0 + qdot t as a trajectory (its derivative gives qdot)."""
+    q0, qdot = np.asarray(q0, float), np.asarray(qdot, float)
+    return PiecewisePolynomial.FirstOrderHold(
+        [0.0, duration], np.column_stack([q0, q0 + duration * qdot])
+    )
+
+
+# ------------------------------------------------------------ JointSensing
+
+
+def test_encoder_quantization_rounds_to_the_resolution():
+    resolution = 2.4e-6
+    rng = np.random.default_rng(3)
+    q0, qdot = rng.uniform(-2, 2, N), rng.uniform(-1, 1, N)
+    sensing = JointSensing(N, T, encoder_resolution=resolution)
+    times, measured = _sensing_log(sensing, _line(q0, qdot), 200, q0, np.zeros(N))
+    q_true = q0 + np.outer(times, qdot)
+    q_m = measured[:, :N]
+    # Every measurement is a whole number of quanta, the nearest to q.
+    counts = q_m / resolution
+    np.testing.assert_allclose(counts, np.round(counts), atol=1e-6)
+    assert np.max(np.abs(q_m - q_true)) <= resolution / 2 * (1 + 1e-6)
+    # The true velocity is passed through untouched (no noise asked for).
+    np.testing.assert_array_equal(measured[:, N:], np.tile(qdot, (len(times), 1)))
+
+
+def test_velocity_noise_has_the_seeded_statistics():
+    sigma, samples = 0.02, 4000
+    qdot = np.linspace(-0.5, 0.5, N)
+    q_traj = _line(np.zeros(N), qdot, duration=10.0)
+    sensing = JointSensing(N, T, velocity_noise=sigma, seed=11)
+    _, measured = _sensing_log(sensing, q_traj, samples, np.zeros(N), qdot)
+    noise = measured[:, N:] - qdot
+    # Mean within 4 standard errors of 0, standard deviation within 5 %.
+    assert np.all(np.abs(noise.mean(axis=0)) < 4 * sigma / np.sqrt(len(noise)))
+    np.testing.assert_allclose(noise.std(axis=0), sigma, rtol=0.05)
+    # Independent from sample to sample and from joint to joint.
+    lag1 = np.corrcoef(noise[:-1, 0], noise[1:, 0])[0, 1]
+    assert abs(lag1) < 4 / np.sqrt(len(noise))
+    assert abs(np.corrcoef(noise[:, 0], noise[:, 1])[0, 1]) < 4 / np.sqrt(len(noise))
+    # Same seed, same noise; another seed, other noise.
+    again = _sensing_log(
+        JointSensing(N, T, velocity_noise=sigma, seed=11), q_traj, 50, np.zeros(N), qdot
+    )[1]
+    other = _sensing_log(
+        JointSensing(N, T, velocity_noise=sigma, seed=12), q_traj, 50, np.zeros(N), qdot
+    )[1]
+    np.testing.assert_array_equal(again, measured[: len(again)])
+    assert not np.allclose(other, measured[: len(other)])
+
+
+def test_differentiated_velocity_is_the_filtered_backward_difference():
+    cutoff = 50.0
+    qdot = np.linspace(0.2, 1.4, N)
+    sensing = JointSensing(N, T, velocity="differentiated", velocity_cutoff=cutoff)
+    # History at rest (v0 = 0) while the positions ramp from t = 0: the
+    # differences are qdot exactly, and the first-order filter's response
+    # at sample k is qdot (1 - (1 - a)^k), a = 1 - exp(-2 pi f_c T).
+    times, measured = _sensing_log(
+        sensing, _line(np.zeros(N), qdot), 60, np.zeros(N), np.zeros(N)
+    )
+    a = 1 - np.exp(-2 * np.pi * cutoff * T)
+    k = np.round(times / T)
+    expected = np.outer(1 - (1 - a) ** k, qdot)
+    np.testing.assert_allclose(measured[:, N:], expected, rtol=1e-9, atol=1e-12)
+    # Started from a history moving at v0 = qdot, it reads qdot from the start.
+    _, moving = _sensing_log(
+        JointSensing(N, T, velocity="differentiated", velocity_cutoff=cutoff),
+        _line(np.zeros(N), qdot),
+        20,
+        np.zeros(N),
+        qdot,
+    )
+    np.testing.assert_allclose(
+        moving[:, N:], np.tile(qdot, (len(moving), 1)), rtol=1e-9
+    )
+
+
+# ------------------------------------------------------------ ActuatorModel
+
+
+def _actuator_output(actuator, t_end):
+    """The applied torque at t_end for a hold latching the time itself."""
+    builder = DiagramBuilder()
+    clock = builder.AddSystem(
+        TrajectorySource(
+            PiecewisePolynomial.FirstOrderHold([0.0, 1.0], np.tile([0.0, 1.0], (N, 1)))
+        )
+    )
+    hold = builder.AddSystem(ZeroOrderHold(T, N))
+    system = builder.AddSystem(actuator)
+    builder.Connect(clock.get_output_port(), hold.get_input_port())
+    builder.Connect(hold.get_output_port(), system.get_input_port())
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    system.set_initial_state(system.GetMyMutableContextFromRoot(context), np.zeros(N))
+    simulator.AdvanceTo(t_end)
+    return (
+        hold.get_output_port().Eval(hold.GetMyContextFromRoot(context)),
+        system.get_output_port().Eval(system.GetMyContextFromRoot(context)),
+    )
+
+
+@pytest.mark.parametrize("t_end", [0.0055, 0.0203, 0.0999])
+def test_torque_delay_is_exactly_one_sample(t_end):
+    commanded, applied = _actuator_output(ActuatorModel(N, T, delay=True), t_end)
+    t_k = np.floor(t_end / T + 1e-9) * T
+    np.testing.assert_allclose(commanded, t_k, atol=1e-12)  # the hold: t_k
+    np.testing.assert_allclose(applied, t_k - T, atol=1e-12)  # one sample late
+    _, on_time = _actuator_output(ActuatorModel(N, T, delay=False), t_end)
+    np.testing.assert_allclose(on_time, t_k, atol=1e-12)
+
+
+def test_torque_noise_has_the_seeded_statistics():
+    sigma = np.array([0.5, 0.5, 0.3, 0.3, 0.3, 0.1, 0.1])
+    builder = DiagramBuilder()
+    source = builder.AddSystem(ConstantVectorSource(np.full(N, 10.0)))
+    system = builder.AddSystem(ActuatorModel(N, T, torque_noise=sigma, seed=5))
+    builder.Connect(source.get_output_port(), system.get_input_port())
+    logger = LogVectorOutput(system.get_output_port(), builder, T)
+    simulator = Simulator(builder.Build())
+    simulator.AdvanceTo(3.0)
+    noise = logger.FindLog(simulator.get_context()).data().T[1:] - 10.0
+    assert np.all(np.abs(noise.mean(axis=0)) < 4 * sigma / np.sqrt(len(noise)))
+    np.testing.assert_allclose(noise.std(axis=0), sigma, rtol=0.06)
+
+
+# ------------------------------------------------------------ friction
+
+
+def test_friction_torque_is_the_viscous_and_smoothed_coulomb_law():
+    viscous, coulomb, eps = np.array(JUBIEN_VISCOUS), np.array(JUBIEN_COULOMB), 0.01
+    friction = JointFriction(viscous, coulomb, eps)
+    v = np.array([-2.0, -0.005, 0.0, 0.003, 0.1, 1.0, 5.0])
+    context = friction.CreateDefaultContext()
+    friction.get_input_port().FixValue(context, np.r_[np.zeros(N), v])
+    tau = friction.get_output_port().Eval(context)
+    expected = -(viscous * v + coulomb * np.tanh(v / eps))
+    np.testing.assert_allclose(tau, expected, rtol=1e-14)
+    # It dissipates; far from v = 0 it is the Coulomb law itself.
+    assert np.all(tau * v <= 0)
+    fast = np.abs(v) > 10 * eps
+    np.testing.assert_allclose(
+        tau[fast], -(viscous * v + coulomb * np.sign(v))[fast], rtol=1e-6
+    )
+
+
+def test_plant_friction_is_jubiens_times_the_seeded_error():
+    scenario = apply_overrides(
+        load_scenario("no_relaxation"),
+        ["model_error.friction=true", "model_error.friction_error=0.2"],
+    )
+    _, parts = build_diagram(scenario)
+    factors = parts.friction.viscous / np.array(JUBIEN_VISCOUS)
+    np.testing.assert_allclose(
+        parts.friction.coulomb / np.array(JUBIEN_COULOMB), factors, rtol=1e-12
+    )
+    assert np.all(np.abs(factors - 1) <= 0.2) and np.ptp(factors) > 0
+    # The observer's model is the unscaled one.
+    viscous, coulomb = friction_coefficients(scenario.model_error, with_error=False)
+    np.testing.assert_array_equal(viscous, JUBIEN_VISCOUS)
+    np.testing.assert_array_equal(coulomb, JUBIEN_COULOMB)
+
+
+def test_observer_friction_model_enters_f():
+    plant = make_arm_plant()
+    viscous, coulomb = np.array(JUBIEN_VISCOUS), np.array(JUBIEN_COULOMB)
+    friction = JointFriction(viscous, coulomb)
+    with_model = MomentumObserver(plant, 100.0, friction=friction.torque)
+    without = MomentumObserver(plant, 100.0)
+    x = np.r_[np.linspace(-1, 1, N), np.linspace(-0.8, 0.9, N)]
+    derivatives = []
+    for observer in (with_model, without):
+        context = observer.CreateDefaultContext()
+        observer.GetInputPort("state").FixValue(context, x)
+        observer.GetInputPort("actuation").FixValue(context, np.ones(N))
+        derivatives.append(
+            observer.EvalTimeDerivatives(context).get_vector().CopyToVector()
+        )
+    # dz/dt = tau + C^T qd - g - f + r: the friction's force adds to it.
+    np.testing.assert_allclose(
+        derivatives[0] - derivatives[1], friction.torque(x[N:]), rtol=1e-12
+    )
+
+
+# ------------------------------------------------------------ model error
+
+
+def test_payload_adds_m_g_times_its_lever_arm_to_the_gravity_torque():
+    mass, d = 2.5, 0.12
+    scenario = apply_overrides(
+        load_scenario("no_relaxation"),
+        [f"model_error.payload_mass={mass}", f"model_error.payload_com=[{d}, 0, 0.03]"],
+    )
+    _, parts = build_diagram(scenario)
+    plant, arm_plant = parts.plant, parts.arm_plant
+    # At q = 0 the arm stands straight up and every frame is the world's: the
+    # payload hangs d along x beside the vertical line of joints 2, 4 and 6:
+    # gravity's extra torque about a joint of axis a is a . (d x_W x (-m g
+    # z_W)) = m g d (a . y_W), i.e. -m g d, +m g d, -m g d for their axes
+    # -y, +y, -y; joints 1, 3, 5 and 7 turn about the vertical and feel none.
+    context = plant.CreateDefaultContext()
+    plant.SetPositions(context, parts.arm_instance, np.zeros(N))
+    arm_context = arm_plant.CreateDefaultContext()
+    g_scene = plant.CalcGravityGeneralizedForces(context)
+    g_model = arm_plant.CalcGravityGeneralizedForces(arm_context)
+    m_g_d = mass * 9.81 * d
+    np.testing.assert_allclose(
+        g_scene - g_model, [0, -m_g_d, 0, m_g_d, 0, -m_g_d, 0], atol=1e-9
+    )
+    # The robot's model knows nothing of it.
+    assert not arm_plant.HasBodyNamed("payload")
+
+
+def test_inertia_errors_go_into_the_robots_model_seeded():
+    scenario = apply_overrides(
+        load_scenario("no_relaxation"),
+        [
+            "model_error.inertia=0.1",
+            "model_error.reflected_inertia=0.05",
+            "model_error.seed=4",
+        ],
+    )
+    truth = make_arm_plant(scenario.robot)
+    model = make_arm_plant(*robot_model(scenario))
+    ctx_t, ctx_m = truth.CreateDefaultContext(), model.CreateDefaultContext()
+    mass_factors = error_factors(4, 0, 0.1, 7)
+    inertia_factors = error_factors(4, 1, 0.1, 7)
+    for i, name in enumerate(LINK_NAMES):
+        I_t = truth.GetBodyByName(name).CalcSpatialInertiaInBodyFrame(ctx_t)
+        I_m = model.GetBodyByName(name).CalcSpatialInertiaInBodyFrame(ctx_m)
+        assert I_m.get_mass() == pytest.approx(mass_factors[i] * I_t.get_mass())
+        np.testing.assert_allclose(I_m.get_com(), I_t.get_com(), atol=1e-12)
+        # About the centre of mass, the rotational inertia scales by its factor.
+        central_t = I_t.Shift(I_t.get_com()).CalcRotationalInertia().CopyToFullMatrix3()
+        central_m = I_m.Shift(I_m.get_com()).CalcRotationalInertia().CopyToFullMatrix3()
+        np.testing.assert_allclose(
+            central_m, inertia_factors[i] * central_t, rtol=1e-9, atol=1e-12
+        )
+    assert np.all(np.abs(mass_factors - 1) <= 0.1) and np.ptp(mass_factors) > 0
+    reflected = [
+        model.get_joint_actuator(i).default_rotor_inertia()
+        for i in model.GetJointActuatorIndices()
+    ]
+    np.testing.assert_allclose(
+        reflected,
+        np.array(scenario.robot.reflected_inertia) * error_factors(4, 2, 0.05, 7),
+    )
+    # The simulated plant keeps the true masses.
+    _, parts = build_diagram(scenario)
+    ctx_p = parts.plant.CreateDefaultContext()
+    for name in LINK_NAMES:
+        body = parts.plant.GetBodyByName(name)
+        assert body.CalcSpatialInertiaInBodyFrame(ctx_p).get_mass() == pytest.approx(
+            truth.GetBodyByName(name).CalcSpatialInertiaInBodyFrame(ctx_t).get_mass()
+        )
+
+
+# ------------------------------------------------------------ thresholds
+
+
+def test_dynamic_threshold_is_r_low_plus_the_filtered_bound():
+    r_low = np.array([2, 2, 1, 1, 1, 0.4, 0.4])
+    k_v, k_tau, K_I = np.full(N, 0.5), np.full(N, 0.1), 100.0
+    system = DynamicThreshold(r_low, k_v, k_tau, K_I, T)
+    builder = DiagramBuilder()
+    qd = np.linspace(-2, 2, N)
+    tau = np.linspace(30, -10, N)
+    state = builder.AddSystem(ConstantVectorSource(np.r_[np.zeros(N), qd]))
+    torque = builder.AddSystem(ConstantVectorSource(tau))
+    builder.AddSystem(system)
+    builder.Connect(state.get_output_port(), system.GetInputPort("state"))
+    builder.Connect(torque.get_output_port(), system.GetInputPort("actuation"))
+    simulator = Simulator(builder.Build())
+    bound = k_v * np.abs(qd) + k_tau * np.abs(tau)
+    for k in (0, 1, 5, 40):
+        simulator.AdvanceTo(k * T + T / 2)
+        out = system.get_output_port().Eval(
+            system.GetMyContextFromRoot(simulator.get_context())
+        )
+        # Updates at t = 0, T, ..., kT: k + 1 steps of the exact filter.
+        expected = r_low + (1 - np.exp(-K_I * T * (k + 1))) * bound
+        np.testing.assert_allclose(out, expected, rtol=1e-12)
+
+
+def test_supervisor_reads_the_dynamic_threshold_and_may_only_detect():
+    fixed = CollisionSupervisor(SupervisorConfig())
+    assert fixed.num_input_ports() == 1  # the paper's ports, unchanged
+    config = SupervisorConfig(threshold="dynamic", react=False)
+    supervisor = CollisionSupervisor(config)
+    assert supervisor.GetInputPort("threshold").size() == N
+    context = supervisor.CreateDefaultContext()
+    r = np.array([3.0, 0, 0, 0, 0, 0, 0])  # 1.5 r_low on joint 1
+    supervisor.GetInputPort("residual").FixValue(context, r)
+    supervisor.GetInputPort("threshold").FixValue(context, np.full(N, 4.0))
+    cd = supervisor.GetOutputPort("collision_index").Eval(context)[0]
+    assert cd == pytest.approx(0.75)
+    supervisor.GetInputPort("threshold").FixValue(context, np.full(N, 2.5))
+    simulator = Simulator(supervisor, context)
+    simulator.AdvanceTo(0.0025)
+    context = simulator.get_context()
+    assert supervisor.mode(context) == Mode.REACTING  # recorded: 3 > 2.5
+    assert [t.to_mode for t in supervisor.transitions(context)] == [Mode.REACTING]
+    assert supervisor.GetOutputPort("mode").Eval(context)[0] == 0.0  # no reaction
+
+
+# ------------------------------------------------------------ the scenario
+
+
+def test_every_option_is_off_by_default():
+    diagram, parts = build_diagram(load_scenario("no_relaxation"))
+    names = {
+        diagram.GetSubsystemByName(s.get_name()).get_name()
+        for s in diagram.GetSystems()
+    }
+    for block in (
+        "joint_sensing",
+        "actuator_model",
+        "joint_friction",
+        "dynamic_threshold",
+    ):
+        assert block not in names
+    assert parts.sensing is parts.actuator is parts.friction is parts.threshold is None
+    assert not parts.arm_plant.HasModelInstanceNamed("payload")
+    assert not parts.plant.HasModelInstanceNamed("payload")
+
+
+@pytest.mark.parametrize(
+    "override, field",
+    [
+        ("sensing.velocity=differentiated", "sensing.velocity"),
+        ("sensing.velocity_noise=0.01", "sensing.velocity_noise"),
+        ("sensing.torque_delay=true", "sensing.torque_delay"),
+        ("sensing.velocity=numeric", "sensing.velocity"),
+        ("sensing.seed=-1", "sensing.seed"),
+        ("sensing.seed=0.5", "sensing.seed"),
+        ("model_error.inertia=-0.1", "model_error.inertia"),
+        ("model_error.payload_com=[0, 0]", "model_error.payload_com"),
+        ("supervisor.threshold=adaptive", "supervisor.threshold"),
+        ("supervisor.threshold_torque_gain=[1,1]", "supervisor.threshold_torque_gain"),
+    ],
+)
+def test_bad_fields_are_refused_by_name(override, field):
+    with pytest.raises(ScenarioError, match=f"'{field}'"):
+        apply_overrides(load_scenario("no_relaxation"), [override])
+
+
+def test_same_seed_same_logs_other_seed_other_logs():
+    base = apply_overrides(
+        load_scenario("no_relaxation"),
+        SAMPLED
+        + [
+            "simulator.duration=0.05",
+            "sensing.velocity=differentiated",
+            "sensing.encoder_resolution=2.4e-6",
+            "sensing.torque_noise=[0.2,0.2,0.1,0.1,0.1,0.05,0.05]",
+            "sensing.torque_delay=true",
+        ],
+    )
+    first, second = simulate(base), simulate(base)
+    other = simulate(dc.replace(base, sensing=dc.replace(base.sensing, seed=1)))
+    for key in ("q", "v", "residual", "tau_applied", "v_measured"):
+        np.testing.assert_array_equal(first.logs[key], second.logs[key])
+    assert not np.array_equal(first.logs["tau_applied"], other.logs["tau_applied"])
+    # The controller and the observer read the measured state: the
+    # measured positions are whole quanta, and the commanded torque differs
+    # from the applied one by the delay and the noise.
+    counts = first.logs["q_measured"] / 2.4e-6
+    np.testing.assert_allclose(counts, np.round(counts), atol=1e-6)
+    assert np.max(np.abs(first.logs["tau_applied"] - first.logs["tau"])) > 0
+    assert isinstance(Scenario().model_error, ModelErrorConfig)
