@@ -11,6 +11,9 @@
                      [--out DIR] [--force] [--jobs N]
     lwr-safety compare [--base SCENARIO] [--set FIELD=VALUE ...] [--out DIR]
                        [--force] [--jobs N]
+    lwr-safety campaign detection --runs N --seed S --out DIR [--force]
+                       [--thresholds recommended|paper] [--model-error X]
+                       [--payload KG] [--workers N]
 
 SCENARIO is a shipped scenario's name (``lwr-safety list``) or a path to a
 YAML file: text with a folder separator or ending in ``.yaml``/``.yml`` is a
@@ -258,6 +261,125 @@ def _cmd_compare(args) -> int:
     return 0
 
 
+def _cmd_campaign_detection(args) -> int:
+    from lwr_safety.campaigns.detection import (
+        PAPER,
+        RECOMMENDED,
+        detection_campaign,
+        format_summary,
+    )
+
+    conditions = {
+        "model_error": args.model_error,
+        "payload_mass": args.payload,
+        "thresholds": PAPER if args.thresholds == "paper" else RECOMMENDED,
+    }
+    summary = detection_campaign(
+        args.runs,
+        args.seed,
+        args.out,
+        conditions=conditions,
+        force=args.force,
+        progress=not args.quiet,
+        workers=args.workers,
+    )
+    print(format_summary(summary))
+    out = Path(args.out)
+    print(f"rows in {out / 'campaign.csv'}, ROC in {out / 'roc.png'}")
+    return 0
+
+
+def _count(minimum: int):
+    """An argparse type: a whole number >= ``minimum``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = None
+        if value is None or value < minimum:
+            raise argparse.ArgumentTypeError(
+                f"must be a whole number >= {minimum}, not {text!r}"
+            )
+        return value
+
+    return parse
+
+
+def _fraction(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = -1.0
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"must be a number >= 0, not {text!r}")
+    return value
+
+
+def _add_campaign_parser(sub, common) -> None:
+    """``lwr-safety campaign detection``: the seeded detection campaign."""
+    p_campaign = sub.add_parser(
+        "campaign", help="seeded campaigns of many random runs", parents=common
+    )
+    kinds = p_campaign.add_subparsers(dest="campaign", required=True, metavar="KIND")
+    p_det = kinds.add_parser(
+        "detection",
+        help="false alarms, missed impacts and delays under real-robot conditions",
+        parents=common,
+    )
+    p_det.add_argument(
+        "--runs",
+        type=_count(1),
+        required=True,
+        metavar="N",
+        help="number of runs, half free motions, half with a sphere",
+    )
+    p_det.add_argument(
+        "--seed",
+        type=_count(0),
+        required=True,
+        metavar="S",
+        help="the campaign's seed: the same seed, the same runs",
+    )
+    p_det.add_argument(
+        "--out",
+        required=True,
+        metavar="DIR",
+        help="where campaign.csv, summary.json and roc.png go",
+    )
+    p_det.add_argument(
+        "--thresholds",
+        choices=("recommended", "paper"),
+        default="recommended",
+        help="the supervisor's thresholds (the paper's are always scored too)",
+    )
+    p_det.add_argument(
+        "--model-error",
+        type=_fraction,
+        default=0.1,
+        metavar="X",
+        help="+-X on masses, inertias, reflected inertias and "
+        "the friction model (default 0.1)",
+    )
+    p_det.add_argument(
+        "--payload",
+        type=_fraction,
+        default=0.0,
+        metavar="KG",
+        help="an unknown payload of up to KG at the flange (default none)",
+    )
+    p_det.add_argument(
+        "--workers",
+        type=_count(1),
+        default=1,
+        metavar="N",
+        help="runs at a time (default 1)",
+    )
+    _add_force_option(p_det)
+    p_det.add_argument("--quiet", action="store_true", help="no progress lines")
+    p_det.set_defaults(func=_cmd_campaign_detection)
+
+
 def _jobs(text: str) -> int:
     """The type of ``--jobs`` for argparse: a whole number >= 1."""
     from lwr_safety.study import check_jobs
@@ -440,6 +562,7 @@ def make_parser() -> argparse.ArgumentParser:
     p_cmp.add_argument("--quiet", action="store_true", help="no progress lines")
     _add_jobs_option(p_cmp)
     p_cmp.set_defaults(func=_cmd_compare)
+    _add_campaign_parser(sub, common)
     return parser
 
 

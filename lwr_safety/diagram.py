@@ -291,6 +291,7 @@ def build_diagram(scenario: Scenario, meshcat=None) -> tuple[Diagram, DiagramPar
                 sup_config.threshold_torque_gain,
                 scenario.observer.K_I,
                 sup_config.period,
+                acceleration_gain=sup_config.threshold_acceleration_gain,
             ),
         )
         builder.Connect(measured, threshold.GetInputPort("state"))

@@ -208,12 +208,15 @@ class SupervisorConfig:
     hold_time: float = 0.0
     # Detection threshold: "fixed" (r_low, the paper's) or "dynamic" (r_low
     # plus a bound on the residual's model error that grows with the motion:
-    # r_thr,i = r_low,i + F[k_v,i |qd_i| + k_tau,i |tau_i|], F the observer's
-    # filter K_I / (s + K_I); see DynamicThreshold).
+    # r_thr,i = r_low,i + F[k_v,i |qd_i| + k_a,i |qdd_i| + k_tau,i |tau_i|],
+    # F the observer's filter K_I / (s + K_I); see DynamicThreshold).
     threshold: str = "fixed"
     # Dynamic threshold: gain on the measured joint speed |qd_i| (Nm s/rad),
     # 7 values.
     threshold_velocity_gain: list[float] = _vec(*[0.0] * NUM_JOINTS)
+    # Dynamic threshold: gain on the measured joint acceleration |qdd_i|
+    # (kg m^2), 7 values: inertia errors, above all the reflected inertias'.
+    threshold_acceleration_gain: list[float] = _vec(*[0.0] * NUM_JOINTS)
     # Dynamic threshold: gain on the commanded torque |tau_i|
     # (dimensionless), 7 values: the residual's share of tau that model
     # error leaves, e.g. 0.1 for +-10 % masses and inertias.
@@ -391,6 +394,7 @@ _LENGTHS = {
     "supervisor.r_low": NUM_JOINTS,
     "supervisor.threshold_velocity_gain": NUM_JOINTS,
     "supervisor.threshold_torque_gain": NUM_JOINTS,
+    "supervisor.threshold_acceleration_gain": NUM_JOINTS,
     "sensing.torque_noise": NUM_JOINTS,
     "model_error.payload_com": 3,
 }
@@ -434,6 +438,7 @@ _NONNEGATIVE = {
     "controller.period",
     "supervisor.threshold_velocity_gain",
     "supervisor.threshold_torque_gain",
+    "supervisor.threshold_acceleration_gain",
     "sensing.seed",
     "sensing.encoder_resolution",
     "sensing.velocity_noise",

@@ -1,0 +1,813 @@
+"""The detection campaign: false alarms and missed impacts on a real robot.
+
+``lwr-safety campaign detection --runs N --seed S --out DIR`` runs N seeded
+random scenes (:func:`lwr_safety.campaigns.scenes.random_scene`), half of
+them free motions with no sphere, half with a sphere placed to be hit,
+each under real-robot conditions drawn from its own seed
+(:func:`real_robot_conditions`: 1 kHz sampling, encoder quantization,
+differentiated velocities, torque noise and a one-sample delay, +-10 %
+errors on every link's mass and inertia and on the reflected inertias,
+joint friction that the observer models with +-10 % error). It writes:
+
+- ``campaign.csv``, one row per run (:data:`COLUMNS`; units in
+  :data:`UNITS`): whether the supervisor would leave NOMINAL with no
+  contact (``false_alarm``), the peak contact force, whether a contact of
+  at least :data:`DETECT_FORCE` was detected and with what delay from the
+  first contact, for the campaign's thresholds (by default the library's
+  recommended ones, :data:`RECOMMENDED`) and, with the prefix ``paper_``,
+  for the paper's fixed r_low on the same runs;
+- ``summary.json`` (:func:`summarize`): false alarms (runs and per hour of
+  motion), impacts of at least :data:`TARGET_FORCE` detected, median and
+  largest delays, for both threshold sets, and the thresholds proposed from
+  the free runs (:func:`propose_r_low`);
+- ``roc.png`` (:func:`plot_roc`): the false-alarm rate against the
+  missed-detection rate as every threshold is scaled by s;
+- ``scenarios/run_NNNN.yaml``: the scenario of every run.
+
+The runs detect but do not react (``supervisor.react: false``): the motion,
+and so the residual, does not depend on the thresholds, which makes the
+comparison of threshold sets, and the ROC computed from the logged maxima
+of CD = max_i |r_i| / r_thr,i, exact for every threshold scale. The peak
+force is therefore that of the contact without a reaction. A false alarm is
+a CD > 1 before the first contact (contact force above
+:data:`lwr_safety.metrics.IMPACT_FORCE_THRESHOLD`); detections are looked
+for from the first contact until :data:`CONTACT_TAIL` after the last.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses as dc
+import json
+import math
+import time as wall_clock
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from lwr_safety.metrics import ABORT_AFTER_IMPACT, IMPACT_FORCE_THRESHOLD
+from lwr_safety.scenario import (
+    ENCODER_RESOLUTION_MOTOR_SIDE,
+    NUM_JOINTS,
+    PAPER_EFFORT_LIMITS,
+    Scenario,
+    ScenarioError,
+    SupervisorConfig,
+    load_scenario,
+    scenario_to_yaml,
+    validate_scenario,
+)
+
+DETECT_FORCE = 10.0
+"""A contact counts as one to detect when its peak force reaches this (N)."""
+
+TARGET_FORCE = 20.0
+"""Every impact with a peak of at least this must be detected (N)."""
+
+CONTACT_TAIL = ABORT_AFTER_IMPACT
+"""Detections up to this long after the last contact sample still count (s):
+the residual lags the contact torque by about 1/K_I."""
+
+PAPER_R_LOW = list(SupervisorConfig().r_low)
+"""The paper's fixed thresholds r_low (Nm): 1 % of the maximum torques."""
+
+MODEL_ERROR = 0.1
+"""The default model error of the campaign (fraction): +-10 %."""
+
+TORQUE_NOISE_FRACTION = 0.0025
+"""Default standard deviation of the torque noise, as a fraction of each
+joint's torque limit (0.5 Nm on joints 1-2, 0.1 Nm on joints 6-7)."""
+
+VELOCITY_CUTOFF = 200.0
+"""Default cut-off of the differentiated velocity's low-pass (Hz)."""
+
+
+def dynamic_gains(
+    model_error: float = MODEL_ERROR,
+    K_I: float = 100.0,
+    period: float = 1e-3,
+    velocity_cutoff: float = VELOCITY_CUTOFF,
+) -> dict:
+    """The dynamic threshold's gains for a model error of +-``model_error``.
+
+    - k_v = x F_V: the error of the observer's viscous friction;
+    - k_a = (x + K_I lag) B: the error of the reflected inertias B, and the
+      momentum error of a velocity measured ``lag`` late (half a period for
+      the backward difference plus the low-pass's time constant), which
+      the residual's gain K_I turns into a torque;
+    - k_tau = 0.3 x: the masses' error on the torque that holds the arm
+      (the links' independent errors partly cancel in g; 0.3 is what free
+      runs needed).
+
+    Returns:
+        The three gain lists, by scenario field name.
+    """
+    from lwr_safety.scenario import JUBIEN_VISCOUS, REFLECTED_INERTIA
+
+    lag = period / 2 + 1.0 / (2.0 * math.pi * velocity_cutoff)
+    return {
+        "threshold_velocity_gain": [model_error * f for f in JUBIEN_VISCOUS],
+        "threshold_acceleration_gain": [
+            (model_error + K_I * lag) * b for b in REFLECTED_INERTIA
+        ],
+        "threshold_torque_gain": [0.3 * model_error] * NUM_JOINTS,
+    }
+
+
+RECOMMENDED = {
+    "threshold": "dynamic",
+    "r_low": [2.0, 2.0, 1.0, 1.0, 1.0, 0.4, 0.4],
+    **dynamic_gains(),
+}
+"""The library's recommended thresholds for the default conditions: the
+gains of :func:`dynamic_gains` and the r_low that :func:`propose_r_low`
+gives from a calibration campaign of free runs (see the README)."""
+
+PAPER = {
+    "threshold": "fixed",
+    "r_low": PAPER_R_LOW,
+    "threshold_velocity_gain": [0.0] * NUM_JOINTS,
+    "threshold_acceleration_gain": [0.0] * NUM_JOINTS,
+    "threshold_torque_gain": [0.0] * NUM_JOINTS,
+}
+"""The paper's thresholds: fixed r_low."""
+
+JOINT_COLUMNS = [f"free_excess_{j}" for j in range(1, NUM_JOINTS + 1)] + [
+    f"free_residual_{j}" for j in range(1, NUM_JOINTS + 1)
+]
+
+COLUMNS = [
+    "run",
+    "seed",
+    "kind",
+    "sphere_link",
+    "false_alarm",
+    "false_alarms",
+    "peak_force",
+    "detected",
+    "delay",
+    "paper_false_alarm",
+    "paper_false_alarms",
+    "paper_detected",
+    "paper_delay",
+    "first_contact",
+    "motion_time",
+    "ratio_free",
+    "ratio_contact",
+    "paper_ratio_free",
+    "paper_ratio_contact",
+    *JOINT_COLUMNS,
+    "error",
+    "wall_time",
+]
+"""The columns of ``campaign.csv``, in order."""
+
+UNITS = {
+    "peak_force": "N",
+    "delay": "s",
+    "paper_delay": "s",
+    "first_contact": "s",
+    "motion_time": "s",
+    "wall_time": "s",
+    **{c: "Nm" for c in JOINT_COLUMNS},
+}
+"""Units of the columns that have one (the others are counts, flags or the
+dimensionless CD maxima ``ratio_*``)."""
+
+
+def real_robot_conditions(
+    scenario: Scenario,
+    seed: int,
+    *,
+    model_error: float = MODEL_ERROR,
+    torque_noise_fraction: float = TORQUE_NOISE_FRACTION,
+    payload_mass: float = 0.0,
+    thresholds: dict | None = None,
+) -> Scenario:
+    """``scenario`` under the campaign's real-robot conditions, seeded.
+
+    The 1 kHz sampled loop; positions quantized at the motor sensor's
+    resolution through the gear (:data:`~lwr_safety.scenario.
+    ENCODER_RESOLUTION_MOTOR_SIDE`, assumed); velocities differentiated
+    from them through a :data:`VELOCITY_CUTOFF` low-pass; torque noise of
+    ``torque_noise_fraction`` of the torque limits and a one-sample delay;
+    +-``model_error`` on every link's mass and inertia and on the reflected
+    inertias (in the robot's model); Jubien et al.'s joint friction in the
+    plant, modelled by the observer with +-``model_error`` error; an
+    optional payload of up to ``payload_mass`` (uniform) at a centre of mass
+    up to 5 cm from the flange. The supervisor detects and does not react.
+
+    Args:
+        scenario: the scene (start pose, line, sphere).
+        seed: the seed of the noise and the model error (integer >= 0).
+        model_error: the fraction x of the errors (>= 0).
+        torque_noise_fraction: the torque noise's standard deviation as a
+            fraction of each joint's torque limit (>= 0).
+        payload_mass: the largest payload (kg, >= 0); 0 for none.
+        thresholds: the supervisor's thresholds (a dict like
+            :data:`RECOMMENDED`); None for :data:`RECOMMENDED`.
+
+    Raises:
+        ScenarioError: a bad value, naming it.
+    """
+    for name, value in (
+        ("model_error", model_error),
+        ("torque_noise_fraction", torque_noise_fraction),
+        ("payload_mass", payload_mass),
+    ):
+        if not (
+            isinstance(value, (int, float)) and math.isfinite(value) and value >= 0
+        ):
+            raise ScenarioError(
+                f"real_robot_conditions: {name} must be a number >= 0, got {value!r}"
+            )
+    rng = np.random.default_rng([int(seed), 1])
+    thresholds = RECOMMENDED if thresholds is None else thresholds
+    sensing = dc.replace(
+        scenario.sensing,
+        seed=int(seed),
+        encoder_resolution=ENCODER_RESOLUTION_MOTOR_SIDE,
+        velocity="differentiated",
+        velocity_cutoff=VELOCITY_CUTOFF,
+        torque_noise=[torque_noise_fraction * lim for lim in PAPER_EFFORT_LIMITS],
+        torque_delay=True,
+    )
+    payload = float(rng.uniform(0.0, payload_mass)) if payload_mass > 0 else 0.0
+    com = rng.uniform(-0.05, 0.05, 3).tolist()
+    errors = dc.replace(
+        scenario.model_error,
+        seed=int(seed),
+        payload_mass=payload,
+        payload_com=com if payload > 0 else [0.0, 0.0, 0.0],
+        inertia=model_error,
+        reflected_inertia=model_error,
+        friction=True,
+        friction_error=model_error,
+    )
+    supervisor = dc.replace(
+        scenario.supervisor,
+        threshold=thresholds["threshold"],
+        r_low=list(thresholds["r_low"]),
+        threshold_velocity_gain=list(thresholds["threshold_velocity_gain"]),
+        threshold_acceleration_gain=list(thresholds["threshold_acceleration_gain"]),
+        threshold_torque_gain=list(thresholds["threshold_torque_gain"]),
+        react=False,
+        r_relax=None,
+        r_abort=None,
+    )
+    return validate_scenario(
+        dc.replace(
+            scenario,
+            sensing=sensing,
+            model_error=errors,
+            supervisor=supervisor,
+            observer=dc.replace(scenario.observer, period=1e-3, friction=True),
+            controller=dc.replace(scenario.controller, period=1e-3),
+        )
+    )
+
+
+def _first(mask: np.ndarray) -> int | None:
+    hits = np.flatnonzero(mask)
+    return int(hits[0]) if hits.size else None
+
+
+def detection_outcome(time, contact_force, cd) -> dict:
+    """What the detection signal CD did in one run, relative to its contacts.
+
+    Args:
+        time: the sample times (s), (N,).
+        contact_force: the contact force on the arm (N), (N,).
+        cd: CD = max_i |r_i| / r_thr,i at the samples the supervisor used,
+            (N,).
+
+    Returns:
+        A dict: ``false_alarm`` (CD > 1 before the first contact; anywhere
+        with no contact), ``false_alarms`` (how many times CD rose above 1
+        there), ``peak_force`` (N), ``detected`` (a contact of at least
+        :data:`DETECT_FORCE` and CD > 1 between the first contact and
+        :data:`CONTACT_TAIL` after the last), ``delay`` (s from the first
+        contact; None when not detected), ``first_contact`` (s; None),
+        ``motion_time`` (s without contact, before the first),
+        ``ratio_free`` and ``ratio_contact`` (the largest CD in either part;
+        0 for an empty part).
+    """
+    time = np.asarray(time, dtype=float)
+    force = np.asarray(contact_force, dtype=float)
+    cd = np.asarray(cd, dtype=float)
+    touching = force > IMPACT_FORCE_THRESHOLD
+    k_contact = _first(touching)
+    free = np.ones_like(touching) if k_contact is None else time < time[k_contact]
+    above = cd > 1.0
+    rises = above[free] & ~np.r_[False, above[free][:-1]]
+    outcome = {
+        "false_alarm": bool(np.any(above[free])),
+        "false_alarms": int(np.count_nonzero(rises)),
+        "peak_force": float(np.max(force)) if force.size else 0.0,
+        "detected": False,
+        "delay": None,
+        "first_contact": None,
+        "motion_time": float(time[k_contact] if k_contact is not None else time[-1]),
+        "ratio_free": float(np.max(cd[free])) if np.any(free) else 0.0,
+        "ratio_contact": 0.0,
+    }
+    if k_contact is None:
+        return outcome
+    t_contact = time[k_contact]
+    t_last = time[np.flatnonzero(touching)[-1]]
+    window = (time >= t_contact - 1e-12) & (time <= t_last + CONTACT_TAIL + 1e-12)
+    outcome["first_contact"] = float(t_contact)
+    outcome["ratio_contact"] = float(np.max(cd[window]))
+    k_detect = _first(above & window)
+    if k_detect is not None and outcome["peak_force"] >= DETECT_FORCE:
+        outcome["detected"] = True
+        outcome["delay"] = float(time[k_detect] - t_contact)
+    return outcome
+
+
+def run_seed(campaign_seed: int, run: int) -> int:
+    """The seed of run ``run`` of a campaign: independent streams per run."""
+    return int(
+        np.random.SeedSequence([int(campaign_seed), int(run)]).generate_state(1)[0]
+    )
+
+
+def make_tasks(
+    runs: int,
+    seed: int,
+    *,
+    collision_fraction: float = 0.5,
+    conditions: dict | None = None,
+) -> list[dict]:
+    """The campaign's tasks: one dict per run for :func:`detection_run`.
+
+    Runs alternate free and collision so that any prefix is balanced:
+    run k is a collision run when floor((k + 1) f) > floor(k f), f the
+    collision fraction.
+
+    Raises:
+        ScenarioError: runs not a whole number >= 1, a fraction outside
+            [0, 1], or a seed < 0.
+    """
+    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
+        raise ScenarioError(f"campaign: runs must be a whole number >= 1, got {runs!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ScenarioError(f"campaign: seed must be a whole number >= 0, got {seed!r}")
+    if not (0.0 <= collision_fraction <= 1.0):
+        raise ScenarioError(
+            "campaign: collision_fraction must be in [0, 1], got "
+            f"{collision_fraction!r}"
+        )
+    tasks = []
+    for k in range(runs):
+        collision = math.floor((k + 1) * collision_fraction) > math.floor(
+            k * collision_fraction
+        )
+        tasks.append(
+            {
+                "run": k,
+                "seed": run_seed(seed, k),
+                "kind": "collision" if collision else "free",
+                "conditions": dict(conditions or {}),
+            }
+        )
+    return tasks
+
+
+def _base() -> Scenario:
+    return load_scenario("no_relaxation")
+
+
+def _joint_maxima(logs, free: np.ndarray, r_low) -> dict:
+    """Per joint, over the free part: |r| and |r| less the threshold's growth."""
+    r = np.abs(logs["residual"][free])
+    grown = (
+        logs["threshold"][free] - np.asarray(r_low)
+        if "threshold" in logs
+        else np.zeros_like(r)
+    )
+    excess = np.max(r - grown, axis=0) if r.size else np.zeros(NUM_JOINTS)
+    residual = np.max(r, axis=0) if r.size else np.zeros(NUM_JOINTS)
+    row = {f"free_excess_{j + 1}": float(excess[j]) for j in range(NUM_JOINTS)}
+    row.update(
+        {f"free_residual_{j + 1}": float(residual[j]) for j in range(NUM_JOINTS)}
+    )
+    return row
+
+
+def detection_run(task: dict) -> dict:
+    """One run of the campaign: draw the scene and conditions, simulate, score.
+
+    Module-level and picklable for the study engine. ``task`` holds
+    ``run``, ``seed``, ``kind`` ("free" or "collision") and ``conditions``
+    (keyword arguments of :func:`real_robot_conditions`). The scene is
+    drawn on the paper's conditions, then the real-robot ones are put on it.
+
+    Returns:
+        The row (:data:`COLUMNS` but ``error``, plus ``scenario_yaml``, the
+        run's scenario).
+    """
+    from lwr_safety.campaigns.scenes import SPHERE_LINKS, random_scene
+    from lwr_safety.simulation import simulate
+
+    start = wall_clock.perf_counter()
+    rng = np.random.default_rng(task["seed"])
+    link = int(rng.choice(SPHERE_LINKS)) if task["kind"] == "collision" else None
+    scene = random_scene(rng, _base(), sphere_link=link)
+    scenario = real_robot_conditions(scene, task["seed"], **task["conditions"])
+    scenario = dc.replace(scenario, name=f"detection_{task['run']:04d}")
+    result = simulate(scenario)
+    logs = result.logs
+    ours = detection_outcome(
+        logs["time"], logs["contact_force"], logs["collision_index"]
+    )
+    paper_cd = np.max(np.abs(logs["residual"]) / np.asarray(PAPER_R_LOW), axis=1)
+    paper = detection_outcome(logs["time"], logs["contact_force"], paper_cd)
+    free = (
+        logs["time"] < ours["first_contact"]
+        if ours["first_contact"] is not None
+        else np.ones(len(logs["time"]), dtype=bool)
+    )
+    row = {
+        "run": task["run"],
+        "seed": task["seed"],
+        "kind": task["kind"],
+        "sphere_link": link,
+        **ours,
+        **{
+            f"paper_{key}": paper[key]
+            for key in (
+                "false_alarm",
+                "false_alarms",
+                "detected",
+                "delay",
+                "ratio_free",
+                "ratio_contact",
+            )
+        },
+        **_joint_maxima(logs, free, scenario.supervisor.r_low),
+        "wall_time": wall_clock.perf_counter() - start,
+        "scenario_yaml": scenario_to_yaml(scenario),
+    }
+    return row
+
+
+def _guarded(function: Callable, task: dict) -> dict:
+    """function(task), or the task's keys with the error's first line."""
+    start = wall_clock.perf_counter()
+    try:
+        row = function(task)
+        row.setdefault("error", None)
+    except (RuntimeError, ValueError) as e:
+        row = {key: task.get(key) for key in ("run", "seed", "kind")}
+        row["error"] = str(e).strip().splitlines()[0] if str(e).strip() else repr(e)
+        row["wall_time"] = wall_clock.perf_counter() - start
+    return row
+
+
+def _run_without_engine(
+    function: Callable, tasks: Sequence[dict], progress, workers: int | None = None
+) -> list[dict]:
+    """Runs the tasks here when the study engine is not installed.
+
+    One after the other, or with ``workers`` > 1 in that many processes of
+    this machine. Same rows as the engine's: each task's dict, with
+    ``error`` (None or the message) and ``wall_time``, in task order.
+    """
+    rows = []
+    if not workers or workers <= 1:
+        for k, task in enumerate(tasks):
+            rows.append(_guarded(function, task))
+            if progress:
+                progress(k + 1, len(tasks), rows[-1])
+        return rows
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    from lwr_safety.study import _init_worker, _process_context
+
+    with ProcessPoolExecutor(
+        workers, mp_context=_process_context(), initializer=_init_worker
+    ) as pool:
+        futures = [pool.submit(_guarded, function, t) for t in tasks]
+        for k, future in enumerate(as_completed(futures)):
+            rows.append(future.result())
+            if progress:
+                progress(k + 1, len(tasks), rows[-1])
+    return sorted(rows, key=lambda row: row["run"])
+
+
+def run_campaign_tasks(tasks: Sequence[dict], progress=None, **engine) -> list[dict]:
+    """The rows of :func:`detection_run` over ``tasks``, on the study engine.
+
+    With :func:`lwr_safety.study.run_tasks` (the Dask engine) the runs are
+    spread over its workers (``engine`` holds its keyword arguments:
+    ``client``, ``scheduler``, ``workers``); without it they run one after
+    the other here.
+    """
+    try:
+        from lwr_safety.study import run_tasks
+    except ImportError:
+        run_tasks = None
+    if run_tasks is None:
+        return _run_without_engine(
+            detection_run, tasks, progress, workers=engine.get("workers")
+        )
+    frame = run_tasks(
+        detection_run, list(tasks), name="detection", progress=bool(progress), **engine
+    )
+    rows = frame.to_dict("records")
+    for row in rows:
+        for key, value in row.items():
+            if isinstance(value, float) and math.isnan(value):
+                row[key] = None
+    return sorted(rows, key=lambda row: row["run"])
+
+
+def propose_r_low(rows: Sequence[dict], margin: float = 1.5, column="free_excess"):
+    """r_low per joint from free-motion runs: the largest residual times a margin.
+
+    Args:
+        rows: campaign rows; those of kind "free" without error are used.
+        margin: the factor (> 1 keeps a margin above what was seen).
+        column: ``"free_excess"`` (the residual less the dynamic threshold's
+            growth: the r_low of the campaign's dynamic threshold) or
+            ``"free_residual"`` (the residual itself: a fixed r_low).
+
+    Returns:
+        n values (Nm), rounded up to 0.01 Nm.
+
+    Raises:
+        ValueError: no free run without error, or margin not > 0.
+    """
+    if not (margin > 0):
+        raise ValueError(f"propose_r_low: margin must be > 0, got {margin!r}")
+    free = [r for r in rows if r.get("kind") == "free" and not r.get("error")]
+    if not free:
+        raise ValueError("propose_r_low: no free-motion run without error in rows")
+    worst = [
+        max(float(r[f"{column}_{j}"]) for r in free) for j in range(1, NUM_JOINTS + 1)
+    ]
+    return [math.ceil(100 * margin * max(w, 0.0)) / 100 for w in worst]
+
+
+def _median(values):
+    return float(np.median(values)) if values else None
+
+
+def summarize(rows: Sequence[dict]) -> dict:
+    """The campaign's numbers, for its thresholds and for the paper's.
+
+    False alarms per hour count every rise of CD above 1 with no contact,
+    over the simulated time without contact. Targets: no free run with a
+    false alarm, every impact of at least :data:`TARGET_FORCE` detected, the
+    median delay at most 5 ms.
+    """
+    ok = [r for r in rows if not r.get("error")]
+    free = [r for r in ok if r["kind"] == "free"]
+    collision = [r for r in ok if r["kind"] == "collision"]
+    hours = sum(r["motion_time"] for r in ok) / 3600.0
+    summary = {
+        "runs": len(rows),
+        "errors": len(rows) - len(ok),
+        "free_runs": len(free),
+        "collision_runs": len(collision),
+        "motion_hours": hours,
+    }
+    for prefix, label in (("", "campaign"), ("paper_", "paper")):
+        strong = [r for r in collision if r["peak_force"] >= TARGET_FORCE]
+        touched = [r for r in collision if r["peak_force"] >= DETECT_FORCE]
+        delays = [r[f"{prefix}delay"] for r in touched if r[f"{prefix}detected"]]
+        strong_delays = [r[f"{prefix}delay"] for r in strong if r[f"{prefix}detected"]]
+        alarms = sum(r[f"{prefix}false_alarms"] for r in ok)
+        block = {
+            "free_runs_with_false_alarm": sum(r[f"{prefix}false_alarm"] for r in free),
+            "collision_runs_with_false_alarm": sum(
+                r[f"{prefix}false_alarm"] for r in collision
+            ),
+            "false_alarms_per_hour": alarms / hours if hours > 0 else None,
+            "contacts_at_least_10N": len(touched),
+            "detected_at_least_10N": len(delays),
+            "impacts_at_least_20N": len(strong),
+            "detected_at_least_20N": len(strong_delays),
+            "missed_at_least_20N_peak_forces": sorted(
+                r["peak_force"] for r in strong if not r[f"{prefix}detected"]
+            ),
+            "median_delay": _median(strong_delays),
+            "max_delay": max(strong_delays) if strong_delays else None,
+        }
+        block["targets_met"] = {
+            "no_false_alarm_in_free_runs": block["free_runs_with_false_alarm"] == 0,
+            "every_impact_20N_detected": block["detected_at_least_20N"] == len(strong),
+            "median_delay_at_most_5ms": block["median_delay"] is not None
+            and block["median_delay"] <= 5e-3 + 1e-12,
+        }
+        summary[label] = block
+    return summary
+
+
+def roc_curve(rows: Sequence[dict], scales, prefix: str = ""):
+    """(false-alarm rate, missed-detection rate) at each threshold scale s.
+
+    Scaling every threshold by s divides CD by s: a run raises a false
+    alarm at s when its largest CD without contact exceeds s, and misses a
+    contact of at least :data:`DETECT_FORCE` when its largest CD in contact
+    stays at or below s. Rates are fractions of all runs and of those
+    contacts. Exact because the runs do not react (see the module).
+    """
+    ok = [r for r in rows if not r.get("error")]
+    touched = [
+        r for r in ok if r["kind"] == "collision" and r["peak_force"] >= DETECT_FORCE
+    ]
+    free_max = np.array([r[f"{prefix}ratio_free"] for r in ok])
+    contact_max = np.array([r[f"{prefix}ratio_contact"] for r in touched])
+    scales = np.asarray(scales, dtype=float)
+    fa = np.array([np.mean(free_max > s) if free_max.size else np.nan for s in scales])
+    missed = np.array(
+        [np.mean(contact_max <= s) if contact_max.size else np.nan for s in scales]
+    )
+    return fa, missed
+
+
+def plot_roc(rows: Sequence[dict], scales=None) -> Figure:
+    """The ROC-style figure: false-alarm rate against missed-detection rate."""
+    scales = np.geomspace(0.2, 10.0, 80) if scales is None else np.asarray(scales)
+    figure = Figure(figsize=(6.0, 4.6))
+    ax = figure.add_subplot()
+    for prefix, label, colour in (
+        ("", "campaign thresholds", "tab:blue"),
+        ("paper_", "paper's fixed r_low", "tab:red"),
+    ):
+        fa, missed = roc_curve(rows, scales, prefix)
+        ax.plot(missed, fa, "-", color=colour, label=f"{label}, scaled by s")
+        at_one = roc_curve(rows, [1.0], prefix)
+        ax.plot(at_one[1], at_one[0], "o", color=colour, label=f"{label}, s = 1")
+    ax.set_xlabel(f"missed-detection rate (contacts >= {DETECT_FORCE:g} N)")
+    ax.set_ylabel("false-alarm rate (runs with CD > 1 before any contact)")
+    ax.set_xlim(-0.02, 1.02)
+    ax.set_ylim(-0.02, 1.02)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    n = sum(not r.get("error") for r in rows)
+    ax.set_title(f"Detection trade-off over {n} runs", fontsize=10)
+    figure.tight_layout()
+    return figure
+
+
+def _cell(value) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "True" if value else "False"
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+def write_campaign_csv(rows: Sequence[dict], path) -> Path:
+    """Writes the rows with :data:`COLUMNS` (empty cells for None)."""
+    path = Path(path)
+    with path.open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(COLUMNS)
+        for row in rows:
+            writer.writerow([_cell(row.get(c)) for c in COLUMNS])
+    return path
+
+
+def _progress_printer(stream=None):
+    import sys
+
+    stream = sys.stderr if stream is None else stream
+
+    def report(k, n, row):
+        if row.get("error"):
+            what = f"error: {row['error']}"
+        else:
+            what = (
+                f"{row['kind']:9s} peak {row['peak_force']:7.1f} N  "
+                f"false alarm {'yes' if row['false_alarm'] else 'no '}  "
+                f"detected {'yes' if row['detected'] else 'no '}"
+            )
+        stream.write(f"  run {k:4d}/{n}: {what}\n")
+        stream.flush()
+
+    return report
+
+
+def detection_campaign(
+    runs: int,
+    seed: int,
+    out,
+    *,
+    collision_fraction: float = 0.5,
+    conditions: dict | None = None,
+    force: bool = False,
+    progress: bool = True,
+    **engine,
+) -> dict:
+    """Runs the campaign and writes DIR (see the module); returns the summary.
+
+    Args:
+        runs: the number of runs (>= 1), free and collision alternating.
+        seed: the campaign's seed (>= 0): the same seed, the same runs.
+        out: the output folder (written atomically; an existing result is
+            replaced only with ``force``).
+        collision_fraction: the share of collision runs.
+        conditions: keyword arguments of :func:`real_robot_conditions`
+            (``model_error``, ``torque_noise_fraction``, ``payload_mass``,
+            ``thresholds``).
+        force: replace an existing result in ``out``.
+        progress: one line per finished run on stderr.
+        engine: passed to the study engine (``client``, ``scheduler``,
+            ``workers``).
+
+    Raises:
+        ScenarioError: bad arguments (before any run).
+        OSError: ``out`` cannot be written or holds a result (no ``force``).
+    """
+    from lwr_safety.output import atomic_folder, check_writable_target
+
+    conditions = dict(conditions or {})
+    tasks = make_tasks(
+        runs, seed, collision_fraction=collision_fraction, conditions=conditions
+    )
+    # Validates the conditions once, before any run.
+    real_robot_conditions(_base(), 0, **conditions)
+    out = check_writable_target(out, force=force)
+    rows = run_campaign_tasks(
+        tasks, progress=_progress_printer() if progress else None, **engine
+    )
+    summary = summarize(rows)
+    free_ok = [r for r in rows if r.get("kind") == "free" and not r.get("error")]
+    if free_ok:
+        summary["proposed_r_low"] = {
+            "dynamic_margin_1.5": propose_r_low(rows, 1.5, "free_excess"),
+            "fixed_margin_1.5": propose_r_low(rows, 1.5, "free_residual"),
+        }
+    summary["campaign"]["thresholds"] = conditions.get("thresholds", RECOMMENDED)
+    summary["seed"] = seed
+    summary["conditions"] = {
+        "model_error": conditions.get("model_error", MODEL_ERROR),
+        "torque_noise_fraction": conditions.get(
+            "torque_noise_fraction", TORQUE_NOISE_FRACTION
+        ),
+        "payload_mass": conditions.get("payload_mass", 0.0),
+        "encoder_resolution": ENCODER_RESOLUTION_MOTOR_SIDE,
+        "velocity_cutoff": VELOCITY_CUTOFF,
+    }
+    with atomic_folder(out, force=force) as tmp:
+        write_campaign_csv(rows, tmp / "campaign.csv")
+        (tmp / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        plot_roc(rows).savefig(tmp / "roc.png", dpi=110)
+        folder = tmp / "scenarios"
+        folder.mkdir()
+        for row in rows:
+            text = row.get("scenario_yaml")
+            if text:
+                (folder / f"run_{row['run']:04d}.yaml").write_text(text)
+    return summary
+
+
+def format_summary(summary: dict) -> str:
+    """The summary as a few readable lines."""
+    lines = [
+        f"{summary['runs']} runs ({summary['free_runs']} free, "
+        f"{summary['collision_runs']} with a sphere, {summary['errors']} failed), "
+        f"{summary['motion_hours'] * 3600:.1f} s without contact"
+    ]
+    for label in ("campaign", "paper"):
+        b = summary[label]
+        median = (
+            "-" if b["median_delay"] is None else f"{b['median_delay'] * 1e3:.1f} ms"
+        )
+        rate = b["false_alarms_per_hour"]
+        per_hour = "-" if rate is None else f"{rate:.0f}"
+        alarms = b["free_runs_with_false_alarm"]
+        lines.append(
+            f"  {label:8s}: free runs with a false alarm {alarms}/"
+            f"{summary['free_runs']} ({per_hour} per hour), impacts >= 20 N "
+            f"detected {b['detected_at_least_20N']}/{b['impacts_at_least_20N']}, "
+            f"median delay {median}"
+        )
+    return "\n".join(lines)
+
+
+__all__ = [
+    "COLUMNS",
+    "DETECT_FORCE",
+    "PAPER",
+    "RECOMMENDED",
+    "TARGET_FORCE",
+    "detection_campaign",
+    "detection_outcome",
+    "detection_run",
+    "make_tasks",
+    "plot_roc",
+    "propose_r_low",
+    "real_robot_conditions",
+    "roc_curve",
+    "summarize",
+    "write_campaign_csv",
+]
