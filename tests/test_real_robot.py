@@ -436,3 +436,108 @@ def test_same_seed_same_logs_other_seed_other_logs():
     np.testing.assert_allclose(counts, np.round(counts), atol=1e-6)
     assert np.max(np.abs(first.logs["tau_applied"] - first.logs["tau"])) > 0
     assert isinstance(Scenario().model_error, ModelErrorConfig)
+
+
+def test_dynamic_threshold_acceleration_term_uses_the_velocity_difference():
+    r_low, k_a, K_I = np.full(N, 0.5), np.linspace(0.1, 0.7, N), 100.0
+    system = DynamicThreshold(
+        r_low, np.zeros(N), np.zeros(N), K_I, T, acceleration_gain=k_a
+    )
+    builder = DiagramBuilder()
+    qdd = np.linspace(-3, 3, N)
+    # qd(t) = qdd t: the backward difference of the velocity samples is qdd
+    # from the second sample on (the default history is at rest: the first
+    # sample's difference is qd(0) / T = 0 too).
+    velocity = PiecewisePolynomial.FirstOrderHold(
+        [0.0, 1.0], np.column_stack([np.zeros(2 * N), np.r_[np.zeros(N), qdd]])
+    )
+    state = builder.AddSystem(TrajectorySource(velocity))
+    torque = builder.AddSystem(ConstantVectorSource(np.zeros(N)))
+    builder.AddSystem(system)
+    builder.Connect(state.get_output_port(), system.GetInputPort("state"))
+    builder.Connect(torque.get_output_port(), system.GetInputPort("actuation"))
+    simulator = Simulator(builder.Build())
+    k = 30
+    simulator.AdvanceTo(k * T + T / 2)
+    out = system.get_output_port().Eval(
+        system.GetMyContextFromRoot(simulator.get_context())
+    )
+    # Updates at 0 (difference 0), then T..kT (difference qdd): k steps.
+    decay = np.exp(-K_I * T)
+    expected = r_low + decay * 0 + (1 - decay**k) * k_a * np.abs(qdd)
+    np.testing.assert_allclose(out, expected, rtol=1e-9)
+
+
+# ------------------------------------------------------------ the campaign
+
+
+def test_detection_outcome_scores_alarms_contacts_and_delays():
+    from lwr_safety.campaigns.detection import detection_outcome
+
+    time = np.arange(0, 0.2, T)
+    force = np.zeros_like(time)
+    cd = np.full_like(time, 0.5)
+    cd[20:23] = 1.5  # a false alarm at 20 ms, no contact yet
+    force[100:130] = np.linspace(1, 30, 30)  # contact from 100 ms, 30 N peak
+    cd[104:140] = 2.0  # detected 4 ms after the first contact
+    outcome = detection_outcome(time, force, cd)
+    assert outcome["false_alarm"] and outcome["false_alarms"] == 1
+    assert outcome["peak_force"] == pytest.approx(30.0)
+    assert outcome["detected"] and outcome["delay"] == pytest.approx(4e-3)
+    assert outcome["first_contact"] == pytest.approx(0.1)
+    assert outcome["motion_time"] == pytest.approx(0.1)
+    assert outcome["ratio_free"] == 1.5 and outcome["ratio_contact"] == 2.0
+    # A contact below 10 N is not one to detect; no contact, no delay.
+    weak = detection_outcome(time, np.minimum(force, 9.0), cd)
+    assert not weak["detected"] and weak["delay"] is None
+    free = detection_outcome(time, np.zeros_like(time), np.full_like(time, 0.9))
+    assert not free["false_alarm"] and free["peak_force"] == 0.0
+    assert free["first_contact"] is None and free["ratio_contact"] == 0.0
+
+
+def test_propose_r_low_is_the_largest_free_residual_times_the_margin():
+    from lwr_safety.campaigns.detection import propose_r_low
+
+    rows = [
+        {"kind": "free", **{f"free_excess_{j}": 0.1 * j for j in range(1, 8)}},
+        {"kind": "free", **{f"free_excess_{j}": 0.2 for j in range(1, 8)}},
+        {"kind": "collision", **{f"free_excess_{j}": 9.0 for j in range(1, 8)}},
+        {"kind": "free", "error": "failed"},
+    ]
+    proposed = propose_r_low(rows, margin=2.0)
+    expected = [2 * max(0.1 * j, 0.2) for j in range(1, 8)]
+    np.testing.assert_allclose(proposed, expected, atol=0.01 + 1e-12)
+    assert all(p >= e - 1e-12 for p, e in zip(proposed, expected, strict=True))
+    with pytest.raises(ValueError, match="no free-motion run"):
+        propose_r_low(rows[2:])
+
+
+@pytest.mark.slow
+def test_tiny_campaign_writes_the_documented_columns(tmp_path):
+    import csv
+
+    from lwr_safety.campaigns.detection import COLUMNS, detection_campaign
+
+    summary = detection_campaign(2, 3, tmp_path / "c", progress=False)
+    with (tmp_path / "c" / "campaign.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert list(rows[0]) == COLUMNS
+    free, collision = rows
+    assert (free["kind"], collision["kind"]) == ("free", "collision")
+    # No sphere in the free run: no force, nothing detected, no delay.
+    assert float(free["peak_force"]) == 0.0
+    assert free["detected"] == "False" and free["delay"] == ""
+    assert free["first_contact"] == "" and free["sphere_link"] == ""
+    # The collision run touched its sphere; a detection has a delay >= 0.
+    assert float(collision["peak_force"]) > 0 and collision["first_contact"] != ""
+    if collision["detected"] == "True":
+        assert float(collision["delay"]) >= 0
+    else:
+        assert collision["delay"] == ""
+    # Each row's scenario is saved beside it, and reloads.
+    free_scene = load_scenario(str(tmp_path / "c" / "scenarios" / "run_0000.yaml"))
+    hit_scene = load_scenario(str(tmp_path / "c" / "scenarios" / "run_0001.yaml"))
+    assert not free_scene.obstacle.enabled and hit_scene.obstacle.enabled
+    assert not hit_scene.supervisor.react and hit_scene.model_error.friction
+    assert summary["free_runs"] == 1 and summary["collision_runs"] == 1
+    assert (tmp_path / "c" / "roc.png").stat().st_size > 0
