@@ -397,6 +397,39 @@ def _joint_maxima(logs, free: np.ndarray, r_low) -> dict:
     return row
 
 
+def score_run(result) -> dict:
+    """The detection columns of one run (a SimulationResult), both threshold sets.
+
+    The campaign's thresholds are those the run's supervisor used (its
+    logged CD); the paper's are scored on the same residual. Also the
+    per-joint maxima over the free part that :func:`propose_r_low` reads.
+    """
+    logs = result.logs
+    ours = detection_outcome(logs["time"], logs["contact_force"], logs["collision_index"])
+    paper_cd = np.max(np.abs(logs["residual"]) / np.asarray(PAPER_R_LOW), axis=1)
+    paper = detection_outcome(logs["time"], logs["contact_force"], paper_cd)
+    free = (
+        logs["time"] < ours["first_contact"]
+        if ours["first_contact"] is not None
+        else np.ones(len(logs["time"]), dtype=bool)
+    )
+    return {
+        **ours,
+        **{
+            f"paper_{key}": paper[key]
+            for key in (
+                "false_alarm",
+                "false_alarms",
+                "detected",
+                "delay",
+                "ratio_free",
+                "ratio_contact",
+            )
+        },
+        **_joint_maxima(logs, free, result.scenario.supervisor.r_low),
+    }
+
+
 def detection_run(task: dict) -> dict:
     """One run of the campaign: draw the scene and conditions, simulate, score.
 
@@ -419,35 +452,12 @@ def detection_run(task: dict) -> dict:
     scenario = real_robot_conditions(scene, task["seed"], **task["conditions"])
     scenario = dc.replace(scenario, name=f"detection_{task['run']:04d}")
     result = simulate(scenario)
-    logs = result.logs
-    ours = detection_outcome(
-        logs["time"], logs["contact_force"], logs["collision_index"]
-    )
-    paper_cd = np.max(np.abs(logs["residual"]) / np.asarray(PAPER_R_LOW), axis=1)
-    paper = detection_outcome(logs["time"], logs["contact_force"], paper_cd)
-    free = (
-        logs["time"] < ours["first_contact"]
-        if ours["first_contact"] is not None
-        else np.ones(len(logs["time"]), dtype=bool)
-    )
     row = {
         "run": task["run"],
         "seed": task["seed"],
         "kind": task["kind"],
         "sphere_link": link,
-        **ours,
-        **{
-            f"paper_{key}": paper[key]
-            for key in (
-                "false_alarm",
-                "false_alarms",
-                "detected",
-                "delay",
-                "ratio_free",
-                "ratio_contact",
-            )
-        },
-        **_joint_maxima(logs, free, scenario.supervisor.r_low),
+        **score_run(result),
         "wall_time": wall_clock.perf_counter() - start,
         "scenario_yaml": scenario_to_yaml(scenario),
     }
