@@ -13,7 +13,7 @@
                        [--force] [--jobs N]
     lwr-safety campaign detection --runs N --seed S --out DIR [--force]
                        [--thresholds recommended|paper] [--model-error X]
-                       [--payload KG] [--workers N]
+                       [--payload KG] [--collision-fraction F] [--workers N]
 
 SCENARIO is a shipped scenario's name (``lwr-safety list``) or a path to a
 YAML file: text with a folder separator or ending in ``.yaml``/``.yml`` is a
@@ -278,6 +278,7 @@ def _cmd_campaign_detection(args) -> int:
         args.runs,
         args.seed,
         args.out,
+        collision_fraction=args.collision_fraction,
         conditions=conditions,
         force=args.force,
         progress=not args.quiet,
@@ -332,7 +333,7 @@ def _add_campaign_parser(sub, common) -> None:
         type=_count(1),
         required=True,
         metavar="N",
-        help="number of runs, half free motions, half with a sphere",
+        help="number of runs, free motions and runs with a sphere alternating",
     )
     p_det.add_argument(
         "--seed",
@@ -346,6 +347,13 @@ def _add_campaign_parser(sub, common) -> None:
         required=True,
         metavar="DIR",
         help="where campaign.csv, summary.json and roc.png go",
+    )
+    p_det.add_argument(
+        "--collision-fraction",
+        type=_fraction,
+        default=0.5,
+        metavar="F",
+        help="the share of runs with a sphere, in [0, 1] (default 0.5)",
     )
     p_det.add_argument(
         "--thresholds",

@@ -516,11 +516,20 @@ def test_propose_r_low_is_the_largest_free_residual_times_the_margin():
 def test_tiny_campaign_writes_the_documented_columns(tmp_path):
     import csv
 
-    from lwr_safety.campaigns.detection import COLUMNS, detection_campaign
+    from lwr_safety.campaigns.detection import (
+        COLUMNS,
+        detection_campaign,
+        read_campaign_csv,
+        summarize,
+    )
 
     summary = detection_campaign(2, 3, tmp_path / "c", progress=False)
     with (tmp_path / "c" / "campaign.csv").open() as f:
         rows = list(csv.DictReader(f))
+    # Read back typed, the rows give the same summary.
+    typed = read_campaign_csv(tmp_path / "c" / "campaign.csv")
+    again = summarize(typed)
+    assert again["paper"] == summary["paper"] and again["free_runs"] == 1
     assert list(rows[0]) == COLUMNS
     free, collision = rows
     assert (free["kind"], collision["kind"]) == ("free", "collision")

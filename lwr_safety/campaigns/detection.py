@@ -405,7 +405,9 @@ def score_run(result) -> dict:
     per-joint maxima over the free part that :func:`propose_r_low` reads.
     """
     logs = result.logs
-    ours = detection_outcome(logs["time"], logs["contact_force"], logs["collision_index"])
+    ours = detection_outcome(
+        logs["time"], logs["contact_force"], logs["collision_index"]
+    )
     paper_cd = np.max(np.abs(logs["residual"]) / np.asarray(PAPER_R_LOW), axis=1)
     paper = detection_outcome(logs["time"], logs["contact_force"], paper_cd)
     free = (
@@ -686,6 +688,37 @@ def write_campaign_csv(rows: Sequence[dict], path) -> Path:
     return path
 
 
+_INTEGER_COLUMNS = {"run", "seed", "sphere_link", "false_alarms", "paper_false_alarms"}
+_BOOLEAN_COLUMNS = {"false_alarm", "detected", "paper_false_alarm", "paper_detected"}
+_TEXT_COLUMNS = {"kind", "error"}
+
+
+def read_campaign_csv(path) -> list[dict]:
+    """The rows of a ``campaign.csv``, typed as :func:`detection_run` gives them.
+
+    Empty cells are None; flags are bools, counts and seeds ints, the rest
+    floats. Rows of several campaigns can be joined and passed to
+    :func:`summarize`, :func:`propose_r_low` or :func:`plot_roc`.
+    """
+    rows = []
+    with Path(path).open(newline="") as f:
+        for raw in csv.DictReader(f):
+            row = {}
+            for key, text in raw.items():
+                if text == "":
+                    row[key] = None
+                elif key in _TEXT_COLUMNS:
+                    row[key] = text
+                elif key in _BOOLEAN_COLUMNS:
+                    row[key] = text == "True"
+                elif key in _INTEGER_COLUMNS:
+                    row[key] = int(text)
+                else:
+                    row[key] = float(text)
+            rows.append(row)
+    return rows
+
+
 def _progress_printer(stream=None):
     import sys
 
@@ -816,6 +849,7 @@ __all__ = [
     "make_tasks",
     "plot_roc",
     "propose_r_low",
+    "read_campaign_csv",
     "real_robot_conditions",
     "roc_curve",
     "summarize",
