@@ -484,6 +484,7 @@ def test_detection_outcome_scores_alarms_contacts_and_delays():
     assert outcome["false_alarm"] and outcome["false_alarms"] == 1
     assert outcome["peak_force"] == pytest.approx(30.0)
     assert outcome["detected"] and outcome["delay"] == pytest.approx(4e-3)
+    assert outcome["force_at_detection"] == pytest.approx(5.0)  # 1 + 4 N
     assert outcome["first_contact"] == pytest.approx(0.1)
     assert outcome["motion_time"] == pytest.approx(0.1)
     assert outcome["ratio_free"] == 1.5 and outcome["ratio_contact"] == 2.0

@@ -148,10 +148,12 @@ COLUMNS = [
     "peak_force",
     "detected",
     "delay",
+    "force_at_detection",
     "paper_false_alarm",
     "paper_false_alarms",
     "paper_detected",
     "paper_delay",
+    "paper_force_at_detection",
     "first_contact",
     "motion_time",
     "ratio_free",
@@ -168,6 +170,8 @@ UNITS = {
     "peak_force": "N",
     "delay": "s",
     "paper_delay": "s",
+    "force_at_detection": "N",
+    "paper_force_at_detection": "N",
     "first_contact": "s",
     "motion_time": "s",
     "wall_time": "s",
@@ -289,7 +293,8 @@ def detection_outcome(time, contact_force, cd) -> dict:
         there), ``peak_force`` (N), ``detected`` (a contact of at least
         :data:`DETECT_FORCE` and CD > 1 between the first contact and
         :data:`CONTACT_TAIL` after the last), ``delay`` (s from the first
-        contact; None when not detected), ``first_contact`` (s; None),
+        contact; None when not detected), ``force_at_detection`` (N, the
+        contact force then; None), ``first_contact`` (s; None),
         ``motion_time`` (s without contact, before the first),
         ``ratio_free`` and ``ratio_contact`` (the largest CD in either part;
         0 for an empty part).
@@ -308,6 +313,7 @@ def detection_outcome(time, contact_force, cd) -> dict:
         "peak_force": float(np.max(force)) if force.size else 0.0,
         "detected": False,
         "delay": None,
+        "force_at_detection": None,
         "first_contact": None,
         "motion_time": float(time[k_contact] if k_contact is not None else time[-1]),
         "ratio_free": float(np.max(cd[free])) if np.any(free) else 0.0,
@@ -324,6 +330,7 @@ def detection_outcome(time, contact_force, cd) -> dict:
     if k_detect is not None and outcome["peak_force"] >= DETECT_FORCE:
         outcome["detected"] = True
         outcome["delay"] = float(time[k_detect] - t_contact)
+        outcome["force_at_detection"] = float(force[k_detect])
     return outcome
 
 
@@ -424,6 +431,7 @@ def score_run(result) -> dict:
                 "false_alarms",
                 "detected",
                 "delay",
+                "force_at_detection",
                 "ratio_free",
                 "ratio_contact",
             )
@@ -607,6 +615,13 @@ def summarize(rows: Sequence[dict]) -> dict:
                 r["peak_force"] for r in strong if not r[f"{prefix}detected"]
             ),
             "median_delay": _median(strong_delays),
+            "median_force_at_detection": _median(
+                [
+                    r[f"{prefix}force_at_detection"]
+                    for r in strong
+                    if r[f"{prefix}detected"]
+                ]
+            ),
             "max_delay": max(strong_delays) if strong_delays else None,
         }
         block["targets_met"] = {
