@@ -536,11 +536,11 @@ def test_tiny_campaign_writes_the_documented_columns(tmp_path):
     assert (free["kind"], collision["kind"]) == ("free", "collision")
     # No sphere in the free run: no force, nothing detected, no delay.
     assert float(free["peak_force"]) == 0.0
-    assert free["detected"] == "False" and free["delay"] == ""
+    assert free["detected"] == "false" and free["delay"] == ""
     assert free["first_contact"] == "" and free["sphere_link"] == ""
     # The collision run touched its sphere; a detection has a delay >= 0.
     assert float(collision["peak_force"]) > 0 and collision["first_contact"] != ""
-    if collision["detected"] == "True":
+    if collision["detected"] == "true":
         assert float(collision["delay"]) >= 0
     else:
         assert collision["delay"] == ""

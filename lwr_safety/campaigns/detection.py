@@ -682,18 +682,10 @@ def plot_roc(rows: Sequence[dict], scales=None) -> Figure:
     return figure
 
 
-def _cell(value) -> str:
-    if value is None:
-        return ""
-    if isinstance(value, bool):
-        return "True" if value else "False"
-    if isinstance(value, float):
-        return repr(value)
-    return str(value)
-
-
 def write_campaign_csv(rows: Sequence[dict], path) -> Path:
-    """Writes the rows with :data:`COLUMNS` (empty cells for None)."""
+    """Writes the rows with :data:`COLUMNS`: empty cells for None, true/false."""
+    from lwr_safety.study import _cell
+
     path = Path(path)
     with path.open("w", newline="") as f:
         writer = csv.writer(f)
@@ -725,7 +717,7 @@ def read_campaign_csv(path) -> list[dict]:
                 elif key in _TEXT_COLUMNS:
                     row[key] = text
                 elif key in _BOOLEAN_COLUMNS:
-                    row[key] = text == "True"
+                    row[key] = text == "true"
                 elif key in _INTEGER_COLUMNS:
                     row[key] = int(text)
                 else:
