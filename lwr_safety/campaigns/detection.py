@@ -118,12 +118,15 @@ def dynamic_gains(
 
 RECOMMENDED = {
     "threshold": "dynamic",
-    "r_low": [2.0, 2.0, 1.0, 1.0, 1.0, 0.4, 0.4],
+    # propose_r_low(rows, 1.5) on the 31 unsaturated free runs of
+    # lwr-safety campaign detection --runs 40 --seed 1000 --collision-fraction 0
+    "r_low": [2.56, 3.06, 2.16, 2.34, 1.61, 0.98, 0.96],
     **dynamic_gains(),
 }
 """The library's recommended thresholds for the default conditions: the
 gains of :func:`dynamic_gains` and the r_low that :func:`propose_r_low`
-gives from a calibration campaign of free runs (see the README)."""
+gives from a calibration campaign of free runs (see the README); checked on
+campaigns with other seeds."""
 
 PAPER = {
     "threshold": "fixed",
@@ -156,6 +159,9 @@ COLUMNS = [
     "paper_force_at_detection",
     "first_contact",
     "motion_time",
+    "saturated_fraction",
+    "max_joint_speed",
+    "peak_position_error",
     "ratio_free",
     "ratio_contact",
     "paper_ratio_free",
@@ -174,6 +180,8 @@ UNITS = {
     "paper_force_at_detection": "N",
     "first_contact": "s",
     "motion_time": "s",
+    "max_joint_speed": "rad/s",
+    "peak_position_error": "m",
     "wall_time": "s",
     **{c: "Nm" for c in JOINT_COLUMNS},
 }
@@ -437,6 +445,9 @@ def score_run(result) -> dict:
             )
         },
         **_joint_maxima(logs, free, result.scenario.supervisor.r_low),
+        "saturated_fraction": result.metrics["saturated_fraction"],
+        "max_joint_speed": float(np.max(np.abs(logs["v"]))),
+        "peak_position_error": result.metrics["peak_position_error"],
     }
 
 
@@ -545,15 +556,34 @@ def run_campaign_tasks(tasks: Sequence[dict], progress=None, **engine) -> list[d
     return sorted(rows, key=lambda row: row["run"])
 
 
-def propose_r_low(rows: Sequence[dict], margin: float = 1.5, column="free_excess"):
+def unsaturated(row: dict) -> bool:
+    """Whether the run's commanded torque never hit the torque limits.
+
+    A saturating run is outside what the controller's law (and the paper's
+    tuning) covers: the applied torque is not the one asked for, and with a
+    one-sample delay the clipped torque can chatter; the summary reports
+    such runs apart.
+    """
+    return not row.get("saturated_fraction")
+
+
+def propose_r_low(
+    rows: Sequence[dict],
+    margin: float = 1.5,
+    column="free_excess",
+    skip_saturated: bool = True,
+):
     """r_low per joint from free-motion runs: the largest residual times a margin.
 
     Args:
-        rows: campaign rows; those of kind "free" without error are used.
+        rows: campaign rows; those of kind "free" without error (and, with
+            ``skip_saturated``, without torque saturation) are used.
         margin: the factor (> 1 keeps a margin above what was seen).
         column: ``"free_excess"`` (the residual less the dynamic threshold's
             growth: the r_low of the campaign's dynamic threshold) or
             ``"free_residual"`` (the residual itself: a fixed r_low).
+        skip_saturated: leave out runs whose torque saturated
+            (:func:`unsaturated`).
 
     Returns:
         n values (Nm), rounded up to 0.01 Nm.
@@ -563,9 +593,17 @@ def propose_r_low(rows: Sequence[dict], margin: float = 1.5, column="free_excess
     """
     if not (margin > 0):
         raise ValueError(f"propose_r_low: margin must be > 0, got {margin!r}")
-    free = [r for r in rows if r.get("kind") == "free" and not r.get("error")]
+    free = [
+        r
+        for r in rows
+        if r.get("kind") == "free"
+        and not r.get("error")
+        and (unsaturated(r) or not skip_saturated)
+    ]
     if not free:
-        raise ValueError("propose_r_low: no free-motion run without error in rows")
+        raise ValueError(
+            "propose_r_low: no free-motion run without error (or saturation) in rows"
+        )
     worst = [
         max(float(r[f"{column}_{j}"]) for r in free) for j in range(1, NUM_JOINTS + 1)
     ]
@@ -576,61 +614,72 @@ def _median(values):
     return float(np.median(values)) if values else None
 
 
+def _score_block(ok: Sequence[dict], prefix: str) -> dict:
+    """The numbers of one threshold set (``prefix`` "" or "paper_") over rows."""
+    free = [r for r in ok if r["kind"] == "free"]
+    collision = [r for r in ok if r["kind"] == "collision"]
+    hours = sum(r["motion_time"] for r in ok) / 3600.0
+    strong = [r for r in collision if r["peak_force"] >= TARGET_FORCE]
+    touched = [r for r in collision if r["peak_force"] >= DETECT_FORCE]
+    detected_touched = [r for r in touched if r[f"{prefix}detected"]]
+    detected_strong = [r for r in strong if r[f"{prefix}detected"]]
+    delays = [r[f"{prefix}delay"] for r in detected_strong]
+    alarms = sum(r[f"{prefix}false_alarms"] for r in ok)
+    block = {
+        "runs": len(ok),
+        "free_runs": len(free),
+        "collision_runs": len(collision),
+        "free_runs_with_false_alarm": sum(r[f"{prefix}false_alarm"] for r in free),
+        "collision_runs_with_false_alarm": sum(
+            r[f"{prefix}false_alarm"] for r in collision
+        ),
+        "false_alarms_per_hour": alarms / hours if hours > 0 else None,
+        "contacts_at_least_10N": len(touched),
+        "detected_at_least_10N": len(detected_touched),
+        "impacts_at_least_20N": len(strong),
+        "detected_at_least_20N": len(detected_strong),
+        "missed_at_least_20N_peak_forces": sorted(
+            r["peak_force"] for r in strong if not r[f"{prefix}detected"]
+        ),
+        "median_delay": _median(delays),
+        "max_delay": max(delays) if delays else None,
+        "median_force_at_detection": _median(
+            [r[f"{prefix}force_at_detection"] for r in detected_strong]
+        ),
+    }
+    block["targets_met"] = {
+        "no_false_alarm_in_free_runs": block["free_runs_with_false_alarm"] == 0,
+        "every_impact_20N_detected": len(detected_strong) == len(strong),
+        "median_delay_at_most_5ms": block["median_delay"] is not None
+        and block["median_delay"] <= 5e-3 + 1e-12,
+    }
+    return block
+
+
 def summarize(rows: Sequence[dict]) -> dict:
     """The campaign's numbers, for its thresholds and for the paper's.
 
     False alarms per hour count every rise of CD above 1 with no contact,
     over the simulated time without contact. Targets: no free run with a
     false alarm, every impact of at least :data:`TARGET_FORCE` detected, the
-    median delay at most 5 ms.
+    median delay at most 5 ms. Each block is given over all runs
+    (``campaign``, ``paper``) and over the runs whose torque never saturated
+    (``campaign_unsaturated``, ``paper_unsaturated``; see
+    :func:`unsaturated`).
     """
     ok = [r for r in rows if not r.get("error")]
-    free = [r for r in ok if r["kind"] == "free"]
-    collision = [r for r in ok if r["kind"] == "collision"]
-    hours = sum(r["motion_time"] for r in ok) / 3600.0
+    within = [r for r in ok if unsaturated(r)]
     summary = {
         "runs": len(rows),
         "errors": len(rows) - len(ok),
-        "free_runs": len(free),
-        "collision_runs": len(collision),
-        "motion_hours": hours,
+        "free_runs": sum(r["kind"] == "free" for r in ok),
+        "collision_runs": sum(r["kind"] == "collision" for r in ok),
+        "saturated_runs": len(ok) - len(within),
+        "motion_hours": sum(r["motion_time"] for r in ok) / 3600.0,
     }
     for prefix, label in (("", "campaign"), ("paper_", "paper")):
-        strong = [r for r in collision if r["peak_force"] >= TARGET_FORCE]
-        touched = [r for r in collision if r["peak_force"] >= DETECT_FORCE]
-        delays = [r[f"{prefix}delay"] for r in touched if r[f"{prefix}detected"]]
-        strong_delays = [r[f"{prefix}delay"] for r in strong if r[f"{prefix}detected"]]
-        alarms = sum(r[f"{prefix}false_alarms"] for r in ok)
-        block = {
-            "free_runs_with_false_alarm": sum(r[f"{prefix}false_alarm"] for r in free),
-            "collision_runs_with_false_alarm": sum(
-                r[f"{prefix}false_alarm"] for r in collision
-            ),
-            "false_alarms_per_hour": alarms / hours if hours > 0 else None,
-            "contacts_at_least_10N": len(touched),
-            "detected_at_least_10N": len(delays),
-            "impacts_at_least_20N": len(strong),
-            "detected_at_least_20N": len(strong_delays),
-            "missed_at_least_20N_peak_forces": sorted(
-                r["peak_force"] for r in strong if not r[f"{prefix}detected"]
-            ),
-            "median_delay": _median(strong_delays),
-            "median_force_at_detection": _median(
-                [
-                    r[f"{prefix}force_at_detection"]
-                    for r in strong
-                    if r[f"{prefix}detected"]
-                ]
-            ),
-            "max_delay": max(strong_delays) if strong_delays else None,
-        }
-        block["targets_met"] = {
-            "no_false_alarm_in_free_runs": block["free_runs_with_false_alarm"] == 0,
-            "every_impact_20N_detected": block["detected_at_least_20N"] == len(strong),
-            "median_delay_at_most_5ms": block["median_delay"] is not None
-            and block["median_delay"] <= 5e-3 + 1e-12,
-        }
-        summary[label] = block
+        summary[label] = _score_block(ok, prefix)
+        summary[f"{label}_unsaturated"] = _score_block(within, prefix)
     return summary
 
 
@@ -790,12 +839,14 @@ def detection_campaign(
         tasks, progress=_progress_printer() if progress else None, **engine
     )
     summary = summarize(rows)
-    free_ok = [r for r in rows if r.get("kind") == "free" and not r.get("error")]
-    if free_ok:
+    try:
         summary["proposed_r_low"] = {
+            "note": "from the unsaturated free runs, margin 1.5",
             "dynamic_margin_1.5": propose_r_low(rows, 1.5, "free_excess"),
             "fixed_margin_1.5": propose_r_low(rows, 1.5, "free_residual"),
         }
+    except ValueError:
+        summary["proposed_r_low"] = None  # no unsaturated free run
     summary["campaign"]["thresholds"] = conditions.get("thresholds", RECOMMENDED)
     summary["seed"] = seed
     summary["conditions"] = {
@@ -824,10 +875,11 @@ def format_summary(summary: dict) -> str:
     """The summary as a few readable lines."""
     lines = [
         f"{summary['runs']} runs ({summary['free_runs']} free, "
-        f"{summary['collision_runs']} with a sphere, {summary['errors']} failed), "
+        f"{summary['collision_runs']} with a sphere, {summary['errors']} failed, "
+        f"{summary['saturated_runs']} saturating the torque), "
         f"{summary['motion_hours'] * 3600:.1f} s without contact"
     ]
-    for label in ("campaign", "paper"):
+    for label in ("campaign", "paper", "campaign_unsaturated", "paper_unsaturated"):
         b = summary[label]
         median = (
             "-" if b["median_delay"] is None else f"{b['median_delay'] * 1e3:.1f} ms"
@@ -836,8 +888,8 @@ def format_summary(summary: dict) -> str:
         per_hour = "-" if rate is None else f"{rate:.0f}"
         alarms = b["free_runs_with_false_alarm"]
         lines.append(
-            f"  {label:8s}: free runs with a false alarm {alarms}/"
-            f"{summary['free_runs']} ({per_hour} per hour), impacts >= 20 N "
+            f"  {label:20s}: free runs with a false alarm {alarms}/"
+            f"{b['free_runs']} ({per_hour} per hour), impacts >= 20 N "
             f"detected {b['detected_at_least_20N']}/{b['impacts_at_least_20N']}, "
             f"median delay {median}"
         )
