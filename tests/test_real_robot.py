@@ -551,3 +551,30 @@ def test_tiny_campaign_writes_the_documented_columns(tmp_path):
     assert not hit_scene.supervisor.react and hit_scene.model_error.friction
     assert summary["free_runs"] == 1 and summary["collision_runs"] == 1
     assert (tmp_path / "c" / "roc.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--runs", "0", "--seed", "1"], "--runs: must be a whole number >= 1"),
+        (["--runs", "2", "--seed", "-1"], "--seed: must be a whole number >= 0"),
+        (
+            ["--runs", "2", "--seed", "1", "--collision-fraction", "2"],
+            "collision_fraction must be in [0, 1]",
+        ),
+        (["--runs", "2", "--seed", "1", "--model-error", "x"], "--model-error"),
+    ],
+)
+def test_campaign_command_refuses_bad_arguments_in_one_line(
+    args, message, tmp_path, capsys
+):
+    from lwr_safety.cli import main
+
+    argv = ["campaign", "detection", *args, "--out", str(tmp_path / "c")]
+    try:
+        status = main(argv)
+    except SystemExit as e:  # argparse's own refusals
+        status = e.code
+    err = capsys.readouterr().err.strip().splitlines()
+    assert status == 2 and message in err[-1]
+    assert not (tmp_path / "c").exists()

@@ -41,7 +41,7 @@ import dataclasses as dc
 import json
 import math
 import time as wall_clock
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -485,74 +485,29 @@ def detection_run(task: dict) -> dict:
     return row
 
 
-def _guarded(function: Callable, task: dict) -> dict:
-    """function(task), or the task's keys with the error's first line."""
-    start = wall_clock.perf_counter()
-    try:
-        row = function(task)
-        row.setdefault("error", None)
-    except (RuntimeError, ValueError) as e:
-        row = {key: task.get(key) for key in ("run", "seed", "kind")}
-        row["error"] = str(e).strip().splitlines()[0] if str(e).strip() else repr(e)
-        row["wall_time"] = wall_clock.perf_counter() - start
-    return row
-
-
-def _run_without_engine(
-    function: Callable, tasks: Sequence[dict], progress, workers: int | None = None
-) -> list[dict]:
-    """Runs the tasks here when the study engine is not installed.
-
-    One after the other, or with ``workers`` > 1 in that many processes of
-    this machine. Same rows as the engine's: each task's dict, with
-    ``error`` (None or the message) and ``wall_time``, in task order.
-    """
-    rows = []
-    if not workers or workers <= 1:
-        for k, task in enumerate(tasks):
-            rows.append(_guarded(function, task))
-            if progress:
-                progress(k + 1, len(tasks), rows[-1])
-        return rows
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
-    from lwr_safety.study import _init_worker, _process_context
-
-    with ProcessPoolExecutor(
-        workers, mp_context=_process_context(), initializer=_init_worker
-    ) as pool:
-        futures = [pool.submit(_guarded, function, t) for t in tasks]
-        for k, future in enumerate(as_completed(futures)):
-            rows.append(future.result())
-            if progress:
-                progress(k + 1, len(tasks), rows[-1])
-    return sorted(rows, key=lambda row: row["run"])
-
-
 def run_campaign_tasks(tasks: Sequence[dict], progress=None, **engine) -> list[dict]:
     """The rows of :func:`detection_run` over ``tasks``, on the study engine.
 
-    With :func:`lwr_safety.study.run_tasks` (the Dask engine) the runs are
-    spread over its workers (``engine`` holds its keyword arguments:
-    ``client``, ``scheduler``, ``workers``); without it they run one after
-    the other here.
+    :func:`lwr_safety.engine.run_records` spreads the runs over Dask
+    workers (``engine`` holds its keyword arguments: ``client``,
+    ``scheduler``, ``workers``); a run that fails gives a row with its
+    ``run``, ``seed``, ``kind`` and ``error``.
+
+    Args:
+        tasks: from :func:`make_tasks`.
+        progress: None, or a callable progress(k, n, rows) as runs finish.
+        **engine: keyword arguments of :func:`lwr_safety.engine.run_records`.
     """
-    try:
-        from lwr_safety.study import run_tasks
-    except ImportError:
-        run_tasks = None
-    if run_tasks is None:
-        return _run_without_engine(
-            detection_run, tasks, progress, workers=engine.get("workers")
-        )
-    frame = run_tasks(
-        detection_run, list(tasks), name="detection", progress=bool(progress), **engine
+    from lwr_safety.engine import run_records
+
+    rows = run_records(
+        detection_run,
+        list(tasks),
+        name="detection",
+        progress=progress if progress else False,
+        labels=lambda task: {key: task[key] for key in ("run", "seed", "kind")},
+        **engine,
     )
-    rows = frame.to_dict("records")
-    for row in rows:
-        for key, value in row.items():
-            if isinstance(value, float) and math.isnan(value):
-                row[key] = None
     return sorted(rows, key=lambda row: row["run"])
 
 
@@ -733,15 +688,9 @@ def plot_roc(rows: Sequence[dict], scales=None) -> Figure:
 
 def write_campaign_csv(rows: Sequence[dict], path) -> Path:
     """Writes the rows with :data:`COLUMNS`: empty cells for None, true/false."""
-    from lwr_safety.study import _cell
+    from lwr_safety.engine import write_csv
 
-    path = Path(path)
-    with path.open("w", newline="") as f:
-        writer = csv.writer(f)
-        writer.writerow(COLUMNS)
-        for row in rows:
-            writer.writerow([_cell(row.get(c)) for c in COLUMNS])
-    return path
+    return write_csv(rows, path, COLUMNS)
 
 
 _INTEGER_COLUMNS = {"run", "seed", "sphere_link", "false_alarms", "paper_false_alarms"}
@@ -780,7 +729,8 @@ def _progress_printer(stream=None):
 
     stream = sys.stderr if stream is None else stream
 
-    def report(k, n, row):
+    def report(k, n, rows):
+        row = rows[0] if rows else {}
         if row.get("error"):
             what = f"error: {row['error']}"
         else:
@@ -789,7 +739,7 @@ def _progress_printer(stream=None):
                 f"false alarm {'yes' if row['false_alarm'] else 'no '}  "
                 f"detected {'yes' if row['detected'] else 'no '}"
             )
-        stream.write(f"  run {k:4d}/{n}: {what}\n")
+        stream.write(f"  run {row.get('run', '?')} ({k}/{n} done): {what}\n")
         stream.flush()
 
     return report
