@@ -43,12 +43,14 @@ import os
 import signal
 import sys
 import threading
+import warnings
 from pathlib import Path
 
 from lwr_safety.output import check_writable_target, safe_name
 from lwr_safety.scenario import (
     ScenarioError,
     apply_overrides,
+    is_scenario_path,
     load_scenario,
     scenario_dir,
     scenario_names,
@@ -72,8 +74,8 @@ METRIC_UNITS = {
     "peak_orientation_angle_deg": "deg",
     "peak_position_error": "m",
     "final_position_error": "m",
-    "peak_orientation_error_deg": "deg",
-    "final_orientation_error_deg": "deg",
+    "peak_orientation_error_rpy_norm_deg": "deg",
+    "final_orientation_error_rpy_norm_deg": "deg",
     "peak_orientation_geodesic_deg": "deg",
     "final_orientation_geodesic_deg": "deg",
     "peak_residual": "Nm",
@@ -151,6 +153,25 @@ def format_transitions(transitions: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def _load_named(text: str):
+    """``load_scenario(text)``, saying which was taken if both exist.
+
+    A local file or folder with a shipped scenario's name does not shadow it:
+    the shipped one is taken, and a note on stderr says how to read the
+    local one.
+    """
+    scenario = load_scenario(text)
+    if not is_scenario_path(text):
+        local = [p for p in (Path(text), Path(f"{text}.yaml")) if p.exists()]
+        if local:
+            print(
+                f"lwr-safety: note: '{text}' is the shipped scenario; the local "
+                f"'{local[0]}' is read when written as ./{local[0]}",
+                file=sys.stderr,
+            )
+    return scenario
+
+
 def _cmd_list(args) -> int:
     names = scenario_names()
     width = max(len(n) for n in names)
@@ -164,7 +185,7 @@ def _cmd_list(args) -> int:
 def _cmd_simulate(args) -> int:
     from lwr_safety.reproduce import ensure_writable_dir
 
-    scenario = apply_overrides(load_scenario(args.scenario), args.overrides)
+    scenario = apply_overrides(_load_named(args.scenario), args.overrides)
     out = Path(args.out) if args.out else Path("results") / safe_name(scenario.name)
     html = Path(args.html) if args.html else None
     if html is not None and html.is_dir():
@@ -290,7 +311,7 @@ def _finish_study(rows, scenario, out: Path, stem: str) -> int:
 def _cmd_sweep(args) -> int:
     from lwr_safety.study import sweep, sweep_scenarios
 
-    scenario = apply_overrides(load_scenario(args.scenario), args.overrides)
+    scenario = apply_overrides(_load_named(args.scenario), args.overrides)
     sweep_scenarios(scenario, args.field, args.values)  # validates every value
     default = Path("results") / safe_name(f"sweep_{scenario.name}_{args.field}")
     out = Path(args.out or default)
@@ -302,7 +323,7 @@ def _cmd_sweep(args) -> int:
 def _cmd_compare(args) -> int:
     from lwr_safety.study import compare_strategies, strategy_scenarios
 
-    base = apply_overrides(load_scenario(args.base), args.overrides)
+    base = apply_overrides(_load_named(args.base), args.overrides)
     strategy_scenarios(base)  # validates every strategy on this base
     out = Path(args.out or "results/compare")
     options = _study_options(args)
@@ -646,6 +667,16 @@ def _error(message: str) -> None:
     print(f"{PROG}: error: {' '.join(message.split())}", file=sys.stderr)
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    """A warning as one line on stderr (the set-up checks' warnings)."""
+    simulation = sys.modules.get("lwr_safety.simulation")
+    finish = getattr(simulation, "finish_progress_line", None)
+    if finish is not None:
+        finish()
+    text = " ".join(str(message).split())
+    print(f"{PROG}: warning: {text}", file=sys.stderr if file is None else file)
+
+
 def _exit_on_sigterm(signum, frame) -> None:
     # kill, timeout and batch schedulers send SIGTERM: leave through the
     # normal exits, so that a parallel study ends its worker processes.
@@ -659,7 +690,10 @@ def main(argv=None) -> int:
     parser = make_parser()
     args = parser.parse_args(argv)
     try:
-        return args.func(args)
+        with warnings.catch_warnings():
+            if not args.debug:
+                warnings.showwarning = _show_warning
+            return args.func(args)
     except (ScenarioError, UsageError) as e:
         if args.debug:
             raise

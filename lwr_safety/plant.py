@@ -15,6 +15,7 @@ two models agree exactly.
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -63,6 +64,10 @@ def models_dir() -> Path:
     )
 
 
+_HYDROELASTIC_TAGS = r"\s*<drake:(rigid_hydroelastic|mesh_resolution_hint)\b[^>]*/>"
+"""The URDF's rigid hydroelastic properties (see :func:`add_arm`)."""
+
+
 def arm_model_path() -> Path:
     """The path of the arm's URDF."""
     return models_dir() / "lwr.urdf"
@@ -72,6 +77,8 @@ def add_arm(
     plant: MultibodyPlant,
     robot: RobotConfig | None = None,
     model_text: str | None = None,
+    *,
+    hydroelastic: bool = True,
 ) -> ModelInstanceIndex:
     """Adds the LWR to ``plant`` (not finalized), its base welded to the world.
 
@@ -81,15 +88,21 @@ def add_arm(
             model file as it is.
         model_text: the URDF text to parse instead of the model file (e.g.
             with the masses of :func:`lwr_safety.model_error.robot_model`).
+        hydroelastic: False drops the capsules' rigid hydroelastic
+            properties (their point-contact properties stay), so that a
+            SceneGraph does not mesh them.
 
     Returns:
         The arm's model instance.
     """
     parser = Parser(plant)
-    if model_text is None:
+    if model_text is None and hydroelastic:
         (instance,) = parser.AddModels(str(arm_model_path()))
     else:
-        (instance,) = parser.AddModelsFromString(model_text, "urdf")
+        text = arm_model_path().read_text() if model_text is None else model_text
+        if not hydroelastic:
+            text = re.sub(_HYDROELASTIC_TAGS, "", text)
+        (instance,) = parser.AddModelsFromString(text, "urdf")
     plant.WeldFrames(
         plant.world_frame(), plant.GetFrameByName(BASE_LINK, instance), RigidTransform()
     )
@@ -177,14 +190,20 @@ def add_scene_plant(builder: DiagramBuilder, scenario):
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
     plant.set_name("plant")
     plant.set_contact_model(ContactModel.kHydroelasticWithFallback)
-    instance = add_arm(plant, scenario.robot)
+    obstacle = scenario.obstacle
+    # With a point-contact sphere no pair uses the capsules' rigid
+    # hydroelastic meshes (every pair with the sphere falls back to point
+    # contact, the arm's self-contact is filtered); making them costs about
+    # 0.2 s a run.
+    hydroelastic = obstacle.enabled and obstacle.contact_model == "hydroelastic"
+    instance = add_arm(plant, scenario.robot, hydroelastic=hydroelastic)
     model_error = scenario.model_error
     if model_error.payload_mass > 0:
         from lwr_safety.model_error import add_payload
 
         add_payload(plant, instance, model_error.payload_mass, model_error.payload_com)
-    if scenario.obstacle.enabled:
-        add_obstacle(plant, scenario.obstacle)
+    if obstacle.enabled:
+        add_obstacle(plant, obstacle)
     plant.Finalize()
     _exclude_arm_self_contact(plant, scene_graph, instance)
     return plant, scene_graph, instance

@@ -264,6 +264,11 @@ def test_a_result_folder_named_like_a_scenario_does_not_shadow_it(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr
     assert SimulationResult.load(tmp_path / "run").scenario.name == "task_abort"
+    # Which one was taken is said.
+    assert (
+        "note: 'task_abort' is the shipped scenario; the local 'task_abort' is "
+        "read when written as ./task_abort"
+    ) in proc.stderr
 
 
 def test_debug_is_accepted_after_the_verb():
@@ -353,3 +358,13 @@ def test_a_second_writer_of_the_same_folder_is_refused(tmp_path):
     assert proc.returncode == cli.EXIT_USAGE, proc.stderr
     assert "being written by another run" in proc.stderr
     assert not (tmp_path / "run").exists()
+
+
+def test_a_set_up_warning_is_one_line(tmp_path):
+    stiff = ["--set", "obstacle.point_stiffness=1e12"]
+    out = ["--out", str(tmp_path / "r"), "--quiet"]
+    proc = run_cli("simulate", "no_relaxation", "--set", SHORT, *stiff, *out)
+    assert proc.returncode == 0, proc.stderr
+    lines = [line for line in proc.stderr.splitlines() if "point_stiffness" in line]
+    assert len(lines) == 1 and lines[0].startswith("lwr-safety: warning: obstacle.")
+    assert "RuntimeWarning" not in proc.stderr and "simulate(" not in proc.stderr

@@ -129,12 +129,17 @@ class CollisionSupervisor(LeafSystem):
         self._mode_port = self.DeclareVectorOutputPort(
             "mode", 1, self._calc_mode, prerequisites_of_calc=state_ticket
         )
+        # The inputs: the residual, and the dynamic thresholds if any.
+        inputs = {self.input_port_ticket(self._residual_port.get_index())}
+        if self._threshold_port is not None:
+            inputs.add(self.input_port_ticket(self._threshold_port.get_index()))
         self.DeclareVectorOutputPort(
             "collision_index",
             1,
             lambda context, out: out.SetAtIndex(
                 0, self._indices(self._residual(context), self._thresholds(context))[0]
             ),
+            prerequisites_of_calc=inputs,
         )
         self.DeclareVectorOutputPort(
             "residual_max",
@@ -142,6 +147,7 @@ class CollisionSupervisor(LeafSystem):
             lambda context, out: out.SetAtIndex(
                 0, self._indices(self._residual(context), self._thresholds(context))[2]
             ),
+            prerequisites_of_calc=inputs,
         )
 
     @property
