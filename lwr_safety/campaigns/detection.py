@@ -40,6 +40,7 @@ import csv
 import dataclasses as dc
 import json
 import math
+import shutil
 import time as wall_clock
 from collections.abc import Sequence
 from pathlib import Path
@@ -762,7 +763,10 @@ def detection_campaign(
         runs: the number of runs (>= 1), free and collision alternating.
         seed: the campaign's seed (>= 0): the same seed, the same runs.
         out: the output folder (written atomically; an existing result is
-            replaced only with ``force``).
+            replaced only with ``force``). Until the campaign ends, the
+            finished runs are kept in the hidden sibling ``.NAME.runs``: the
+            same call again resumes an interrupted campaign (``force``
+            starts afresh).
         collision_fraction: the share of collision runs.
         conditions: keyword arguments of :func:`real_robot_conditions`
             (``model_error``, ``torque_noise_fraction``, ``payload_mass``,
@@ -785,8 +789,15 @@ def detection_campaign(
     # Validates the conditions once, before any run.
     real_robot_conditions(_base(), 0, **conditions)
     out = check_writable_target(out, force=force)
+    # The engine keeps the finished runs here as they finish: the same
+    # command again resumes an interrupted campaign.
+    runs_folder = out.parent / f".{out.name}.runs"
     rows = run_campaign_tasks(
-        tasks, progress=_progress_printer() if progress else None, **engine
+        tasks,
+        progress=_progress_printer() if progress else None,
+        out=runs_folder,
+        force=force,
+        **engine,
     )
     summary = summarize(rows)
     try:
@@ -818,6 +829,7 @@ def detection_campaign(
             text = row.get("scenario_yaml")
             if text:
                 (folder / f"run_{row['run']:04d}.yaml").write_text(text)
+    shutil.rmtree(runs_folder, ignore_errors=True)
     return summary
 
 
