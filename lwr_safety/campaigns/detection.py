@@ -594,6 +594,10 @@ def _score_block(ok: Sequence[dict], prefix: str) -> dict:
         "detected_at_least_10N": len(detected_touched),
         "impacts_at_least_20N": len(strong),
         "detected_at_least_20N": len(detected_strong),
+        # A detection only counts for much when no false alarm came first.
+        "detected_at_least_20N_without_prior_false_alarm": sum(
+            not r[f"{prefix}false_alarm"] for r in detected_strong
+        ),
         "missed_at_least_20N_peak_forces": sorted(
             r["peak_force"] for r in strong if not r[f"{prefix}detected"]
         ),
