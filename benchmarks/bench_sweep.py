@@ -10,9 +10,9 @@ baseline: plain ``simulate`` calls), then through
   started here on 127.0.0.1, reached by its address as ``--scheduler`` does,
 
 with 1 and 2 workers, the configurations alternating over ``--repeats``.
-Each cluster is started, then warmed up (every worker imports the package
-and runs a 10 ms scenario) before the clock starts, and its start-up is
-reported apart. The table is written (``out``) as in a real study.
+Each cluster is started, then warmed up (one task on every worker imports
+the package and runs a 10 ms scenario) before the clock starts; that
+start-up is reported apart. The table is written (``out``) as in a real study.
 
 Per configuration it prints the runs per minute, the speed-up of 2 workers
 over 1, and Dask's overhead per run: the time per run on one worker minus
@@ -123,7 +123,14 @@ def on_dask(kind: str, workers: int, tasks, folder: Path) -> dict:
         client = Client(cluster.address, timeout=30)
     try:
         client.wait_for_workers(workers, timeout=300)
-        client.run(warm_up)
+        # One warm-up task on each worker, in its task thread (a first task
+        # there costs more than client.run's warm-up alone would show).
+        client.gather(
+            [
+                client.submit(warm_up, workers=[address], pure=False)
+                for address in client.scheduler_info(n_workers=-1)["workers"]
+            ]
+        )
         startup = time.perf_counter() - start
         start = time.perf_counter()
         rows = run_records(
