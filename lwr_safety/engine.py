@@ -26,6 +26,10 @@ worker) and ``worker`` (the worker's address). With ``out`` it is written as
 rewrite atomic, so that a killed study loses only the runs in flight), and a
 rerun with the same ``out`` skips the runs already done.
 
+A run's warnings (the set-up checks', for instance) are shown by the
+process that runs the study, each once, as a :class:`RunWarning` naming the
+run; the workers print none.
+
 Faults: a run that raises gives a row with its error (one line; the
 tracebacks go to ``out/NAME_errors.log``) and the other runs go on; a worker
 process that dies mid-run (killed, out of memory) has its task run again by
@@ -83,6 +87,10 @@ MANIFEST = "study.json"
 
 class SchedulerError(ConnectionError):
     """The scheduler's address is malformed, or nothing answers there."""
+
+
+class RunWarning(UserWarning):
+    """A warning raised in a run, shown once by the study (not by each run)."""
 
 
 def usable_cores() -> int:
@@ -179,12 +187,21 @@ def _execute(function, task, keep_results: bool) -> dict:
     """Runs one task, in a worker: its rows, or its error, and how it went."""
     start = time.perf_counter()
     error, trace, rows = "", "", [{}]
-    try:
-        rows = _as_rows(function(task))
-    except Exception as e:
-        error = _one_line(f"{type(e).__name__}: {e}")
-        trace = traceback.format_exc()
+    # The run's warnings go back to the driver, which shows each once, instead
+    # of every worker printing them (a worker runs one task at a time).
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("default")
+        try:
+            rows = _as_rows(function(task))
+        except Exception as e:
+            error = _one_line(f"{type(e).__name__}: {e}")
+            trace = traceback.format_exc()
     wall = time.perf_counter() - start
+    said = []
+    for w in caught:
+        text = _one_line(f"{w.category.__name__}: {w.message}")
+        if text not in said:
+            said.append(text)
     results = []
     for row in rows:
         result = row.pop(RESULT_COLUMN, None)
@@ -200,6 +217,7 @@ def _execute(function, task, keep_results: bool) -> dict:
         "traceback": trace,
         "wall_time": wall,
         "worker": _worker_name(),
+        "warnings": said,
     }
 
 
@@ -309,8 +327,34 @@ def connect(
         finally:
             remote.close()
         return
-    from distributed import LocalCluster
+    local = local_client(workers)
+    try:
+        n = len(local.cluster.workers)
+        where = f"a local cluster of {n} worker process{'es' if n > 1 else ''}"
+        _announce(announce, local, where)
+        yield local
+    finally:
+        local.close()
+        local.cluster.close()
 
+
+def local_client(workers: int | None = None):
+    """A ``distributed.Client`` of a new local cluster, as studies use it.
+
+    One single-threaded worker process per usable core (or ``workers``),
+    which ignore Ctrl-C (this process handles it), the dashboard on port 8787
+    or, if that is taken, another (``client.dashboard_link``). For a notebook
+    or a script that runs several studies on one cluster::
+
+        client = local_client()
+        rows = sweep(..., client=client)
+
+    Close it with ``client.close(); client.cluster.close()`` (or let the
+    interpreter end).
+    """
+    from distributed import Client, LocalCluster
+
+    workers = _check_workers(workers)
     with warnings.catch_warnings(), _sigint_ignored():
         # A busy 8787 moves the dashboard to another port, which is printed.
         warnings.filterwarnings("ignore", message="Port .* is already in use")
@@ -322,19 +366,10 @@ def connect(
             preload=["lwr_safety.engine"],  # dask_setup: Ctrl-C is ours
         )
     try:
-        local = Client(cluster)
-        try:
-            n = len(cluster.workers)
-            _announce(
-                announce,
-                local,
-                f"a local cluster of {n} worker process{'es' if n > 1 else ''}",
-            )
-            yield local
-        finally:
-            local.close()
-    finally:
+        return Client(cluster)
+    except BaseException:
         cluster.close()
+        raise
 
 
 @contextlib.contextmanager
@@ -344,7 +379,10 @@ def _sigint_ignored() -> Iterator[None]:
     Ctrl-C in a terminal reaches every process of the foreground group: the
     local cluster's workers would each print a traceback. This process
     handles it (cancels the runs, closes the cluster) and the workers, which
-    keep the ignored signal from their start, stay quiet.
+    keep the ignored signal from their start, stay quiet. A Ctrl-C during the
+    cluster's start (seconds) is lost: press it again once the runs go.
+    (Blocking the signal instead would not do: the threads that distributed
+    has started by then would still take it.)
     """
     import signal
     import threading
@@ -423,6 +461,9 @@ def write_csv(records: Sequence[dict], path, columns: Sequence[str], units=None)
     import io
 
     units = units or {}
+    records = [
+        {c: v for c, v in r.items() if not _is_result_object(c, v)} for r in records
+    ]
     text = io.StringIO(newline="")
     writer = csv.writer(text)
     writer.writerow([f"{c} [{units[c]}]" if c in units else c for c in columns])
@@ -476,7 +517,10 @@ class _Table:
         self.errors = self.folder / f"{name}_errors.log"
 
     def check(self) -> None:
-        """Refuses a file, or a non-empty folder that is not a study's."""
+        """Refuses a file, a non-empty folder that is not a study's, no access.
+
+        Creates the missing parents, not the folder itself.
+        """
         folder = self.folder
         if folder.exists() and not folder.is_dir():
             raise OSError(
@@ -490,14 +534,18 @@ class _Table:
                 "lwr-safety result: it is never written into; choose a new or "
                 "empty folder",
             )
-        probe_writable(folder, self.shown)
+        probe_writable(folder if folder.is_dir() else folder.parent, self.shown)
 
-    def load(self, keys: Sequence[str]) -> dict[str, list[dict]]:
-        """The rows of the runs done already (failed ones are run again)."""
+    def load(self, keys: Sequence[str], clear: bool = False) -> dict[str, list[dict]]:
+        """The rows of the runs done already (failed ones are run again).
+
+        With ``force``, none; ``clear`` then removes the old table.
+        """
         if self.force:
-            for path in (self.parquet, self.csv, self.errors):
-                path.unlink(missing_ok=True)
-            shutil.rmtree(self.runs, ignore_errors=True)
+            if clear:
+                for path in (self.parquet, self.csv, self.errors):
+                    path.unlink(missing_ok=True)
+                shutil.rmtree(self.runs, ignore_errors=True)
             return {}
         if not self.parquet.exists():
             if self.csv.exists():
@@ -514,7 +562,8 @@ class _Table:
         done: dict[str, list[dict]] = {}
         for record in pq.read_table(self.parquet).to_pylist():
             done.setdefault(record.get("key"), []).append(record)
-        foreign = [k for k in done if k not in set(keys)]
+        wanted = set(keys)
+        foreign = [k for k in done if k not in wanted]
         if foreign:
             raise OutputExistsError(
                 errno.EEXIST,
@@ -852,36 +901,68 @@ class _Batch:
         )
         self.rows: dict[str, list[dict]] = {}
         self.failures: list[tuple] = []
+        self.warned: set[str] = set()
+        self.bar: _Progress | None = None
 
     def run(self) -> list[dict]:
-        if self.table is None:
-            self._run()
-        else:
-            self.table.check()
-            with folder_lock(self.table.folder):
-                self.rows = self.table.load(self.keys)
-                self._write(final=False)
-                try:
-                    self._run()
-                except KeyboardInterrupt:
-                    if self.progress is True:
-                        print(
-                            f"interrupted: the {len(self.rows)} runs done are kept "
-                            f"in {self.table.shown / self.table.parquet.name}; the "
-                            "same call (command) again runs the others",
-                            file=sys.stderr,
-                            flush=True,
-                        )
-                    raise
-                finally:
-                    self._write(final=True)
+        table = self.table
+        if table is not None:
+            table.check()
+            self.rows = table.load(self.keys)  # read only: what is left to do
+        todo = [i for i, key in enumerate(self.keys) if key not in self.rows]
+        self.bar = bar = _Progress(
+            self.progress, len(self.tasks), len(self.tasks) - len(todo)
+        )
+        if not todo:
+            bar.started()
+            self._summary()
+            return self._ordered()
+        # The cluster first: an unreachable scheduler leaves ``out`` untouched.
+        with self._client(len(todo)) as client:
+            if table is None:
+                self._on(client, todo, bar)
+            else:
+                with folder_lock(table.folder):
+                    self.rows = table.load(self.keys, clear=True)  # under the lock
+                    todo = [i for i, k in enumerate(self.keys) if k not in self.rows]
+                    self._write(final=False)
+                    try:
+                        self._on(client, todo, bar)
+                    except KeyboardInterrupt:
+                        self._interrupted()
+                        raise
+                    finally:
+                        self._write(final=True)
+        self._summary()
         return self._ordered()
+
+    def _client(self, n_todo: int):
+        workers = self.workers
+        local = (
+            self.options["client"] is None
+            and self.options["scheduler"] is None
+            and not os.environ.get(SCHEDULER_ENV, "").strip()
+        )
+        if local:  # no more workers than runs to do: each costs a start-up
+            workers = min(workers or usable_cores(), n_todo)
+        return connect(workers=workers, announce=self.progress is True, **self.options)
+
+    def _interrupted(self) -> None:
+        if self.progress is True:
+            print(
+                f"interrupted: the {len(self.rows)} runs done are kept in "
+                f"{self.table.shown / self.table.parquet.name}; the same call "
+                "(command) again runs the others",
+                file=sys.stderr,
+                flush=True,
+            )
 
     def _ordered(self) -> list[dict]:
         return [r for key in self.keys if key in self.rows for r in self.rows[key]]
 
     def _write(self, final: bool) -> None:
         table = self.table
+        table.folder.mkdir(exist_ok=True)
         records = self._ordered()
         if self.rows or final:
             table.write(records)
@@ -915,28 +996,14 @@ class _Batch:
         if outcome["error"]:
             what = _describe(self.labels[i], key)
             self.failures.append((key, what, outcome["error"], outcome["traceback"]))
+        for text in outcome.get("warnings", ()):
+            if text not in self.warned:
+                self.warned.add(text)
+                if self.bar is not None:
+                    self.bar.close()  # the warning on a line of its own
+                what = _describe(self.labels[i], key)
+                warnings.warn(f"{what}: {text}", RunWarning, stacklevel=2)
         return rows
-
-    def _run(self) -> None:
-        todo = [i for i, key in enumerate(self.keys) if key not in self.rows]
-        bar = _Progress(self.progress, len(self.tasks), len(self.tasks) - len(todo))
-        if not todo:
-            bar.started()
-            self._summary()
-            return
-        workers = self.workers
-        local = (
-            self.options["client"] is None
-            and self.options["scheduler"] is None
-            and not os.environ.get(SCHEDULER_ENV, "").strip()
-        )
-        if local:  # no more workers than runs to do: each costs a start-up
-            workers = min(workers or usable_cores(), len(todo))
-        with connect(
-            workers=workers, announce=self.progress is True, **self.options
-        ) as client:
-            self._on(client, todo, bar)
-        self._summary()
 
     def _on(self, client, todo: list[int], bar: _Progress) -> None:
         from distributed import as_completed
@@ -950,19 +1017,22 @@ class _Batch:
             pure=False,
         )
         index = {f.key: i for f, i in zip(futures, todo, strict=True)}
+        finished = set()
         bar.started()
         try:
             for batch in as_completed(futures).batches():
                 for future in batch:
+                    finished.add(future.key)
                     i = index[future.key]
                     outcome = _outcome(future)
+                    future.release()  # the workers may forget the result
                     self.rows[self.keys[i]] = rows = self._record(i, outcome)
                     bar.update(_describe(self.labels[i], self.keys[i]), outcome, rows)
                 if self.table is not None:
                     self._write(final=False)
         finally:
             bar.close()
-            pending = [f for f in futures if not f.done()]
+            pending = [f for f in futures if f.key not in finished]
             if pending:
                 with contextlib.suppress(Exception):
                     client.cancel(pending)
@@ -999,10 +1069,12 @@ __all__ = [
     "ENGINE_COLUMNS",
     "RESULT_COLUMN",
     "SCHEDULER_ENV",
+    "RunWarning",
     "SchedulerError",
     "check_scheduler_address",
     "connect",
     "failed_rows",
+    "local_client",
     "run_records",
     "run_tasks",
     "task_key",
