@@ -76,6 +76,7 @@ def arm_model_path() -> Path:
 def add_arm(
     plant: MultibodyPlant,
     robot: RobotConfig | None = None,
+    model_text: str | None = None,
     *,
     hydroelastic: bool = True,
 ) -> ModelInstanceIndex:
@@ -85,6 +86,8 @@ def add_arm(
         plant: a plant that is not finalized yet.
         robot: the scenario's robot options (reflected inertias); None for the
             model file as it is.
+        model_text: the URDF text to parse instead of the model file (e.g.
+            with the masses of :func:`lwr_safety.model_error.robot_model`).
         hydroelastic: False drops the capsules' rigid hydroelastic
             properties (their point-contact properties stay), so that a
             SceneGraph does not mesh them.
@@ -93,10 +96,12 @@ def add_arm(
         The arm's model instance.
     """
     parser = Parser(plant)
-    if hydroelastic:
+    if model_text is None and hydroelastic:
         (instance,) = parser.AddModels(str(arm_model_path()))
     else:
-        text = re.sub(_HYDROELASTIC_TAGS, "", arm_model_path().read_text())
+        text = arm_model_path().read_text() if model_text is None else model_text
+        if not hydroelastic:
+            text = re.sub(_HYDROELASTIC_TAGS, "", text)
         (instance,) = parser.AddModelsFromString(text, "urdf")
     plant.WeldFrames(
         plant.world_frame(), plant.GetFrameByName(BASE_LINK, instance), RigidTransform()
@@ -179,7 +184,8 @@ def add_scene_plant(builder: DiagramBuilder, scenario):
         scenario: a :class:`lwr_safety.scenario.Scenario`.
 
     Returns:
-        (plant, scene_graph, arm instance), the plant finalized.
+        (plant, scene_graph, arm instance), the plant finalized. A payload
+        (``model_error.payload_mass`` > 0) is welded to the flange.
     """
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
     plant.set_name("plant")
@@ -191,6 +197,11 @@ def add_scene_plant(builder: DiagramBuilder, scenario):
     # 0.2 s a run.
     hydroelastic = obstacle.enabled and obstacle.contact_model == "hydroelastic"
     instance = add_arm(plant, scenario.robot, hydroelastic=hydroelastic)
+    model_error = scenario.model_error
+    if model_error.payload_mass > 0:
+        from lwr_safety.model_error import add_payload
+
+        add_payload(plant, instance, model_error.payload_mass, model_error.payload_com)
     if obstacle.enabled:
         add_obstacle(plant, obstacle)
     plant.Finalize()
@@ -198,15 +209,19 @@ def add_scene_plant(builder: DiagramBuilder, scenario):
     return plant, scene_graph, instance
 
 
-def make_arm_plant(robot: RobotConfig | None = None) -> MultibodyPlant:
+def make_arm_plant(
+    robot: RobotConfig | None = None, model_text: str | None = None
+) -> MultibodyPlant:
     """Builds the finalized arm-only plant the controller and observer use.
 
     Args:
         robot: the scenario's robot options; None for the model file as is.
+        model_text: URDF text to use instead of the model file (see
+            :func:`add_arm`).
     """
     plant = MultibodyPlant(time_step=0.0)
     plant.set_name("arm_model")
-    add_arm(plant, robot)
+    add_arm(plant, robot, model_text)
     plant.Finalize()
     return plant
 
