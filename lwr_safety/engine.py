@@ -423,9 +423,11 @@ def _announce(announce: bool, client, where: str) -> None:
         if "dashboard" in client.scheduler_info().get("services", {})
         else "none (the scheduler has no dashboard)"
     )
+    now = f"{workers} worker{'s' if workers != 1 else ''} now"
+    if workers == 0:
+        now += ": the runs wait for one to join"
     print(
-        f"runs on {where} ({workers} worker{'s' if workers != 1 else ''} now); "
-        f"Dask dashboard: {link}",
+        f"runs on {where} ({now}); Dask dashboard: {link}",
         file=sys.stderr,
         flush=True,
     )
