@@ -11,8 +11,9 @@ baseline: plain ``simulate`` calls), then through
 
 with 1 and 2 workers, the configurations alternating over ``--repeats``.
 Each cluster is started, then warmed up (one task on every worker imports
-the package and runs a 10 ms scenario) before the clock starts; that
-start-up is reported apart. The table is written (``out``) as in a real study.
+the package and runs a 10 ms scenario, then a one-run study goes through
+the engine) before the clock starts; that start-up is reported apart. The
+table is written (``out``) as in a real study.
 
 Per configuration it prints the runs per minute, the speed-up of 2 workers
 over 1, and Dask's overhead per run: the time per run on one worker minus
@@ -130,6 +131,16 @@ def on_dask(kind: str, workers: int, tasks, folder: Path) -> dict:
                 client.submit(warm_up, workers=[address], pure=False)
                 for address in client.scheduler_info(n_workers=-1)["workers"]
             ]
+        )
+        # And one small study through the engine: a client's first study
+        # pays once for what its next ones reuse (about 1 s on an external
+        # cluster).
+        tiny = apply_overrides(tasks[0]["scenario"], ["simulator.duration=0.01"])
+        run_records(
+            run_scenario,
+            [{**tasks[0], "scenario": tiny}],
+            client=client,
+            progress=False,
         )
         startup = time.perf_counter() - start
         start = time.perf_counter()
