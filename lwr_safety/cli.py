@@ -17,7 +17,7 @@
                         [--base SCENARIO] [--set FIELD=VALUE ...] [--force]
     lwr-safety campaign detection --runs N --seed S --out DIR [--force]
                        [--thresholds recommended|paper] [--model-error X]
-                       [--payload KG] [--collision-fraction F] [--workers N]
+                       [--payload KG] [--collision-fraction F] [--workers W]
 
 SCENARIO is a shipped scenario's name (``lwr-safety list``) or a path to a
 YAML file: text with a folder separator or ending in ``.yaml``/``.yml`` is a
@@ -524,9 +524,9 @@ def _add_detection_parser(campaigns, common) -> None:
     p_det.add_argument(
         "--workers",
         type=_count(1),
-        default=1,
-        metavar="N",
-        help="runs at a time (default 1)",
+        default=None,
+        metavar="W",
+        help="local worker processes (default one per core)",
     )
     _add_force_option(p_det)
     p_det.add_argument("--quiet", action="store_true", help="no progress lines")
