@@ -65,20 +65,27 @@ from pydrake.systems.framework import LeafSystem
 from lwr_safety import dynamics
 from lwr_safety.plant import LINK_NAMES
 
-# Layout of the discrete state (and of the outputs' sources).
-_LINK = 0
-_POINT = slice(1, 4)
-_FORCE = slice(4, 7)
-_FIT = 7
-_AMBIGUOUS = 8
-_CONFIDENCE = 9
-# The tracked contact, for the updates between full searches.
-_TRACK_POINT = slice(10, 13)  # p_BC on the link (m)
-_TRACK_SHAPE = 13  # index of the shape among the link's
-_LOWEST = 14  # the lowest admissible link at the last full search
-_SINCE_SEARCH = 15  # updates since the last full search
-_COMPETITOR = 16  # the best competitor's weighted error at that search
-_PREVIOUS = 17  # the residual read at the previous update: n values
+# The outputs, each the whole of one discrete state group (a state output
+# port: no Python callback when a logger reads it), in this order.
+_OUTPUTS = (
+    ("contact_link", 1),
+    ("contact_point", 3),
+    ("contact_force", 3),
+    ("residual_fit", 1),
+    ("ambiguous", 1),
+    ("confidence", 1),
+)
+# Layout of the memory group: the tracked contact, for the updates between
+# full searches, and the residual read at the previous update.
+_HELD = 0  # 1 while the outputs hold an estimate
+_TRACK_LINK = 1  # the tracked link, 0 for none (a full search next)
+_LOWEST = 2  # the lowest admissible link at the last full search
+_SINCE_SEARCH = 3  # updates since the last full search
+_TRACK_SHAPE = 4  # index of the shape among the link's
+_TRACK_POINT = slice(5, 8)  # p_GC on that shape (m)
+_TRACK_NORMAL = slice(8, 11)  # its outward normal, in G
+_COMPETITOR = 11  # the best competitor's weighted error at that search
+_PREVIOUS = 12  # the previous residual: n values
 
 DEFAULT_THRESHOLD = (2.0, 2.0, 1.0, 1.0, 1.0, 0.4, 0.4)
 """Default per-joint thresholds of |r_j| (Nm): the supervisor's r_low."""
@@ -299,16 +306,59 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     )
 
 
-def _tangents(n: np.ndarray):
-    """Two unit vectors orthogonal to the unit vector n and to each other."""
-    x, y, z = n
+def _tangents(n) -> np.ndarray:
+    """Two unit vectors orthogonal to the unit vector n and to each other (2, 3)."""
+    x, y, z = (float(c) for c in n)
     if abs(x) < 0.9:  # n x (1, 0, 0)
-        t1 = np.array([0.0, z, -y])
+        s = 1.0 / np.sqrt(z * z + y * y)
+        a, b, c = 0.0, z * s, -y * s
     else:  # n x (0, 1, 0)
-        t1 = np.array([-z, 0.0, x])
-    t1 /= np.sqrt(t1 @ t1)
-    t2 = np.array([y * t1[2] - z * t1[1], z * t1[0] - x * t1[2], x * t1[1] - y * t1[0]])
-    return t1, t2
+        s = 1.0 / np.sqrt(z * z + x * x)
+        a, b, c = -z * s, 0.0, x * s
+    return np.array([[a, b, c], [y * c - z * b, z * a - x * c, x * b - y * a]])
+
+
+def _wrenches(p: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """The wrenches [n, p x n] of unit forces n at points p (m, 3): (m, 6).
+
+    About the origin of the points' frame, force first: the torques of the
+    forces are these rows times a Jacobian with the translational rows
+    first (:meth:`ContactEstimator._frame_jacobian`).
+    """
+    return np.concatenate([n, _cross(p, n)], axis=1)
+
+
+def _axis_wrenches(p: np.ndarray) -> np.ndarray:
+    """The wrenches of unit forces along the frame's axes at points p: (m, 3, 6)."""
+    eye = np.broadcast_to(np.eye(3), (len(p), 3, 3))
+    return np.concatenate([eye, np.cross(p[:, None, :], eye)], axis=2)
+
+
+def _project_wrenches(shape: LinkShape, x: np.ndarray):
+    """:func:`_project` with the wrenches of the unit normals: (p, n, h) in G."""
+    if shape.kind != "capsule":
+        p, n = _project(shape, x)
+        return p, n, _wrenches(p, n)
+    # As _project, with p x n = z (e_z x n) (p = R n + z e_z).
+    half = 0.5 * shape.length
+    z = np.minimum(np.maximum(x[:, 2], -half), half)
+    d = x.copy()
+    d[:, 2] -= z
+    n = d / np.maximum(np.sqrt(np.einsum("ij,ij->i", d, d)), 1e-12)[:, None]
+    p = n * shape.radius
+    p[:, 2] += z
+    h = np.empty((len(x), 6))
+    h[:, :3] = n
+    h[:, 3] = -z * n[:, 1]
+    h[:, 4] = z * n[:, 0]
+    h[:, 5] = 0.0
+    return p, n, h
+
+
+def _min_eigenvalue_2x2(S) -> float:
+    """The smaller eigenvalue of the symmetric 2 x 2 matrix S (nested lists)."""
+    (a, b), (_, c) = S
+    return 0.5 * (a + c) - float(np.sqrt(0.25 * (a - c) ** 2 + b * b))
 
 
 # The local grid of a refinement step: 7 x 7 offsets in [-1, 1]^2.
@@ -438,27 +488,52 @@ class ContactEstimator(LeafSystem):
         if shapes is None:
             shapes = arm_collision_shapes()
         self._bodies = [arm_plant.GetBodyByName(name) for name in LINK_NAMES[:n]]
-        # Per link: the shapes, and all their grid points and normals in B.
+        self._weight = 1.0 / threshold
+        self._threshold_list = threshold.tolist()
+        # Per link: the shapes; per shape: T_BG^T, which maps a Jacobian in B
+        # (about Bo, force rows first) to one in G (about Go).
         self._shapes = {k: [] for k in range(1, n + 1)}
         for shape in shapes:
             if not 1 <= shape.link <= n:
                 raise ValueError(f"ContactEstimator: no link {shape.link}")
             self._shapes[shape.link].append(shape)
-        self._grid = {}
+        self._to_shape = {}
         for k, link_shapes in self._shapes.items():
-            pts, nrm, owner = [], [], []
             for s, shape in enumerate(link_shapes):
-                p_G, n_G = _surface_samples(shape, spacing)
                 R, t = shape.X_BG[:3, :3], shape.X_BG[:3, 3]
-                pts.append(p_G @ R.T + t)
-                nrm.append(n_G @ R.T)
-                owner.append(np.full(len(p_G), s))
-            if pts:
-                self._grid[k] = (
-                    np.concatenate(pts),
-                    np.concatenate(nrm),
-                    np.concatenate(owner),
-                )
+                t_x = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
+                T = np.zeros((6, 6))
+                T[:3, :3] = T[3:, 3:] = R
+                T[3:, :3] = t_x @ R
+                self._to_shape[k, s] = T.T
+        # Every link's candidates, one block of rows per link, in link order
+        # (the hypotheses lowest..n are the rows from lowest's first on): in
+        # G (the start of a refinement, with the normal _project gives
+        # there) and in B (the coarse fit: unit normal wrenches about Bo).
+        p_G, n_G, p_B, n_B, link_of, owner_of = [], [], [], [], [], []
+        self._first_row = np.zeros(n + 2, dtype=int)
+        for k, link_shapes in self._shapes.items():
+            count = 0
+            for s, shape in enumerate(link_shapes):
+                p, normal = _surface_samples(shape, spacing)
+                R, t = shape.X_BG[:3, :3], shape.X_BG[:3, 3]
+                p_G.append(p)
+                n_G.append(_project(shape, p)[1])
+                p_B.append(p @ R.T + t)
+                n_B.append(normal @ R.T)
+                link_of.append(np.full(len(p), k))
+                owner_of.append(np.full(len(p), s))
+                count += len(p)
+            self._first_row[k + 1] = self._first_row[k] + count
+        self._grid_p_G = np.concatenate(p_G) if p_G else np.zeros((0, 3))
+        self._grid_start_n_G = np.concatenate(n_G) if n_G else np.zeros((0, 3))
+        self._grid_p_B = np.concatenate(p_B) if p_B else np.zeros((0, 3))
+        self._grid_n_B = np.concatenate(n_B) if n_B else np.zeros((0, 3))
+        self._grid_link = np.concatenate(link_of) if link_of else np.zeros(0, int)
+        self._grid_owner = np.concatenate(owner_of) if owner_of else np.zeros(0, int)
+        self._grid_wrench = _wrenches(self._grid_p_B, self._grid_n_B)
+        if self._friction > 0:
+            self._grid_axis_wrench = _axis_wrenches(self._grid_p_B)
         self._backend, _ = dynamics.make_system_backend(
             arm_plant, None, backend, "ContactEstimator"
         )
@@ -469,28 +544,17 @@ class ContactEstimator(LeafSystem):
             ]
         else:
             self._context = arm_plant.CreateDefaultContext()
+        self._zero_v = np.zeros(n)
         self._state_port = self.DeclareVectorInputPort("state", 2 * n)
         self._residual_port = self.DeclareVectorInputPort("residual", n)
-        initial = np.zeros(_PREVIOUS + n)
-        initial[_LINK] = -1.0
-        self._state_index = self.DeclareDiscreteState(initial)
+        self._output_groups = []
+        for name, size in _OUTPUTS:
+            initial = np.full(1, -1.0) if name == "contact_link" else np.zeros(size)
+            group = self.DeclareDiscreteState(initial)
+            self._output_groups.append(group)
+            self.DeclareStateOutputPort(name, group)
+        self._memory = self.DeclareDiscreteState(np.zeros(_PREVIOUS + n))
         self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
-        for name, rows in (
-            ("contact_link", slice(_LINK, _LINK + 1)),
-            ("contact_point", _POINT),
-            ("contact_force", _FORCE),
-            ("residual_fit", slice(_FIT, _FIT + 1)),
-            ("ambiguous", slice(_AMBIGUOUS, _AMBIGUOUS + 1)),
-            ("confidence", slice(_CONFIDENCE, _CONFIDENCE + 1)),
-        ):
-            self.DeclareVectorOutputPort(
-                name,
-                rows.stop - rows.start,
-                lambda context, output, rows=rows: output.SetFromVector(
-                    context.get_discrete_state(self._state_index).value()[rows]
-                ),
-                {self.xd_ticket()},
-            )
 
     @property
     def backend(self) -> str:
@@ -503,57 +567,77 @@ class ContactEstimator(LeafSystem):
         return self._period
 
     def _update(self, context, discrete_state) -> None:
-        x = self._state_port.Eval(context)
+        # discrete_state holds a copy of the current state: only what
+        # changes is written.
         r = self._residual_port.Eval(context)
-        last = context.get_discrete_state(self._state_index).value()
-        value = np.zeros(_PREVIOUS + self._n)
-        value[_LINK] = -1.0
-        value[_PREVIOUS:] = r
+        memory = discrete_state.get_mutable_value(self._memory)
+        lowest = self._lowest(r)
+        if lowest == 0:
+            if memory[_HELD]:  # back to "no contact"
+                for group, (name, size) in zip(
+                    self._output_groups, _OUTPUTS, strict=True
+                ):
+                    discrete_state.set_value(
+                        group, [-1.0] if name == "contact_link" else np.zeros(size)
+                    )
+                memory[:_PREVIOUS] = 0.0
+            memory[_PREVIOUS:] = r
+            return
         tau = r
         if self._decay is not None:
             a = self._decay
-            tau = (r - a * last[_PREVIOUS:]) / (1.0 - a)
-        q = x[: self._n]
-        lowest = self._lowest(r)
-        if lowest:
-            estimate = None
-            link = int(last[_LINK])
-            since = int(last[_SINCE_SEARCH]) + 1
-            if link > 0 and lowest == int(last[_LOWEST]) and since < self._search_every:
-                # Track the last contact: refine around its point on its link.
-                rw = tau / self._threshold
-                kin = self.link_kinematics(q, link)
-                fit = self._refine(
-                    kin, link, int(last[_TRACK_SHAPE]), last[_TRACK_POINT], rw
-                )
-                tol = self._tol[0] + self._tol[1] * float(np.linalg.norm(rw))
-                if fit[0] <= tol:
-                    e2 = last[_COMPETITOR]
-                    owner = int(last[_TRACK_SHAPE])
-                    estimate = self._result(kin, link, owner, fit, e2, tau, rw)
-                    track = (lowest, int(last[_TRACK_SHAPE]), fit[3], e2)
-            if estimate is None:
-                estimate, track = self._search(q, tau, r)
-                since = 0
-            value[_LINK] = estimate.link
-            value[_POINT] = estimate.point
-            value[_FORCE] = estimate.force
-            value[_FIT] = estimate.residual_fit
-            value[_AMBIGUOUS] = float(estimate.ambiguous)
-            value[_CONFIDENCE] = estimate.confidence
-            if track is not None:
-                value[_LOWEST], value[_TRACK_SHAPE] = track[0], track[1]
-                value[_TRACK_POINT], value[_COMPETITOR] = track[2], track[3]
-                value[_SINCE_SEARCH] = since
-            else:
-                value[_LINK] = -1.0 if estimate.link < 0 else estimate.link
-                value[_SINCE_SEARCH] = self._search_every  # search next time
-        discrete_state.set_value(self._state_index, value)
+            tau = (r - a * memory[_PREVIOUS:]) / (1.0 - a)
+        memory[_PREVIOUS:] = r
+        q = self._state_port.Eval(context)[: self._n]
+        rw = tau * self._weight
+        estimate = track = None
+        link = int(memory[_TRACK_LINK])
+        since = int(memory[_SINCE_SEARCH]) + 1
+        if link > 0 and lowest == int(memory[_LOWEST]) and since < self._search_every:
+            # Track the last contact: refine around its point on its shape.
+            owner = int(memory[_TRACK_SHAPE])
+            frames = self._shape_frames(self._link_frames(q, link), link, owner)
+            fit = self._refine(
+                frames,
+                self._shapes[link][owner],
+                memory[_TRACK_POINT].copy(),
+                memory[_TRACK_NORMAL].copy(),
+                rw,
+            )
+            if fit[0] <= self._tolerance(rw):
+                e2 = float(memory[_COMPETITOR])
+                estimate = self._result(frames, link, owner, fit, e2, tau, rw)
+                track = (link, lowest, owner, fit, e2)
+        if estimate is None:
+            estimate, track = self._search(q, tau, lowest)
+            since = 0
+        for group, value in zip(
+            self._output_groups,
+            (
+                [float(estimate.link)],
+                estimate.point,
+                estimate.force,
+                [estimate.residual_fit],
+                [float(estimate.ambiguous)],
+                [estimate.confidence],
+            ),
+            strict=True,
+        ):
+            discrete_state.set_value(group, value)
+        memory[_HELD] = 1.0
+        if track is not None:
+            memory[_TRACK_LINK], memory[_LOWEST] = track[0], track[1]
+            memory[_TRACK_SHAPE] = track[2]
+            memory[_TRACK_POINT], memory[_TRACK_NORMAL] = track[3][2], track[3][3]
+            memory[_COMPETITOR] = track[4]
+            memory[_SINCE_SEARCH] = since
+        else:
+            memory[_TRACK_LINK] = 0.0  # search next time
 
     def link_kinematics(self, q, link: int) -> tuple[np.ndarray, np.ndarray]:
         """(X_WB as 3 x 4, J of B about Bo in W, 6 x n angular first) at q."""
         if self._backend == "compiled":
-            out = self._models[link - 1].calc(q, np.zeros(self._n))
+            out = self._models[link - 1].calc(q, self._zero_v)
             return out["X_WE"], out["J"]
         plant, context = self._plant, self._context
         plant.SetPositions(context, q)
@@ -569,73 +653,105 @@ class ContactEstimator(LeafSystem):
         )
         return X_WB.GetAsMatrix34(), J
 
-    def _unit_torques(self, kin, p_B, n_B):
-        """The weighted torques of a unit push -n at (m, 3) points of B.
+    def _frame_jacobian(self, kin) -> np.ndarray:
+        """B's weighted Jacobian in B, translational rows first (6 x n).
 
-        Returns:
-            (a (m, n), p_BoC in W, n in W).
+        The weighted torques of a wrench h = [f, m] about Bo in B are h @ it.
         """
         X, J = kin
-        R = X[:, :3]
-        rel = p_B @ R.T  # p_BoC in W
-        n_W = n_B @ R.T
-        w = 1.0 / self._threshold
-        a = -(n_W @ (J[3:] * w) + _cross(rel, n_W) @ (J[:3] * w))
-        return a, rel, n_W
+        n = self._n
+        return (X[:, :3].T @ J.reshape(2, 3, n))[::-1].reshape(6, n) * self._weight
 
-    def _fit(self, kin, p_B, n_B, rw):
-        """Fits every candidate: (weighted error, F_W, p_W) for (m, 3) points in B."""
-        X, J = kin
-        o = X[:, 3]
-        w = 1.0 / self._threshold
-        Jv, Jw = J[3:] * w, J[:3] * w  # weighted columns
-        a, rel, n_W = self._unit_torques(kin, p_B, n_B)
-        num = a @ rw
-        den = np.einsum("ij,ij->i", a, a)
+    def _link_frames(self, q, link: int):
+        """(X_WB 3 x 4, B's weighted Jacobian in B) of a link at q."""
+        kin = self.link_kinematics(q, link)
+        return kin[0], self._frame_jacobian(kin)
+
+    def _shape_frames(self, link_frames, link: int, owner: int):
+        """(R_WG, p_WGo, G's weighted Jacobian in G about Go) of a shape."""
+        X, Jb = link_frames
+        X_BG = self._shapes[link][owner].X_BG
+        R = X[:, :3]
+        return (
+            R @ X_BG[:3, :3],
+            R @ X_BG[:3, 3] + X[:, 3],
+            self._to_shape[link, owner] @ Jb,
+        )
+
+    @staticmethod
+    def _normal_fit(A, rw):
+        """Normal fits of unit-pull torques A (m, n): (f, squared error).
+
+        f >= 0 is the push's magnitude along -n (a pulling fit explains
+        nothing).
+        """
+        num = -(A @ rw)
+        den = np.einsum("ij,ij->i", A, A)
         f = np.where(den > 1e-18, num / np.maximum(den, 1e-18), 0.0)
-        f = np.maximum(f, 0.0)  # a pulling fit explains nothing
-        force = -f[:, None] * n_W
-        err2 = rw @ rw - 2 * f * num + f * f * den
+        f = np.maximum(f, 0.0)
+        return f, rw @ rw - 2 * f * num + f * f * den
+
+    def _fit_wrenches(self, Jf, h, n, rw, axes=None):
+        """Fits candidates given by their unit normal wrenches in a frame F.
+
+        Args:
+            Jf: the weighted Jacobian in F about its origin, force rows first.
+            h: [n, p x n] of each candidate (m, 6), p and n in F.
+            n: the candidates' outward normals (m, 3) in F.
+            rw: the weighted torque to explain.
+            axes: with friction, the wrenches of unit forces along F's axes
+                at the candidates (m, 3, 6) (:func:`_axis_wrenches`).
+
+        Returns:
+            (weighted error (m), the forces on the arm in F (m, 3)).
+        """
+        f, err2 = self._normal_fit(h @ Jf, rw)
+        force = -f[:, None] * n
         if self._friction > 0:
-            # 3-D fit: columns for the unit forces along x, y, z of W.
-            basis = np.eye(3)
-            A = np.stack(
-                [basis[c] @ Jv + np.cross(rel, basis[c]) @ Jw for c in range(3)], 2
-            )  # (m, n, 3)
-            AtA = np.einsum("mic,mid->mcd", A, A)
+            # 3-D fit: columns for the unit forces along F's axes.
+            A3 = axes @ Jf  # (m, 3, n)
+            AtA = A3 @ A3.transpose(0, 2, 1)
             AtA += 1e-9 * np.trace(AtA, axis1=1, axis2=2)[:, None, None] * np.eye(3)
-            F3 = np.linalg.solve(AtA, np.einsum("mic,i->mc", A, rw)[:, :, None])[
-                :, :, 0
-            ]
-            push = -np.einsum("mc,mc->m", F3, n_W)
+            F3 = np.linalg.solve(AtA, (A3 @ rw)[:, :, None])[:, :, 0]
+            push = -np.einsum("mc,mc->m", F3, n)
             inside = push >= self._cos_cone * np.linalg.norm(F3, axis=1)
-            e3 = rw - np.einsum("mic,mc->mi", A, F3)
+            e3 = rw - np.einsum("mc,mcn->mn", F3, A3)
             err3 = np.einsum("mi,mi->m", e3, e3)
             better = inside & (err3 < err2)
             force = np.where(better[:, None], F3, force)
             err2 = np.where(better, err3, err2)
-        return np.sqrt(np.maximum(err2, 0.0)), force, rel + o
+        return np.sqrt(np.maximum(err2, 0.0)), force
 
-    def _refine(self, kin, link: int, owner: int, p_B, rw):
-        """Refines a candidate on its shape: (error, F_W, p_W, p_B)."""
-        shape = self._shapes[link][owner]
-        X_BG = shape.X_BG
-        R_BG, t_BG = X_BG[:3, :3], X_BG[:3, 3]
-        p_G = (p_B - t_BG) @ R_BG
+    def _fit(self, kin, p_B, n_B, rw):
+        """Fits candidates at (m, 3) points of B: (weighted error, F_W, p_W)."""
+        X, _ = kin
+        axes = _axis_wrenches(p_B) if self._friction > 0 else None
+        err, force = self._fit_wrenches(
+            self._frame_jacobian(kin), _wrenches(p_B, n_B), n_B, rw, axes
+        )
+        R = X[:, :3]
+        return err, force @ R.T, p_B @ R.T + X[:, 3]
+
+    def _refine(self, shape_frames, shape: LinkShape, p_G, n_G, rw):
+        """Refines a candidate on its shape: (error, F_G, p_G, n_G).
+
+        Three nested 7 x 7 grids on the tangent plane, projected onto the
+        surface, each a quarter of the previous one's size.
+        """
+        Jg = shape_frames[2]
         step = self._spacing
         best = None
-        _, n_G = _project(shape, p_G[None])
         for _ in range(3):
-            t1, t2 = _tangents(n_G[0])
-            x = p_G + step * (_OFFSETS @ np.array([t1, t2]))
-            x_G, nx_G = _project(shape, x)
-            err, force, p_W = self._fit(kin, x_G @ R_BG.T + t_BG, nx_G @ R_BG.T, rw)
+            x = p_G + step * (_OFFSETS @ _tangents(n_G))
+            x_G, nx_G, h = _project_wrenches(shape, x)
+            axes = _axis_wrenches(x_G) if self._friction > 0 else None
+            err, force = self._fit_wrenches(Jg, h, nx_G, rw, axes)
             i = int(np.argmin(err))
             if best is None or err[i] <= best[0]:
-                best = (float(err[i]), force[i], p_W[i])
-                p_G, n_G = x_G[i], nx_G[i : i + 1]
+                best = (float(err[i]), force[i])
+                p_G, n_G = x_G[i], nx_G[i]
             step /= 4.0
-        return (*best, p_G @ R_BG.T + t_BG)
+        return (*best, p_G, n_G)
 
     def estimate(self, q, r, detect=None) -> ContactEstimate:
         """The estimate from joint positions q (rad) and external torque r (Nm).
@@ -650,14 +766,27 @@ class ContactEstimator(LeafSystem):
             detect: the torque the thresholds are applied to (the residual);
                 None for r.
         """
-        return self._search(q, r, detect)[0]
+        q = np.asarray(q, dtype=float)
+        r = np.asarray(r, dtype=float)
+        detect = r if detect is None else np.asarray(detect, dtype=float)
+        lowest = self._lowest(detect)
+        if lowest == 0:
+            return ContactEstimate()
+        return self._search(q, r, lowest)[0]
 
     def _lowest(self, detect) -> int:
         """The lowest admissible link, 0 when no |r_j| exceeds its threshold."""
-        above = np.flatnonzero(np.abs(detect) > self._threshold)
-        return int(above[-1]) + 1 if above.size else 0
+        values = detect.tolist()
+        for j in range(self._n - 1, -1, -1):
+            if abs(values[j]) > self._threshold_list[j]:
+                return j + 1
+        return 0
 
-    def _spread(self, kin, link: int, owner: int, p_B, magnitude: float) -> float:
+    def _tolerance(self, rw) -> float:
+        """The ambiguity test's tolerance on the weighted error."""
+        return self._tol[0] + self._tol[1] * float(np.sqrt(rw @ rw))
+
+    def _spread(self, shape_frames, shape: LinkShape, p_G, n_G, magnitude) -> float:
         """How much the weighted fit degrades when the point moves away.
 
         The linearized change of the fitted torque when the point moves by
@@ -665,35 +794,34 @@ class ContactEstimator(LeafSystem):
         magnitude re-fitted: small when the torques leave the point
         undetermined (a valley of equally good points).
         """
-        shape = self._shapes[link][owner]
-        R_BG, t_BG = shape.X_BG[:3, :3], shape.X_BG[:3, 3]
-        p_G = (p_B - t_BG) @ R_BG
-        _, n_G = _project(shape, p_G[None])
-        t1, t2 = _tangents(n_G[0])
         step = 1e-3
-        x_G, nx_G = _project(shape, np.array([p_G, p_G + step * t1, p_G + step * t2]))
-        a = self._unit_torques(kin, x_G @ R_BG.T + t_BG, nx_G @ R_BG.T)[0]
+        x = p_G + step * np.vstack([np.zeros(3), _tangents(n_G)])
+        h = _project_wrenches(shape, x)[2]
+        a = -(h @ shape_frames[2])  # the weighted torques of unit pushes
         norm = float(np.sqrt(a[0] @ a[0]))
         if norm == 0:
             return 0.0
         a0 = a[0] / norm
         P = (a[1:] - a[0]) * (magnitude * self._ambiguity_distance / step)  # (2, n)
         P = P - np.outer(P @ a0, a0)  # what a change of magnitude cannot absorb
-        return float(np.sqrt(max(np.linalg.eigvalsh(P @ P.T)[0], 0.0)))
+        return float(np.sqrt(max(_min_eigenvalue_2x2((P @ P.T).tolist()), 0.0)))
 
-    def _result(self, kin, link, owner, fit, e2, r, rw) -> ContactEstimate:
-        """The estimate of a fit (error, F_W, p_W, p_B) with competitor error e2.
+    def _result(self, shape_frames, link, owner, fit, e2, r, rw) -> ContactEstimate:
+        """The estimate of a fit (error, F_G, p_G, n_G) with competitor error e2.
 
         The competitor error is also bounded by the local spread
         (:meth:`_spread`): a valley of equally good points is ambiguous.
         """
-        e1, force, point, p_B = fit
-        X, J = kin
-        e2 = min(e2, e1 + self._spread(kin, link, owner, p_B, np.linalg.norm(force)))
-        tau = J[3:].T @ force + J[:3].T @ np.cross(point - X[:, 3], force)
-        tol = self._tol[0] + self._tol[1] * float(np.linalg.norm(rw))
-        pushes = float(force @ force) > 0
-        ambiguous = (not pushes) or e2 <= e1 + tol
+        e1, F_G, p_G, n_G = fit
+        R_WG, p_WGo, Jg = shape_frames
+        magnitude = float(np.sqrt(F_G @ F_G))
+        shape = self._shapes[link][owner]
+        e2 = min(e2, e1 + self._spread(shape_frames, shape, p_G, n_G, magnitude))
+        # The torque of the fitted force, unweighted.
+        wrench = np.concatenate([F_G, _cross(p_G[None], F_G[None])[0]])
+        tau = (wrench @ Jg) * self._threshold
+        tol = self._tolerance(rw)
+        ambiguous = magnitude == 0 or e2 <= e1 + tol
         if ambiguous:
             confidence = 0.0
         elif np.isinf(e2):
@@ -702,65 +830,104 @@ class ContactEstimator(LeafSystem):
             confidence = float(min(1.0, (e2 - e1) / (e2 + tol)))
         return ContactEstimate(
             link=link,
-            point=point,
-            force=force,
+            point=R_WG @ p_G + p_WGo,
+            force=R_WG @ F_G,
             residual_fit=float(np.linalg.norm(r - tau)),
             ambiguous=bool(ambiguous),
             confidence=confidence,
         )
 
-    def _search(self, q, r, detect=None):
-        """The full search: (estimate, track) with track = (shape, p_B, e2)."""
-        q = np.asarray(q, dtype=float)
-        r = np.asarray(r, dtype=float)
-        detect = r if detect is None else np.asarray(detect, dtype=float)
-        lowest = self._lowest(detect)
-        if lowest == 0:
-            return ContactEstimate(), None
-        rw = r / self._threshold
-        # Coarse fit of every hypothesis: links lowest..n.
-        coarse = {}
-        for k in range(lowest, self._n + 1):
-            if k not in self._grid:
-                continue
-            kin = self.link_kinematics(q, k)
-            p_B, n_B, owner = self._grid[k]
-            err, _, p_W = self._fit(kin, p_B, n_B, rw)
-            coarse[k] = (kin, err, p_W)
-        if not coarse:
+    def _search(self, q, r, lowest: int):
+        """The full search from the lowest admissible link: (estimate, track).
+
+        track = (link, lowest, shape, fit, e2), None when no hypothesis link
+        has candidates.
+        """
+        first = self._first_row
+        links = [k for k in range(lowest, self._n + 1) if first[k + 1] > first[k]]
+        if not links:
             return ContactEstimate(link=lowest, ambiguous=True), None
-        best_link = min(coarse, key=lambda k: float(np.min(coarse[k][1])))
-        kin, err, p_W = coarse[best_link]
+        rw = r * self._weight
+        # Coarse fit of every hypothesis: links lowest..n, in one batch.
+        start = first[lowest]
+        h = self._grid_wrench
+        frames = {}
+        A = np.empty((len(h) - start, self._n))
+        err = np.empty(len(h) - start)
+        for k in links:
+            frames[k] = self._link_frames(q, k)
+            block = slice(first[k], first[k + 1])
+            out = slice(first[k] - start, first[k + 1] - start)
+            if self._friction > 0:
+                err[out] = self._fit_wrenches(
+                    frames[k][1],
+                    h[block],
+                    self._grid_n_B[block],
+                    rw,
+                    self._grid_axis_wrench[block],
+                )[0]
+            else:
+                np.matmul(h[block], frames[k][1], out=A[out])
+        if self._friction == 0:
+            err = np.sqrt(np.maximum(self._normal_fit(A, rw)[1], 0.0))
         i = int(np.argmin(err))
-        p_B, _, owner = self._grid[best_link]
-        best = self._refine(kin, best_link, owner[i], p_B[i], rw)
-        e1, point = best[0], best[2]
-        tol = self._tol[0] + self._tol[1] * float(np.linalg.norm(rw))
+        best_link = int(self._grid_link[start + i])
+        owner = int(self._grid_owner[start + i])
+        shape = self._shapes[best_link][owner]
+        best_frames = self._shape_frames(frames[best_link], best_link, owner)
+        best = self._refine(
+            best_frames,
+            shape,
+            self._grid_p_G[start + i],
+            self._grid_start_n_G[start + i],
+            rw,
+        )
+        e1 = best[0]
+        p_B = shape.X_BG[:3, :3] @ best[2] + shape.X_BG[:3, 3]
+        tol = self._tolerance(rw)
         # The best competitor: on another link, or far on the same one.
         e2 = np.inf
-        slack = self._coarse_slack(rw)
-        for k, (kin_k, err_k, p_W_k) in coarse.items():
+        bound = e1 + tol + self._coarse_slack(rw)
+        lows = np.minimum.reduceat(err, [first[k] - start for k in links])
+        for k, low in zip(links, lows, strict=True):
+            block = slice(first[k] - start, first[k + 1] - start)
             if k == best_link:
-                mask = np.linalg.norm(p_W_k - point, axis=1) > self._ambiguity_distance
-            else:
-                mask = np.ones(len(err_k), dtype=bool)
-            if not np.any(mask):
+                far = (
+                    np.linalg.norm(self._grid_p_B[start:][block] - p_B, axis=1)
+                    > self._ambiguity_distance
+                )
+                if not np.any(far):
+                    continue
+                j = int(np.flatnonzero(far)[np.argmin(err[block][far])])
+            elif low > bound:
                 continue
-            j = int(np.flatnonzero(mask)[np.argmin(err_k[mask])])
-            if err_k[j] > e1 + tol + slack:
+            else:
+                j = int(np.argmin(err[block]))
+            if err[block][j] > bound:
                 continue  # cannot come within the tolerance once refined
-            p_B_k, _, owner_k = self._grid[k]
-            ek, _, pk, _ = self._refine(kin_k, k, owner_k[j], p_B_k[j], rw)
+            row = first[k] + j
+            owner_k = int(self._grid_owner[row])
+            shape_k = self._shapes[k][owner_k]
+            ek, _, pk, _ = self._refine(
+                self._shape_frames(frames[k], k, owner_k),
+                shape_k,
+                self._grid_p_G[row],
+                self._grid_start_n_G[row],
+                rw,
+            )
             if (
                 k == best_link
-                and np.linalg.norm(pk - point) <= self._ambiguity_distance
+                and np.linalg.norm(
+                    shape_k.X_BG[:3, :3] @ pk + shape_k.X_BG[:3, 3] - p_B
+                )
+                <= self._ambiguity_distance
             ):
                 continue  # refined back onto the best candidate
             e2 = min(e2, ek)
             if e2 <= e1 + tol:
                 break  # ambiguous: no need to look further
-        estimate = self._result(kin, best_link, int(owner[i]), best, e2, r, rw)
-        return estimate, (lowest, int(owner[i]), best[3], e2)
+        estimate = self._result(best_frames, best_link, owner, best, e2, r, rw)
+        return estimate, (best_link, lowest, owner, best, e2)
 
     def _coarse_slack(self, rw) -> float:
         """How much a grid candidate's error may drop when refined (weighted).
