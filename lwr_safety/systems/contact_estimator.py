@@ -364,6 +364,8 @@ def _min_eigenvalue_2x2(S) -> float:
 # The local grid of a refinement step: 7 x 7 offsets in [-1, 1]^2.
 _OFFSETS = np.array(np.meshgrid(np.linspace(-1, 1, 7), np.linspace(-1, 1, 7)))
 _OFFSETS = _OFFSETS.reshape(2, -1).T
+# The point and its neighbours along the two tangents, for the spread.
+_SPREAD_OFFSETS = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
 
 
 class ContactEstimator(LeafSystem):
@@ -740,18 +742,38 @@ class ContactEstimator(LeafSystem):
         """
         Jg = shape_frames[2]
         step = self._spacing
-        best = None
+        if self._friction > 0:
+            best = None
+            for _ in range(3):
+                x = p_G + step * (_OFFSETS @ _tangents(n_G))
+                x_G, nx_G, h = _project_wrenches(shape, x)
+                err, force = self._fit_wrenches(Jg, h, nx_G, rw, _axis_wrenches(x_G))
+                i = int(np.argmin(err))
+                if best is None or err[i] <= best[0]:
+                    best = (float(err[i]), force[i])
+                    p_G, n_G = x_G[i], nx_G[i]
+                step /= 4.0
+            return (*best, p_G, n_G)
+        # The normal fit of _normal_fit, its squared error as
+        # |W r|^2 - max(num, 0)^2 / den, the force of the best only.
+        b = -(Jg @ rw)
+        rr = float(rw @ rw)
+        best = np.inf
         for _ in range(3):
             x = p_G + step * (_OFFSETS @ _tangents(n_G))
             x_G, nx_G, h = _project_wrenches(shape, x)
-            axes = _axis_wrenches(x_G) if self._friction > 0 else None
-            err, force = self._fit_wrenches(Jg, h, nx_G, rw, axes)
-            i = int(np.argmin(err))
-            if best is None or err[i] <= best[0]:
-                best = (float(err[i]), force[i])
-                p_G, n_G = x_G[i], nx_G[i]
+            A = h @ Jg
+            num = h @ b
+            err2 = rr - np.maximum(num, 0.0) ** 2 / np.maximum(
+                np.einsum("ij,ij->i", A, A), 1e-18
+            )
+            i = int(np.argmin(err2))
+            if err2[i] <= best:
+                best, p_G, n_G, a_i = float(err2[i]), x_G[i], nx_G[i], A[i]
             step /= 4.0
-        return (*best, p_G, n_G)
+        den = float(a_i @ a_i)
+        f = max(-float(a_i @ rw) / den, 0.0) if den > 1e-18 else 0.0
+        return float(np.sqrt(max(best, 0.0))), -f * n_G, p_G, n_G
 
     def estimate(self, q, r, detect=None) -> ContactEstimate:
         """The estimate from joint positions q (rad) and external torque r (Nm).
@@ -795,9 +817,9 @@ class ContactEstimator(LeafSystem):
         undetermined (a valley of equally good points).
         """
         step = 1e-3
-        x = p_G + step * np.vstack([np.zeros(3), _tangents(n_G)])
-        h = _project_wrenches(shape, x)[2]
-        a = -(h @ shape_frames[2])  # the weighted torques of unit pushes
+        x = p_G + step * (_SPREAD_OFFSETS @ _tangents(n_G))
+        # The weighted torques of unit pulls (the sign does not change P P^T).
+        a = _project_wrenches(shape, x)[2] @ shape_frames[2]
         norm = float(np.sqrt(a[0] @ a[0]))
         if norm == 0:
             return 0.0
@@ -818,7 +840,10 @@ class ContactEstimator(LeafSystem):
         shape = self._shapes[link][owner]
         e2 = min(e2, e1 + self._spread(shape_frames, shape, p_G, n_G, magnitude))
         # The torque of the fitted force, unweighted.
-        wrench = np.concatenate([F_G, _cross(p_G[None], F_G[None])[0]])
+        (fx, fy, fz), (px, py, pz) = F_G.tolist(), p_G.tolist()
+        wrench = np.array(
+            [fx, fy, fz, py * fz - pz * fy, pz * fx - px * fz, px * fy - py * fx]
+        )
         tau = (wrench @ Jg) * self._threshold
         tol = self._tolerance(rw)
         ambiguous = magnitude == 0 or e2 <= e1 + tol
