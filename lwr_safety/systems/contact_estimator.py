@@ -55,6 +55,7 @@ t - period, as loggers publish before the update at t).
 from __future__ import annotations
 
 import dataclasses as dc
+import math
 
 import numpy as np
 from pydrake.geometry import Capsule, Cylinder, Sphere
@@ -308,12 +309,12 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def _tangents(n) -> np.ndarray:
     """Two unit vectors orthogonal to the unit vector n and to each other (2, 3)."""
-    x, y, z = (float(c) for c in n)
+    x, y, z = n.tolist()
     if abs(x) < 0.9:  # n x (1, 0, 0)
-        s = 1.0 / np.sqrt(z * z + y * y)
+        s = 1.0 / math.sqrt(z * z + y * y)
         a, b, c = 0.0, z * s, -y * s
     else:  # n x (0, 1, 0)
-        s = 1.0 / np.sqrt(z * z + x * x)
+        s = 1.0 / math.sqrt(z * z + x * x)
         a, b, c = -z * s, 0.0, x * s
     return np.array([[a, b, c], [y * c - z * b, z * a - x * c, x * b - y * a]])
 
@@ -353,6 +354,39 @@ def _project_wrenches(shape: LinkShape, x: np.ndarray):
     h[:, 4] = z * n[:, 0]
     h[:, 5] = 0.0
     return p, n, h
+
+
+def _capsule_features(shape: LinkShape, x: np.ndarray, normalize: bool = True):
+    """The closest points of a capsule to x (m, 3, in G; x is overwritten).
+
+    Args:
+        shape: the capsule.
+        x: the points.
+        normalize: False leaves each row of u scaled by the point's distance
+            to the axis |d| (a positive factor that no normal fit's error
+            depends on).
+
+    Returns:
+        (u, z, x): u = [n, z n] (m, 6) with n the outward normals and z the
+        points' height on the axis (the points are R n + z e_z), so that
+        u @ C gives the wrenches [n, p x n] of :func:`_project_wrenches`,
+        C = :data:`_CAPSULE_FEATURES`; x holds d = |d| n.
+    """
+    half = 0.5 * shape.length
+    z = np.minimum(np.maximum(x[:, 2], -half), half)
+    x[:, 2] -= z
+    u = np.concatenate([x, z[:, None] * x], axis=1)
+    if normalize:
+        u /= np.maximum(np.sqrt(np.square(x) @ _ONES3), 1e-12)[:, None]
+    return u, z, x
+
+
+_ONES3 = np.ones(3)
+# [n, z n] -> [n, p x n] with p x n = z (-n_y, n_x, 0).
+_CAPSULE_FEATURES = np.zeros((6, 6))
+_CAPSULE_FEATURES[:3, :3] = np.eye(3)
+_CAPSULE_FEATURES[3, 4] = 1.0
+_CAPSULE_FEATURES[4, 3] = -1.0
 
 
 def _min_eigenvalue_2x2(S) -> float:
@@ -499,7 +533,7 @@ class ContactEstimator(LeafSystem):
             if not 1 <= shape.link <= n:
                 raise ValueError(f"ContactEstimator: no link {shape.link}")
             self._shapes[shape.link].append(shape)
-        self._to_shape = {}
+        self._to_shape, self._to_features = {}, {}
         for k, link_shapes in self._shapes.items():
             for s, shape in enumerate(link_shapes):
                 R, t = shape.X_BG[:3, :3], shape.X_BG[:3, 3]
@@ -508,6 +542,9 @@ class ContactEstimator(LeafSystem):
                 T[:3, :3] = T[3:, 3:] = R
                 T[3:, :3] = t_x @ R
                 self._to_shape[k, s] = T.T
+                # The Jacobian of a candidate's features (:meth:`_features`).
+                C = _CAPSULE_FEATURES if shape.kind == "capsule" else np.eye(6)
+                self._to_features[k, s] = C @ T.T
         # Every link's candidates, one block of rows per link, in link order
         # (the hypotheses lowest..n are the rows from lowest's first on): in
         # G (the start of a refinement, with the normal _project gives
@@ -547,6 +584,12 @@ class ContactEstimator(LeafSystem):
         else:
             self._context = arm_plant.CreateDefaultContext()
         self._zero_v = np.zeros(n)
+        self._ones = np.ones(n)
+        # The refinement's three nested grids: offsets in the tangent plane.
+        self._refine_offsets = [
+            np.ascontiguousarray(self._spacing / 4.0**level * _OFFSETS)
+            for level in range(3)
+        ]
         self._state_port = self.DeclareVectorInputPort("state", 2 * n)
         self._residual_port = self.DeclareVectorInputPort("residual", n)
         self._output_groups = []
@@ -670,7 +713,12 @@ class ContactEstimator(LeafSystem):
         return kin[0], self._frame_jacobian(kin)
 
     def _shape_frames(self, link_frames, link: int, owner: int):
-        """(R_WG, p_WGo, G's weighted Jacobian in G about Go) of a shape."""
+        """(R_WG, p_WGo, Jg, Jc) of a shape.
+
+        Jg is G's weighted Jacobian in G about Go, force rows first; Jc that
+        of the candidates' features (:meth:`_features`): the weighted
+        torques of unit pulls along the normals are u @ Jc.
+        """
         X, Jb = link_frames
         X_BG = self._shapes[link][owner].X_BG
         R = X[:, :3]
@@ -678,7 +726,38 @@ class ContactEstimator(LeafSystem):
             R @ X_BG[:3, :3],
             R @ X_BG[:3, 3] + X[:, 3],
             self._to_shape[link, owner] @ Jb,
+            self._to_features[link, owner] @ Jb,
         )
+
+    @staticmethod
+    def _features(shape: LinkShape, x: np.ndarray, normalize: bool = True):
+        """Surface points near x (m, 3, in G; overwritten) as features.
+
+        Args:
+            shape: the shape.
+            x: the points.
+            normalize: False allows each row of u to be scaled by a positive
+                factor (a capsule's |d|, see :func:`_capsule_features`).
+
+        Returns:
+            (u, point): the features u (m, 6) (:func:`_capsule_features`
+            for a capsule, else the wrenches [n, p x n]) and a function of
+            a row i giving (p_G, n_G) of that candidate.
+        """
+        if shape.kind == "capsule":
+            u, z, d = _capsule_features(shape, x, normalize)
+
+            def point(i):
+                dx, dy, dz = d[i].tolist()
+                scale = 1.0 / max(math.sqrt(dx * dx + dy * dy + dz * dz), 1e-12)
+                n = np.array([dx * scale, dy * scale, dz * scale])
+                p = n * shape.radius
+                p[2] += z[i]
+                return p, n
+
+            return u, point
+        p, n = _project(shape, x)
+        return _wrenches(p, n), lambda i: (p[i], n[i])
 
     @staticmethod
     def _normal_fit(A, rw):
@@ -754,26 +833,36 @@ class ContactEstimator(LeafSystem):
                     p_G, n_G = x_G[i], nx_G[i]
                 step /= 4.0
             return (*best, p_G, n_G)
-        # The normal fit of _normal_fit, its squared error as
-        # |W r|^2 - max(num, 0)^2 / den, the force of the best only.
-        b = -(Jg @ rw)
-        rr = float(rw @ rw)
-        best = np.inf
-        for _ in range(3):
-            x = p_G + step * (_OFFSETS @ _tangents(n_G))
-            x_G, nx_G, h = _project_wrenches(shape, x)
-            A = h @ Jg
-            num = h @ b
-            err2 = rr - np.maximum(num, 0.0) ** 2 / np.maximum(
-                np.einsum("ij,ij->i", A, A), 1e-18
+        # The normal fit of _normal_fit: the best candidate maximizes
+        # score = max(num, 0)^2 / den (its squared error is |W r|^2 - score,
+        # whatever the scale of its features); the last column of the
+        # features' Jacobian gives num.
+        Jc = shape_frames[3]
+        n = self._n
+        Je = np.concatenate([Jc, -(Jc @ rw)[:, None]], axis=1)
+        ones = self._ones
+        best = -np.inf
+        for offsets in self._refine_offsets:
+            u, point = self._features(shape, offsets @ _tangents(n_G) + p_G, False)
+            Ae = u @ Je
+            score = np.square(np.maximum(Ae[:, n], 0.0)) / np.maximum(
+                np.square(Ae[:, :n]) @ ones, 1e-300
             )
-            i = int(np.argmin(err2))
-            if err2[i] <= best:
-                best, p_G, n_G, a_i = float(err2[i]), x_G[i], nx_G[i], A[i]
-            step /= 4.0
-        den = float(a_i @ a_i)
-        f = max(-float(a_i @ rw) / den, 0.0) if den > 1e-18 else 0.0
-        return float(np.sqrt(max(best, 0.0))), -f * n_G, p_G, n_G
+            i = int(score.argmax())
+            if score[i] >= best:
+                best = float(score[i])
+                p_G, n_G = point(i)
+        # The best one's magnitude, from its unit wrench.
+        (nx, ny, nz), (px, py, pz) = n_G.tolist(), p_G.tolist()
+        a = (
+            np.array(
+                [nx, ny, nz, py * nz - pz * ny, pz * nx - px * nz, px * ny - py * nx]
+            )
+            @ shape_frames[2]
+        )
+        den = float(a @ a)
+        f = max(-float(a @ rw) / den, 0.0) if den > 1e-18 else 0.0
+        return math.sqrt(max(float(rw @ rw) - best, 0.0)), -f * n_G, p_G, n_G
 
     def estimate(self, q, r, detect=None) -> ContactEstimate:
         """The estimate from joint positions q (rad) and external torque r (Nm).
@@ -819,7 +908,7 @@ class ContactEstimator(LeafSystem):
         step = 1e-3
         x = p_G + step * (_SPREAD_OFFSETS @ _tangents(n_G))
         # The weighted torques of unit pulls (the sign does not change P P^T).
-        a = _project_wrenches(shape, x)[2] @ shape_frames[2]
+        a = self._features(shape, x)[0] @ shape_frames[3]
         norm = float(np.sqrt(a[0] @ a[0]))
         if norm == 0:
             return 0.0
@@ -835,7 +924,7 @@ class ContactEstimator(LeafSystem):
         (:meth:`_spread`): a valley of equally good points is ambiguous.
         """
         e1, F_G, p_G, n_G = fit
-        R_WG, p_WGo, Jg = shape_frames
+        R_WG, p_WGo, Jg, _ = shape_frames
         magnitude = float(np.sqrt(F_G @ F_G))
         shape = self._shapes[link][owner]
         e2 = min(e2, e1 + self._spread(shape_frames, shape, p_G, n_G, magnitude))
