@@ -392,7 +392,7 @@ _CAPSULE_FEATURES[4, 3] = -1.0
 def _min_eigenvalue_2x2(S) -> float:
     """The smaller eigenvalue of the symmetric 2 x 2 matrix S (nested lists)."""
     (a, b), (_, c) = S
-    return 0.5 * (a + c) - float(np.sqrt(0.25 * (a - c) ** 2 + b * b))
+    return 0.5 * (a + c) - math.sqrt(0.25 * (a - c) ** 2 + b * b)
 
 
 # The local grid of a refinement step: 7 x 7 offsets in [-1, 1]^2.
@@ -704,8 +704,12 @@ class ContactEstimator(LeafSystem):
         The weighted torques of a wrench h = [f, m] about Bo in B are h @ it.
         """
         X, J = kin
-        n = self._n
-        return (X[:, :3].T @ J.reshape(2, 3, n))[::-1].reshape(6, n) * self._weight
+        R_T = X[:, :3].T
+        Jb = np.empty((6, self._n))
+        np.matmul(R_T, J[3:], out=Jb[:3])
+        np.matmul(R_T, J[:3], out=Jb[3:])
+        Jb *= self._weight
+        return Jb
 
     def _link_frames(self, q, link: int):
         """(X_WB 3 x 4, B's weighted Jacobian in B) of a link at q."""
@@ -895,7 +899,7 @@ class ContactEstimator(LeafSystem):
 
     def _tolerance(self, rw) -> float:
         """The ambiguity test's tolerance on the weighted error."""
-        return self._tol[0] + self._tol[1] * float(np.sqrt(rw @ rw))
+        return self._tol[0] + self._tol[1] * math.sqrt(float(rw @ rw))
 
     def _spread(self, shape_frames, shape: LinkShape, p_G, n_G, magnitude) -> float:
         """How much the weighted fit degrades when the point moves away.
@@ -907,15 +911,19 @@ class ContactEstimator(LeafSystem):
         """
         step = 1e-3
         x = p_G + step * (_SPREAD_OFFSETS @ _tangents(n_G))
-        # The weighted torques of unit pulls (the sign does not change P P^T).
+        # The weighted torques of unit pulls (the sign does not change the
+        # result).
         a = self._features(shape, x)[0] @ shape_frames[3]
-        norm = float(np.sqrt(a[0] @ a[0]))
-        if norm == 0:
+        a0 = a[0]
+        norm2 = float(a0 @ a0)
+        if norm2 == 0:
             return 0.0
-        a0 = a[0] / norm
-        P = (a[1:] - a[0]) * (magnitude * self._ambiguity_distance / step)  # (2, n)
-        P = P - np.outer(P @ a0, a0)  # what a change of magnitude cannot absorb
-        return float(np.sqrt(max(_min_eigenvalue_2x2((P @ P.T).tolist()), 0.0)))
+        D = a[1:] - a0  # (2, n)
+        D -= (D @ a0)[:, None] * (
+            a0 / norm2
+        )  # what a change of magnitude cannot absorb
+        scale = magnitude * self._ambiguity_distance / step
+        return scale * math.sqrt(max(_min_eigenvalue_2x2((D @ D.T).tolist()), 0.0))
 
     def _result(self, shape_frames, link, owner, fit, e2, r, rw) -> ContactEstimate:
         """The estimate of a fit (error, F_G, p_G, n_G) with competitor error e2.
@@ -925,7 +933,7 @@ class ContactEstimator(LeafSystem):
         """
         e1, F_G, p_G, n_G = fit
         R_WG, p_WGo, Jg, _ = shape_frames
-        magnitude = float(np.sqrt(F_G @ F_G))
+        magnitude = math.sqrt(float(F_G @ F_G))
         shape = self._shapes[link][owner]
         e2 = min(e2, e1 + self._spread(shape_frames, shape, p_G, n_G, magnitude))
         # The torque of the fitted force, unweighted.
@@ -933,7 +941,7 @@ class ContactEstimator(LeafSystem):
         wrench = np.array(
             [fx, fy, fz, py * fz - pz * fy, pz * fx - px * fz, px * fy - py * fx]
         )
-        tau = (wrench @ Jg) * self._threshold
+        residual = r - (wrench @ Jg) * self._threshold
         tol = self._tolerance(rw)
         ambiguous = magnitude == 0 or e2 <= e1 + tol
         if ambiguous:
@@ -946,7 +954,7 @@ class ContactEstimator(LeafSystem):
             link=link,
             point=R_WG @ p_G + p_WGo,
             force=R_WG @ F_G,
-            residual_fit=float(np.linalg.norm(r - tau)),
+            residual_fit=math.sqrt(float(residual @ residual)),
             ambiguous=bool(ambiguous),
             confidence=confidence,
         )
@@ -962,29 +970,35 @@ class ContactEstimator(LeafSystem):
         if not links:
             return ContactEstimate(link=lowest, ambiguous=True), None
         rw = r * self._weight
-        # Coarse fit of every hypothesis: links lowest..n, in one batch.
+        rr = float(rw @ rw)
+        # Coarse fit of every hypothesis, links lowest..n, in one batch: the
+        # score |W r|^2 - e^2 of each candidate (e its weighted error).
         start = first[lowest]
         h = self._grid_wrench
         frames = {}
         A = np.empty((len(h) - start, self._n))
-        err = np.empty(len(h) - start)
+        score = np.empty(len(h) - start)
         for k in links:
             frames[k] = self._link_frames(q, k)
             block = slice(first[k], first[k + 1])
             out = slice(first[k] - start, first[k + 1] - start)
             if self._friction > 0:
-                err[out] = self._fit_wrenches(
+                err = self._fit_wrenches(
                     frames[k][1],
                     h[block],
                     self._grid_n_B[block],
                     rw,
                     self._grid_axis_wrench[block],
                 )[0]
+                score[out] = rr - np.square(err)
             else:
                 np.matmul(h[block], frames[k][1], out=A[out])
         if self._friction == 0:
-            err = np.sqrt(np.maximum(self._normal_fit(A, rw)[1], 0.0))
-        i = int(np.argmin(err))
+            # The normal fit of _normal_fit (unit pulls A, pushes -A).
+            score = np.square(np.maximum(A @ -rw, 0.0)) / np.maximum(
+                np.square(A) @ self._ones, 1e-18
+            )
+        i = int(score.argmax())
         best_link = int(self._grid_link[start + i])
         owner = int(self._grid_owner[start + i])
         shape = self._shapes[best_link][owner]
@@ -999,26 +1013,26 @@ class ContactEstimator(LeafSystem):
         e1 = best[0]
         p_B = shape.X_BG[:3, :3] @ best[2] + shape.X_BG[:3, 3]
         tol = self._tolerance(rw)
-        # The best competitor: on another link, or far on the same one.
+        # The best competitor: on another link, or far on the same one. A
+        # grid candidate whose error exceeds e1 + tol + slack (whose score is
+        # below rr - that^2) cannot come within the tolerance once refined.
         e2 = np.inf
-        bound = e1 + tol + self._coarse_slack(rw)
-        lows = np.minimum.reduceat(err, [first[k] - start for k in links])
-        for k, low in zip(links, lows, strict=True):
+        bound = rr - (e1 + tol + self._coarse_slack(rw)) ** 2
+        highs = np.maximum.reduceat(score, [first[k] - start for k in links])
+        for k, high in zip(links, highs, strict=True):
             block = slice(first[k] - start, first[k + 1] - start)
             if k == best_link:
-                far = (
-                    np.linalg.norm(self._grid_p_B[start:][block] - p_B, axis=1)
-                    > self._ambiguity_distance
-                )
-                if not np.any(far):
-                    continue
-                j = int(np.flatnonzero(far)[np.argmin(err[block][far])])
-            elif low > bound:
+                d = self._grid_p_B[first[k] : first[k + 1]] - p_B
+                far = np.square(d) @ _ONES3 > self._ambiguity_distance**2
+                j = int(np.where(far, score[block], -np.inf).argmax())
+                if not far[j]:
+                    continue  # no candidate far enough
+            elif high < bound:
                 continue
             else:
-                j = int(np.argmin(err[block]))
-            if err[block][j] > bound:
-                continue  # cannot come within the tolerance once refined
+                j = int(score[block].argmax())
+            if score[block][j] < bound:
+                continue
             row = first[k] + j
             owner_k = int(self._grid_owner[row])
             shape_k = self._shapes[k][owner_k]
@@ -1029,14 +1043,10 @@ class ContactEstimator(LeafSystem):
                 self._grid_start_n_G[row],
                 rw,
             )
-            if (
-                k == best_link
-                and np.linalg.norm(
-                    shape_k.X_BG[:3, :3] @ pk + shape_k.X_BG[:3, 3] - p_B
-                )
-                <= self._ambiguity_distance
-            ):
-                continue  # refined back onto the best candidate
+            if k == best_link:
+                d = shape_k.X_BG[:3, :3] @ pk + shape_k.X_BG[:3, 3] - p_B
+                if float(d @ d) <= self._ambiguity_distance**2:
+                    continue  # refined back onto the best candidate
             e2 = min(e2, ek)
             if e2 <= e1 + tol:
                 break  # ambiguous: no need to look further
@@ -1050,4 +1060,4 @@ class ContactEstimator(LeafSystem):
         moving the point of application by d changes the torque by about
         |F| d times the Jacobian's gain: taken as |W r| d / (0.1 m).
         """
-        return float(np.linalg.norm(rw)) * 0.5 * self._spacing / 0.1
+        return math.sqrt(float(rw @ rw)) * 0.5 * self._spacing / 0.1
