@@ -33,9 +33,10 @@ hold and the discrete residual, ``controller.period`` and
 ``observer.period``): the real-time factors (the variants alternating) and
 every paper metric of both.
 
-With ``--estimator`` it instead compares, per scenario, the loop with and
-without the contact estimator (``estimator.enabled``), the variants
-alternating run by run, with the estimator's updates counted and timed.
+With ``--estimator`` it instead compares, per scenario, the CPU time of
+the loop's ``Simulator.AdvanceTo`` with and without the contact estimator
+(``estimator.enabled``), the variants alternating run by run, with the
+estimator's updates counted and timed.
 
 The machine is shared and noisy: compare figures from the same run.
 
@@ -184,20 +185,24 @@ def sampled_comparison(scenarios, overrides, period: float, repeats: int) -> Non
 def estimator_comparison(scenarios, overrides, repeats: int) -> None:
     """The loop with the contact estimator against the loop without it.
 
-    Per scenario, the two variants alternate run by run (median wall time of
-    ``repeats`` runs after a warm-up of each); the estimator's periodic
-    updates are counted and timed in the runs with it (their median total).
+    Per scenario, the two variants alternate run by run, after a warm-up of
+    each; the figure is the CPU time (``time.process_time``, which another
+    process on the machine inflates less than wall time) of
+    ``Simulator.AdvanceTo``, median of ``repeats`` runs. The estimator's
+    periodic updates are counted and their CPU time summed in the runs with
+    it (median total).
     """
     from lwr_safety.systems.contact_estimator import ContactEstimator
 
-    timing = {"updates": 0, "active": 0, "seconds": 0.0}
+    timing = {"updates": 0, "active": 0, "seconds": 0.0, "advance": 0.0}
     update = ContactEstimator._update
     lowest = ContactEstimator._lowest
+    advance = Simulator.AdvanceTo
 
     def timed_update(self, context, discrete_state):
-        start = time.perf_counter()
+        start = time.process_time()
         update(self, context, discrete_state)
-        timing["seconds"] += time.perf_counter() - start
+        timing["seconds"] += time.process_time() - start
         timing["updates"] += 1
 
     def counted_lowest(self, detect):
@@ -205,8 +210,15 @@ def estimator_comparison(scenarios, overrides, repeats: int) -> None:
         timing["active"] += k > 0
         return k
 
+    def timed_advance(simulator, boundary_time):
+        start = time.process_time()
+        out = advance(simulator, boundary_time)
+        timing["advance"] += time.process_time() - start
+        return out
+
     ContactEstimator._update = timed_update
     ContactEstimator._lowest = counted_lowest
+    Simulator.AdvanceTo = timed_advance
     rows = []
     try:
         for name in scenarios:
@@ -217,38 +229,39 @@ def estimator_comparison(scenarios, overrides, repeats: int) -> None:
             }
             for variant in variants.values():
                 simulate(variant)  # warm-up
-            walls = {k: [] for k in variants}
+            cpu = {k: [] for k in variants}
             spent, counts = [], None
             for _ in range(repeats):
                 for k, variant in variants.items():
-                    timing.update(updates=0, active=0, seconds=0.0)
-                    result = simulate(variant)
-                    walls[k].append(result.stats["wall_time"])
+                    timing.update(updates=0, active=0, seconds=0.0, advance=0.0)
+                    simulate(variant)
+                    cpu[k].append(timing["advance"])
                     if k == "with":
                         spent.append(timing["seconds"])
                         counts = (timing["updates"], timing["active"])
-            duration = scenario.simulator.duration
-            rtf = {k: duration / statistics.median(w) for k, w in walls.items()}
-            print(f"\n== {name}: {duration:g} s simulated")
+            median = {k: statistics.median(c) for k, c in cpu.items()}
+            print(f"\n== {name}: {scenario.simulator.duration:g} s simulated")
             for k in variants:
                 print(
-                    f"  {k:8s} estimator: {statistics.median(walls[k]):.3f} s wall "
-                    f"(median of {repeats}), RTF {rtf[k]:.2f}"
+                    f"  {k:8s} estimator: AdvanceTo {median[k]:.3f} s CPU "
+                    f"(median of {repeats})"
                 )
             print(
                 f"  estimator updates: {counts[0]}, {counts[1]} with the residual "
-                f"above threshold; {statistics.median(spent):.3f} s in them "
-                "(median)"
+                f"above threshold; {statistics.median(spent):.3f} s CPU in them "
+                f"(median), {100 * statistics.median(spent) / median['without']:.1f} "
+                "% of the run without the estimator"
             )
-            rows.append((name, rtf["with"], rtf["without"]))
+            rows.append((name, median["with"], median["without"]))
     finally:
         ContactEstimator._update = update
         ContactEstimator._lowest = lowest
-    print("\n== summary: real-time factors")
-    for name, rtf_with, rtf_without in rows:
+        Simulator.AdvanceTo = advance
+    print("\n== summary: AdvanceTo CPU time")
+    for name, with_, without in rows:
         print(
-            f"  {name:24s} with {rtf_with:.2f}, without {rtf_without:.2f} "
-            f"({rtf_with / rtf_without:.2f}x)"
+            f"  {name:24s} with {with_:.3f} s, without {without:.3f} s "
+            f"({100 * (with_ / without - 1):+.0f} %)"
         )
 
 
