@@ -281,3 +281,61 @@ def test_the_animation_draws_the_estimate_at_its_point_along_its_force():
     system.GetInputPort("contact_force").FixValue(context, np.zeros(3))
     system.ForcedPublish(context)
     assert meshcat.properties[("contact_estimate/force", "visible")][0] is False
+
+
+def test_a_push_inside_the_friction_cone_is_fitted_in_3d(setup):
+    # A push with a tangential part (14 deg off the normal, inside the
+    # cone of friction 0.5).
+    arm, _, capsules = setup
+    k, theta, z = 4, 2.5, -0.5
+    r_n, p_WC, F_n = _contact(arm, capsules, k, theta, z, 40.0)
+    shape, X_BG = capsules[k]
+    context = arm.CreateDefaultContext()
+    arm.SetPositions(context, Q)
+    body = arm.GetBodyByName(LINK_NAMES[k - 1])
+    R_WG = arm.EvalBodyPoseInWorld(context, body).rotation() @ X_BG.rotation()
+    t_W = R_WG.multiply([0.0, 0.0, 1.0])  # along the axis: tangent
+    F_W = F_n + 10.0 * t_W
+    p_B = X_BG.multiply(
+        shape.radius() * np.array([np.cos(theta), np.sin(theta), 0.0])
+        + [0.0, 0.0, z * shape.length() / 2]
+    )
+    Jv = arm.CalcJacobianTranslationalVelocity(
+        context,
+        JacobianWrtVariable.kV,
+        body.body_frame(),
+        p_B,
+        arm.world_frame(),
+        arm.world_frame(),
+    )
+    r = Jv.T @ F_W
+    # Four torques on link 4 leave a 3-D force and its point a family of
+    # exact fits: the test is that the cone's fit finds one, where the
+    # normal-only fit cannot.
+    estimate = ContactEstimator(arm, friction=0.5).estimate(Q, r)
+    assert estimate.link == k
+    assert estimate.residual_fit < 0.01 * np.linalg.norm(r)
+    assert np.linalg.norm(estimate.point - p_WC) < 0.05
+    normal_only = ContactEstimator(arm).estimate(Q, r)
+    assert normal_only.residual_fit > 0.05 * np.linalg.norm(r)
+
+
+def test_the_outputs_return_to_no_contact_when_the_residual_drops(setup):
+    arm, _, capsules = setup
+    system = ContactEstimator(arm)
+    r, p_WC, _ = _contact(arm, capsules, 4, 0.4, 0.3, 40.0)
+    context = system.CreateDefaultContext()
+    system.GetInputPort("state").FixValue(context, np.r_[Q, np.zeros(7)])
+    for residual in (r, r, np.zeros(7)):
+        system.GetInputPort("residual").FixValue(context, residual)
+        update = system.EvalUniquePeriodicDiscreteUpdate(context)
+        # Mutable access each time: it is what invalidates the outputs.
+        context.get_mutable_discrete_state().SetFrom(update)
+        if residual is r:
+            assert system.GetOutputPort("contact_link").Eval(context)[0] == 4
+            point = system.GetOutputPort("contact_point").Eval(context)
+            assert np.linalg.norm(point - p_WC) < 2e-3
+    assert system.GetOutputPort("contact_link").Eval(context)[0] == -1
+    for name in ("contact_point", "contact_force", "residual_fit", "confidence"):
+        assert not np.any(system.GetOutputPort(name).Eval(context))
+    assert system.GetOutputPort("ambiguous").Eval(context)[0] == 0
