@@ -37,8 +37,13 @@ def setup():
     return arm, ContactEstimator(arm), capsules
 
 
-def _contact(arm, capsules, k, theta, z_fraction, magnitude, q=Q, push=True):
-    """(r, p_WC, F_W) of a force along the capsule's normal at (theta, z)."""
+def _contact(
+    arm, capsules, k, theta, z_fraction, magnitude, q=Q, push=True, tangential=0.0
+):
+    """(r, p_WC, F_W) of a force along the capsule's normal at (theta, z).
+
+    Plus ``tangential`` (N) along the capsule's axis.
+    """
     shape, X_BG = capsules[k]
     R, L = shape.radius(), shape.length()
     n_G = np.array([np.cos(theta), np.sin(theta), 0.0])
@@ -49,7 +54,8 @@ def _contact(arm, capsules, k, theta, z_fraction, magnitude, q=Q, push=True):
     body = arm.GetBodyByName(LINK_NAMES[k - 1])
     X_WB = arm.EvalBodyPoseInWorld(context, body)
     n_W = X_WB.rotation().multiply(X_BG.rotation().multiply(n_G))
-    F_W = (-1.0 if push else 1.0) * magnitude * n_W
+    t_W = X_WB.rotation().multiply(X_BG.rotation().multiply([0.0, 0.0, 1.0]))
+    F_W = (-1.0 if push else 1.0) * magnitude * n_W + tangential * t_W
     Jv = arm.CalcJacobianTranslationalVelocity(
         context,
         JacobianWrtVariable.kV,
@@ -287,28 +293,8 @@ def test_a_push_inside_the_friction_cone_is_fitted_in_3d(setup):
     # A push with a tangential part (14 deg off the normal, inside the
     # cone of friction 0.5).
     arm, _, capsules = setup
-    k, theta, z = 4, 2.5, -0.5
-    r_n, p_WC, F_n = _contact(arm, capsules, k, theta, z, 40.0)
-    shape, X_BG = capsules[k]
-    context = arm.CreateDefaultContext()
-    arm.SetPositions(context, Q)
-    body = arm.GetBodyByName(LINK_NAMES[k - 1])
-    R_WG = arm.EvalBodyPoseInWorld(context, body).rotation() @ X_BG.rotation()
-    t_W = R_WG.multiply([0.0, 0.0, 1.0])  # along the axis: tangent
-    F_W = F_n + 10.0 * t_W
-    p_B = X_BG.multiply(
-        shape.radius() * np.array([np.cos(theta), np.sin(theta), 0.0])
-        + [0.0, 0.0, z * shape.length() / 2]
-    )
-    Jv = arm.CalcJacobianTranslationalVelocity(
-        context,
-        JacobianWrtVariable.kV,
-        body.body_frame(),
-        p_B,
-        arm.world_frame(),
-        arm.world_frame(),
-    )
-    r = Jv.T @ F_W
+    k = 4
+    r, p_WC, _ = _contact(arm, capsules, k, 2.5, -0.5, 40.0, tangential=10.0)
     # Four torques on link 4 leave a 3-D force and its point a family of
     # exact fits: the test is that the cone's fit finds one, where the
     # normal-only fit cannot.

@@ -49,7 +49,14 @@ or the tracked fit leaves the tolerance) an update refines the last contact
 on its link; the local test above runs at every update, the search for
 distant competitors only at full searches. The outputs hold the last
 update's estimate (an estimate logged at t comes from the inputs at
-t - period, as loggers publish before the update at t).
+t - period, as loggers publish before the update at t); each is a discrete
+state group, declared as a state output port.
+
+The fits are computed in the link's frame (the coarse grid: every
+candidate's unit wrench [n, p x n] precomputed, one matrix product per link
+with its Jacobian rotated into B) and in the shape's frame (the refinement),
+so that each update computes the links' poses and Jacobians once, with no
+per-candidate Python work.
 """
 
 from __future__ import annotations
