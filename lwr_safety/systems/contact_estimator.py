@@ -344,23 +344,8 @@ def _axis_wrenches(p: np.ndarray) -> np.ndarray:
 
 def _project_wrenches(shape: LinkShape, x: np.ndarray):
     """:func:`_project` with the wrenches of the unit normals: (p, n, h) in G."""
-    if shape.kind != "capsule":
-        p, n = _project(shape, x)
-        return p, n, _wrenches(p, n)
-    # As _project, with p x n = z (e_z x n) (p = R n + z e_z).
-    half = 0.5 * shape.length
-    z = np.minimum(np.maximum(x[:, 2], -half), half)
-    d = x.copy()
-    d[:, 2] -= z
-    n = d / np.maximum(np.sqrt(np.einsum("ij,ij->i", d, d)), 1e-12)[:, None]
-    p = n * shape.radius
-    p[:, 2] += z
-    h = np.empty((len(x), 6))
-    h[:, :3] = n
-    h[:, 3] = -z * n[:, 1]
-    h[:, 4] = z * n[:, 0]
-    h[:, 5] = 0.0
-    return p, n, h
+    p, n = _project(shape, x)
+    return p, n, _wrenches(p, n)
 
 
 def _capsule_features(shape: LinkShape, x: np.ndarray, normalize: bool = True):
