@@ -37,8 +37,13 @@ def setup():
     return arm, ContactEstimator(arm), capsules
 
 
-def _contact(arm, capsules, k, theta, z_fraction, magnitude, q=Q, push=True):
-    """(r, p_WC, F_W) of a force along the capsule's normal at (theta, z)."""
+def _contact(
+    arm, capsules, k, theta, z_fraction, magnitude, q=Q, push=True, tangential=0.0
+):
+    """(r, p_WC, F_W) of a force along the capsule's normal at (theta, z).
+
+    Plus ``tangential`` (N) along the capsule's axis.
+    """
     shape, X_BG = capsules[k]
     R, L = shape.radius(), shape.length()
     n_G = np.array([np.cos(theta), np.sin(theta), 0.0])
@@ -49,7 +54,8 @@ def _contact(arm, capsules, k, theta, z_fraction, magnitude, q=Q, push=True):
     body = arm.GetBodyByName(LINK_NAMES[k - 1])
     X_WB = arm.EvalBodyPoseInWorld(context, body)
     n_W = X_WB.rotation().multiply(X_BG.rotation().multiply(n_G))
-    F_W = (-1.0 if push else 1.0) * magnitude * n_W
+    t_W = X_WB.rotation().multiply(X_BG.rotation().multiply([0.0, 0.0, 1.0]))
+    F_W = (-1.0 if push else 1.0) * magnitude * n_W + tangential * t_W
     Jv = arm.CalcJacobianTranslationalVelocity(
         context,
         JacobianWrtVariable.kV,
@@ -281,3 +287,41 @@ def test_the_animation_draws_the_estimate_at_its_point_along_its_force():
     system.GetInputPort("contact_force").FixValue(context, np.zeros(3))
     system.ForcedPublish(context)
     assert meshcat.properties[("contact_estimate/force", "visible")][0] is False
+
+
+def test_a_push_inside_the_friction_cone_is_fitted_in_3d(setup):
+    # A push with a tangential part (14 deg off the normal, inside the
+    # cone of friction 0.5).
+    arm, _, capsules = setup
+    k = 4
+    r, p_WC, _ = _contact(arm, capsules, k, 2.5, -0.5, 40.0, tangential=10.0)
+    # Four torques on link 4 leave a 3-D force and its point a family of
+    # exact fits: the test is that the cone's fit finds one, where the
+    # normal-only fit cannot.
+    estimate = ContactEstimator(arm, friction=0.5).estimate(Q, r)
+    assert estimate.link == k
+    assert estimate.residual_fit < 0.01 * np.linalg.norm(r)
+    assert np.linalg.norm(estimate.point - p_WC) < 0.05
+    normal_only = ContactEstimator(arm).estimate(Q, r)
+    assert normal_only.residual_fit > 0.05 * np.linalg.norm(r)
+
+
+def test_the_outputs_return_to_no_contact_when_the_residual_drops(setup):
+    arm, _, capsules = setup
+    system = ContactEstimator(arm)
+    r, p_WC, _ = _contact(arm, capsules, 4, 0.4, 0.3, 40.0)
+    context = system.CreateDefaultContext()
+    system.GetInputPort("state").FixValue(context, np.r_[Q, np.zeros(7)])
+    for residual in (r, r, np.zeros(7)):
+        system.GetInputPort("residual").FixValue(context, residual)
+        update = system.EvalUniquePeriodicDiscreteUpdate(context)
+        # Mutable access each time: it is what invalidates the outputs.
+        context.get_mutable_discrete_state().SetFrom(update)
+        if residual is r:
+            assert system.GetOutputPort("contact_link").Eval(context)[0] == 4
+            point = system.GetOutputPort("contact_point").Eval(context)
+            assert np.linalg.norm(point - p_WC) < 2e-3
+    assert system.GetOutputPort("contact_link").Eval(context)[0] == -1
+    for name in ("contact_point", "contact_force", "residual_fit", "confidence"):
+        assert not np.any(system.GetOutputPort(name).Eval(context))
+    assert system.GetOutputPort("ambiguous").Eval(context)[0] == 0
