@@ -15,7 +15,7 @@
                        [--save-results] [--quiet]
     lwr-safety campaign isolation --runs N [--seed S] [--out DIR] [--workers W]
                         [--base SCENARIO] [--set FIELD=VALUE ...] [--force]
-    lwr-safety campaign detection --runs N --seed S --out DIR [--force]
+    lwr-safety campaign detection --runs N [--seed S] [--out DIR] [--force]
                        [--thresholds recommended|paper] [--model-error X]
                        [--payload KG] [--collision-fraction F] [--workers W]
 
@@ -363,6 +363,35 @@ def _cmd_campaign_isolation(args) -> int:
     return 0
 
 
+def _add_campaign_options(parser, runs_help: str, table: str, out: str) -> None:
+    """The options every campaign takes: its size, seed, folder and workers."""
+    parser.add_argument(
+        "--runs", type=_count(1), required=True, metavar="N", help=runs_help
+    )
+    parser.add_argument(
+        "--seed",
+        type=_count(0),
+        default=0,
+        metavar="S",
+        help="the campaign's seed: the same seed, the same runs (default 0)",
+    )
+    parser.add_argument(
+        "--out",
+        metavar="DIR",
+        default=out,
+        help=f"where {table} go (default {out}); a campaign left there is resumed",
+    )
+    parser.add_argument(
+        "--workers",
+        type=_count(1),
+        default=None,
+        metavar="W",
+        help="local worker processes (default one per core)",
+    )
+    _add_force_option(parser)
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
 def _add_campaign_parsers(sub, common, override_help) -> None:
     """The ``campaign`` verb and its campaigns."""
     p_campaign = sub.add_parser(
@@ -376,18 +405,11 @@ def _add_campaign_parsers(sub, common, override_help) -> None:
         help="score the contact estimator's link, point and force at every impact",
         parents=common,
     )
-    p_iso.add_argument(
-        "--runs", type=_count(1), required=True, metavar="N", help="runs (scenes)"
-    )
-    p_iso.add_argument(
-        "--seed", type=_count(0), default=0, metavar="S", help="seed (default 0)"
-    )
-    p_iso.add_argument(
-        "--out",
-        metavar="DIR",
-        default="results/campaign_isolation",
-        help="where isolation.csv, summary.json and the figures go "
-        "(default results/campaign_isolation); a campaign left there is resumed",
+    _add_campaign_options(
+        p_iso,
+        "runs (scenes)",
+        "isolation.csv, summary.json and the figures",
+        "results/campaign_isolation",
     )
     p_iso.add_argument(
         "--base",
@@ -397,15 +419,6 @@ def _add_campaign_parsers(sub, common, override_help) -> None:
         "(default no_relaxation)",
     )
     _add_set_option(p_iso, override_help)
-    p_iso.add_argument(
-        "--workers",
-        type=_count(1),
-        default=None,
-        metavar="W",
-        help="local worker processes (default one per core)",
-    )
-    _add_force_option(p_iso)
-    p_iso.add_argument("--quiet", action="store_true", help="no progress bar")
     p_iso.set_defaults(func=_cmd_campaign_isolation)
     _add_detection_parser(campaigns, common)
 
@@ -473,25 +486,11 @@ def _add_detection_parser(campaigns, common) -> None:
         help="false alarms, missed impacts and delays under real-robot conditions",
         parents=common,
     )
-    p_det.add_argument(
-        "--runs",
-        type=_count(1),
-        required=True,
-        metavar="N",
-        help="number of runs, free motions and runs with a sphere alternating",
-    )
-    p_det.add_argument(
-        "--seed",
-        type=_count(0),
-        required=True,
-        metavar="S",
-        help="the campaign's seed: the same seed, the same runs",
-    )
-    p_det.add_argument(
-        "--out",
-        required=True,
-        metavar="DIR",
-        help="where campaign.csv, summary.json and roc.png go",
+    _add_campaign_options(
+        p_det,
+        "number of runs, free motions and runs with a sphere alternating",
+        "campaign.csv, summary.json and roc.png",
+        "results/campaign_detection",
     )
     p_det.add_argument(
         "--collision-fraction",
@@ -521,15 +520,6 @@ def _add_detection_parser(campaigns, common) -> None:
         metavar="KG",
         help="an unknown payload of up to KG at the flange (default none)",
     )
-    p_det.add_argument(
-        "--workers",
-        type=_count(1),
-        default=None,
-        metavar="W",
-        help="local worker processes (default one per core)",
-    )
-    _add_force_option(p_det)
-    p_det.add_argument("--quiet", action="store_true", help="no progress lines")
     p_det.set_defaults(func=_cmd_campaign_detection)
 
 
