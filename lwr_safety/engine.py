@@ -713,12 +713,17 @@ class _Progress:
             self.open = False
 
 
-def _check_progress(progress):
+def check_progress(progress, call: str = "progress(k, n, rows)"):
+    """``progress`` if it is None, a bool or a callable; else a TypeError.
+
+    Args:
+        progress: the argument to check.
+        call: how the callable is called, for the message.
+    """
     if progress is None or isinstance(progress, bool) or callable(progress):
         return progress
     raise TypeError(
-        "progress must be None, True, False or a callable progress(k, n, rows), "
-        f"got {progress!r}"
+        f"progress must be None, True, False or a callable {call}, got {progress!r}"
     )
 
 
@@ -888,7 +893,7 @@ class _Batch:
         self.function = function
         self.tasks = _check_tasks(tasks)
         self.keys = _unique_keys(self.tasks)
-        self.progress = _check_progress(progress)
+        self.progress = check_progress(progress)
         self.options = {"client": client, "scheduler": scheduler}
         self.workers = _check_workers(workers)
         address = scheduler
@@ -1073,6 +1078,7 @@ __all__ = [
     "SCHEDULER_ENV",
     "RunWarning",
     "SchedulerError",
+    "check_progress",
     "check_scheduler_address",
     "connect",
     "failed_rows",

@@ -40,6 +40,7 @@ from matplotlib.figure import Figure
 from lwr_safety.engine import (
     ENGINE_COLUMNS,
     RESULT_COLUMN,
+    check_progress,
     failed_rows,
     run_records,
     run_tasks,
@@ -229,15 +230,6 @@ def _check_list(value, argument: str, what: str) -> list:
             f"({type(value).__name__})"
         )
     return list(value)
-
-
-def _check_progress(progress):
-    if progress is None or isinstance(progress, bool) or callable(progress):
-        return progress
-    raise TypeError(
-        "progress must be None, True, False or a callable progress(k, n, row), "
-        f"got {progress!r}"
-    )
 
 
 def sweep_scenarios(scenario, field: str, values: Iterable) -> list[Scenario]:
@@ -454,7 +446,7 @@ def sweep(
     """
     if jobs is not None:
         check_jobs(jobs)
-    _check_progress(progress)
+    check_progress(progress, "progress(k, n, row)")
     values = _check_list(values, "values", "values (one per run)")
     scenarios = sweep_scenarios(scenario, field, values)
     options = _options(out, client, scheduler, save_results, force)
@@ -512,7 +504,7 @@ def compare_strategies(
     """
     if jobs is not None:
         check_jobs(jobs)
-    _check_progress(progress)
+    check_progress(progress, "progress(k, n, row)")
     strategies = _check_list(strategies, "strategies", "shipped scenario names")
     scenarios = strategy_scenarios(base, strategies)
     options = _options(out, client, scheduler, save_results, force)
