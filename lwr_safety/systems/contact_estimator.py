@@ -183,7 +183,8 @@ def arm_collision_shapes(robot=None) -> list[LinkShape]:
 
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
-    add_arm(plant, robot)
+    # Only the shapes are read: no hydroelastic meshes of the capsules.
+    add_arm(plant, robot, hydroelastic=False)
     plant.Finalize()
     return collision_shapes(plant, scene_graph.model_inspector())
 
