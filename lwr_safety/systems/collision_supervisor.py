@@ -7,41 +7,9 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from lwr_safety.modes import Mode
+from lwr_safety.modes import Mode, Transition
 from lwr_safety.scenario import SupervisorConfig
 from lwr_safety.systems.momentum_observer import collision_index, residual_max
-
-
-@dc.dataclass(frozen=True)
-class Transition:
-    """One change of mode.
-
-    Attributes:
-        time: the supervisor's update time (s).
-        from_mode: the mode before.
-        to_mode: the mode after.
-        joint: index (0-based) of the joint whose residual decided it.
-        value: that joint's residual at the time (Nm, signed).
-        cause: a short text, e.g. "CD > 1" or "r_CD > r_abort".
-    """
-
-    time: float
-    from_mode: Mode
-    to_mode: Mode
-    joint: int
-    value: float
-    cause: str
-
-    def as_dict(self) -> dict:
-        """A JSON-ready dict (mode names, 1-based joint number)."""
-        return {
-            "time": self.time,
-            "from": self.from_mode.name,
-            "to": self.to_mode.name,
-            "joint": self.joint + 1,
-            "value": self.value,
-            "cause": self.cause,
-        }
 
 
 @dc.dataclass(frozen=True)
