@@ -1,29 +1,28 @@
 """CollisionSupervisor: the discrete block that decides the reaction mode."""
 
-import dataclasses as dc
 import math
+from typing import NamedTuple
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import (
+    BasicVector,
+    EventStatus,
+    LeafSystem,
+    ValueProducer,
+)
 
+from lwr_safety.detection import collision_index, residual_max
 from lwr_safety.modes import Mode, Transition
 from lwr_safety.scenario import SupervisorConfig
-from lwr_safety.systems.momentum_observer import collision_index, residual_max
 
 
-@dc.dataclass(frozen=True)
-class _State:
-    mode: Mode = Mode.NOMINAL
+class _State(NamedTuple):
+    """The supervisor's discrete state, as the vector [mode code, last_high]."""
+
+    mode: Mode
     # Last update time at which the current mode's own condition held (s).
-    last_high: float = 0.0
-    transitions: tuple = ()
-
-    def __deepcopy__(self, memo):
-        # Immutable all the way down: a copy may share it. (Drake copies the
-        # abstract state at every update; a deep copy of the growing record
-        # of transitions was most of the update's cost.)
-        return self
+    last_high: float
 
 
 class CollisionSupervisor(LeafSystem):
@@ -45,24 +44,49 @@ class CollisionSupervisor(LeafSystem):
     the contact. With strategy "reflex" (the baseline of eq. (9)) the first
     detection switches to REFLEX, latched.
 
-    Every change is recorded as a :class:`Transition` in the system's state
-    (so each context has its own record); read it with :meth:`transitions`.
+    .. pydrake_system::
 
-    With ``config.threshold == "dynamic"`` the thresholds r_low,i of eq. (23)
-    are read, at each update, from a second input ``threshold`` (n, Nm,
-    e.g. a :class:`~lwr_safety.systems.dynamic_threshold.DynamicThreshold`)
-    instead of ``config.r_low``. With ``config.react`` false the supervisor
-    only detects: it records its modes as above, but its ``mode`` output
-    stays NOMINAL.
+        name: CollisionSupervisor
+        input_ports:
+        - residual
+        - threshold (optional)
+        output_ports:
+        - mode
+        - collision_index
+        - residual_max
 
-    Input ports:
-        residual: r (Nm), n.
-        threshold: r_thr (Nm), n; only with ``config.threshold == "dynamic"``.
+    Input ports: ``residual`` (r, n, Nm); ``threshold`` (r_thr, n, Nm), only
+    with ``config.threshold == "dynamic"``: the thresholds r_low,i of eq.
+    (23) are then read from it at each update (e.g. from a
+    :class:`~lwr_safety.systems.dynamic_threshold.DynamicThreshold`) instead
+    of ``config.r_low``.
 
-    Output ports:
-        mode: the Mode code as a 1-vector.
-        collision_index: CD of eq. (23), 1-vector (dimensionless).
-        residual_max: r_CD of eq. (25), 1-vector (Nm).
+    Output ports: ``mode`` (1: the :class:`Mode` integer code as a float;
+    NOMINAL whatever the state with ``config.react`` false, which makes the
+    supervisor detect only), ``collision_index`` (1: CD of eq. (23),
+    dimensionless), ``residual_max`` (1: r_CD of eq. (25), Nm). The last two
+    are direct feedthrough of the inputs.
+
+    State: the discrete vector [mode code, last_high], last_high the last
+    update time (s) at which the current mode's own condition held, above
+    NOMINAL (the hold time counts from it). It changes in a periodic unrestricted
+    update: Drake handles the unrestricted updates at t_k before the
+    discrete ones, so a discrete block updated at t_k (e.g. the
+    ZeroOrderHold of a sampled controller's torque) reads the mode chosen at
+    t_k.
+
+    Timing: Drake's Simulator handles the publish events at t_k (a
+    VectorLogSink's, say) at the end of the step that reaches t_k, and the
+    update events at t_k at the start of the next step. A logger therefore
+    logs at t_k the mode of the last update before t_k: a mode change at t_k
+    shows in a log of period ``config.period`` at t_k + ``config.period``.
+
+    Record: every change of mode is appended, as a :class:`Transition`, to a
+    record kept in the context (a cache entry with storage of its own, as
+    Drake's VectorLogSink keeps its log), so that each context has its own
+    and a cloned context a copy; read it with :meth:`transitions`. It is
+    emptied at initialization (``Simulator.Initialize``), as a new
+    simulation starts.
     """
 
     def __init__(self, config: SupervisorConfig, num_joints: int | None = None):
@@ -89,19 +113,34 @@ class CollisionSupervisor(LeafSystem):
         if getattr(config, "threshold", "fixed") == "dynamic":
             self._threshold_port = self.DeclareVectorInputPort("threshold", n)
         self._react = getattr(config, "react", True)
-        self._state_index = self.DeclareAbstractState(AbstractValue.Make(_State()))
+        self._state_index = self.DeclareDiscreteState(
+            [float(Mode.NOMINAL), 0.0]  # [mode code, last_high]
+        )
         self.DeclarePeriodicUnrestrictedUpdateEvent(
             period_sec=config.period, offset_sec=0.0, update=self._update
         )
-        state_ticket = {self.abstract_state_ticket(self._state_index)}
+        # Storage only: written by the update, never computed (no calc, no
+        # prerequisites, so never invalidated).
+        self._record_entry = self.DeclareCacheEntry(
+            description="transitions",
+            value_producer=ValueProducer(
+                allocate=AbstractValue.Make([]).Clone,
+                calc=lambda context, value: None,
+            ),
+            prerequisites_of_calc={self.nothing_ticket()},
+        )
+        self.DeclareInitializationPublishEvent(self._clear_record)
         self._mode_port = self.DeclareVectorOutputPort(
-            "mode", 1, self._calc_mode, prerequisites_of_calc=state_ticket
+            "mode",
+            1,
+            self._calc_mode,
+            prerequisites_of_calc={self.discrete_state_ticket(self._state_index)},
         )
         # The inputs: the residual, and the dynamic thresholds if any.
         inputs = {self.input_port_ticket(self._residual_port.get_index())}
         if self._threshold_port is not None:
             inputs.add(self.input_port_ticket(self._threshold_port.get_index()))
-        self.DeclareVectorOutputPort(
+        self._collision_index_port = self.DeclareVectorOutputPort(
             "collision_index",
             1,
             lambda context, out: out.SetAtIndex(
@@ -109,7 +148,7 @@ class CollisionSupervisor(LeafSystem):
             ),
             prerequisites_of_calc=inputs,
         )
-        self.DeclareVectorOutputPort(
+        self._residual_max_port = self.DeclareVectorOutputPort(
             "residual_max",
             1,
             lambda context, out: out.SetAtIndex(
@@ -123,22 +162,62 @@ class CollisionSupervisor(LeafSystem):
         """The supervisor's configuration."""
         return self._config
 
-    def _residual(self, context) -> np.ndarray:
-        return self._residual_port.Eval(context)
+    def get_residual_input_port(self):
+        """The ``residual`` input port (n, Nm)."""
+        return self._residual_port
 
-    def _calc_mode(self, context, output: BasicVector) -> None:
-        state = context.get_abstract_state(self._state_index).get_value()
-        output.SetAtIndex(0, float(state.mode) if self._react else 0.0)
+    def get_threshold_input_port(self):
+        """The ``threshold`` input port (n, Nm), with dynamic thresholds only.
+
+        Raises:
+            RuntimeError: the supervisor has fixed thresholds (no such port).
+        """
+        if self._threshold_port is None:
+            raise RuntimeError(
+                "CollisionSupervisor has no threshold input port: it exists "
+                "only with config.threshold == 'dynamic' (this one is "
+                f"{getattr(self._config, 'threshold', 'fixed')!r})"
+            )
+        return self._threshold_port
+
+    def get_mode_output_port(self):
+        """The ``mode`` output port (1: the Mode code as a float)."""
+        return self._mode_port
+
+    def get_collision_index_output_port(self):
+        """The ``collision_index`` output port (1: CD of eq. (23))."""
+        return self._collision_index_port
+
+    def get_residual_max_output_port(self):
+        """The ``residual_max`` output port (1: r_CD of eq. (25), Nm)."""
+        return self._residual_max_port
 
     def mode(self, context) -> Mode:
         """The current mode held in ``context``."""
-        return context.get_abstract_state(self._state_index).get_value().mode
+        return self._state(context).mode
 
     def transitions(self, context) -> list[Transition]:
-        """Every transition so far in ``context``, oldest first."""
-        return list(
-            context.get_abstract_state(self._state_index).get_value().transitions
-        )
+        """Every transition recorded in ``context`` so far, oldest first."""
+        return list(self._record(context))
+
+    def _residual(self, context) -> np.ndarray:
+        return self._residual_port.Eval(context)
+
+    def _state(self, context) -> _State:
+        mode, last_high = context.get_discrete_state(self._state_index).value()
+        return _State(Mode(int(mode)), float(last_high))
+
+    def _record(self, context) -> list[Transition]:
+        # The storage of ``context`` itself (no copy).
+        value = self._record_entry.get_mutable_cache_entry_value(context)
+        return value.GetMutableValueOrThrow()
+
+    def _clear_record(self, context) -> None:
+        self._record(context).clear()
+
+    def _calc_mode(self, context, output: BasicVector) -> None:
+        mode = context.get_discrete_state(self._state_index).GetAtIndex(0)
+        output.SetAtIndex(0, mode if self._react else 0.0)
 
     def _thresholds(self, context) -> list[float]:
         """r_low (fixed), or the ``threshold`` input's values (dynamic)."""
@@ -177,10 +256,18 @@ class CollisionSupervisor(LeafSystem):
             return Mode.REACTING, cd_joint, "CD > 1"
         return Mode.NOMINAL, cd_joint, "CD <= 1"
 
-    def _next(self, state: _State, t: float, r: np.ndarray, r_low=None) -> _State:
+    def _next(
+        self, state: _State, t: float, r: np.ndarray, r_low=None
+    ) -> tuple[_State, Transition | None] | None:
+        """The state after an update at ``t``, and the transition if any.
+
+        None when the update leaves the state as it is.
+        """
         if state.mode in (Mode.ABORTED, Mode.REFLEX):
-            return state  # latched
+            return None  # latched
         level, joint, cause = self._level(r, r_low)
+        if level == state.mode == Mode.NOMINAL:
+            return None  # last_high matters only above NOMINAL
         if level >= state.mode:
             new_mode, last_high = level, t
         elif t - state.last_high >= self._config.hold_time:
@@ -190,24 +277,30 @@ class CollisionSupervisor(LeafSystem):
                 Mode.NOMINAL: "CD <= 1",
             }[level]
         else:
-            return state
-        transitions = state.transitions
+            return None
+        transition = None
         if new_mode != state.mode:
-            transitions = transitions + (
-                Transition(t, state.mode, new_mode, joint, float(r[joint]), cause),
+            transition = Transition(
+                t, state.mode, new_mode, joint, float(r[joint]), cause
             )
-        return _State(new_mode, last_high, transitions)
+        return _State(new_mode, last_high), transition
 
-    def _update(self, context, discrete_state) -> None:
-        state = context.get_abstract_state(self._state_index).get_value()
+    def _update(self, context, state) -> EventStatus:
         r = self._residual(context)
         if self._threshold_port is None:
-            new_state = self._next(state, context.get_time(), r)
+            step = self._next(self._state(context), context.get_time(), r)
         else:
-            new_state = self._next(
-                state, context.get_time(), r, self._thresholds(context)
+            step = self._next(
+                self._state(context), context.get_time(), r, self._thresholds(context)
             )
-        if new_state is not state:
-            discrete_state.get_mutable_abstract_state(self._state_index).set_value(
-                new_state
-            )
+        if step is None:
+            # The Simulator then keeps the state as it is (nothing to copy
+            # back, nothing downstream invalidated).
+            return EventStatus.DidNothing()
+        new_state, transition = step
+        state.get_mutable_discrete_state(self._state_index).SetFromVector(
+            [float(new_state.mode), new_state.last_high]
+        )
+        if transition is not None:
+            self._record(context).append(transition)
+        return EventStatus.Succeeded()
