@@ -34,6 +34,7 @@ from pydrake.systems.framework import DiagramBuilder
 
 from lwr_safety.plant import add_scene_plant
 from lwr_safety.scenario import ObstacleConfig, Scenario
+from lwr_safety.systems.contact_monitor import body_contact_forces
 
 PAPER_STIFFNESS = 1.0e4
 """The paper's sphere stiffness (N/m)."""
@@ -198,18 +199,15 @@ def measure_contact(
             names = [query.inspector().GetName(i) for i in (pair.id_A, pair.id_B)]
             raise RuntimeError(f"another geometry touches the sphere: {names}")
     results = scene.plant.get_contact_results_output_port().Eval(scene.plant_context)
-    world = scene.plant.world_body().index()
+    contacts = body_contact_forces(
+        results,
+        scene.plant,
+        query.inspector(),
+        set(scene.plant.GetBodyIndices(scene.instance)),
+    )
     f_arm_W = np.zeros(3)
-    for i in range(results.num_hydroelastic_contacts()):
-        info = results.hydroelastic_contact_info(i)
-        # F_Ac_W acts on the body of the surface's geometry M.
-        sign = -1.0 if info.contact_surface().id_M() == sphere_id else 1.0
-        f_arm_W += sign * info.F_Ac_W().translational()
-    for i in range(results.num_point_pair_contacts()):
-        info = results.point_pair_contact_info(i)
-        # contact_force() acts on body B.
-        sign = -1.0 if info.bodyB_index() == world else 1.0
-        f_arm_W += sign * info.contact_force()
+    for contact in contacts:
+        f_arm_W += contact.f_W
     return ContactMeasurement(
         depth=float(depth),
         signed_distance=float(signed_distance),

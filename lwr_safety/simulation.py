@@ -16,7 +16,6 @@ from lwr_safety.metrics import compute_metrics
 from lwr_safety.results import SimulationResult
 from lwr_safety.scenario import Scenario, ScenarioError, as_scenario
 from lwr_safety.setup_checks import STRETCHED_ELBOW, check_reach, check_setup
-from lwr_safety.systems import contact_monitor as cm
 
 __all__ = [
     "SimulationFailedError",
@@ -81,7 +80,6 @@ def _logs(parts: DiagramParts, context: Context) -> dict[str, np.ndarray]:
     }
     time = parts.loggers["state"].FindLog(context).sample_times().copy()
     n = parts.arm_plant.num_positions()
-    contact = data.pop("contact")
     logs = {
         "time": time,
         "q": data["state"][:, :n],
@@ -90,18 +88,18 @@ def _logs(parts: DiagramParts, context: Context) -> dict[str, np.ndarray]:
         "tau_unsaturated": data["tau_unsaturated"],
         "residual": data["residual"],
         "tau_contact": data["tau_contact"],
-        "contact_force": contact[:, cm.FORCE],
-        "contact_force_links": contact[:, cm.LINK_FORCES],
-        "contact_speed": contact[:, cm.SPEED],
-        "contact_approach_speed": contact[:, cm.APPROACH_SPEED],
-        "contact_point": contact[:, cm.POINT],
+        "contact_force": data["contact_force"][:, 0],
+        "contact_force_links": data["contact_force_links"],
+        "contact_speed": data["contact_speed"][:, 0],
+        "contact_approach_speed": data["contact_approach_speed"][:, 0],
+        "contact_point": data["contact_point"],
         "x": data["x"],
         "x_desired": data["x_desired"],
         "task_error_rate": data["task_error_rate"],
         "mode": data["mode"][:, 0].astype(int),
         "collision_index": data["collision_index"][:, 0],
         "residual_max": data["residual_max"][:, 0],
-        "contact_force_vector": contact[:, cm.FORCE_VECTOR],
+        "contact_force_vector": data["contact_force_vector"],
     }
     if parts.estimator is not None:
         logs["contact_link_estimate"] = data["estimate_contact_link"][:, 0].astype(int)

@@ -1,16 +1,23 @@
-"""ContactMonitor: the plant's contact results as a vector, for logging.
+"""ContactMonitor: the plant's contact forces on the arm, for logging.
 
 This block is instrumentation, not part of the control loop: it reads the
 simulated plant's own ContactResults (the ground truth that the robot never
 sees) and reduces them to numbers that can be logged at an even period.
+:func:`body_contact_forces` is the reduction of a ContactResults to the
+force that each contact applies to given bodies.
 """
+
+import warnings
+from collections.abc import Container
+from typing import NamedTuple
 
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.multibody.plant import ContactResults, MultibodyPlant
+from pydrake.multibody.tree import BodyIndex
 from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
-# Layout of the output vector.
+# Layout of the deprecated ``contact`` output (for the LWR's 8 bodies).
 FORCE = 0  # |sum of contact forces on the arm| (N)
 LINK_FORCES = slice(1, 9)  # |force| on the base and links 1..7 (N)
 SPEED = 9  # |velocity| of the arm's material point at the main contact (m/s)
@@ -19,6 +26,84 @@ POINT = slice(11, 14)  # p_WC of the main contact (m)
 FORCE_VECTOR = slice(14, 17)  # the sum of contact forces on the arm, world (N)
 SIZE = 17
 BODY_NAMES = ["lwr_base_link"] + [f"lwr_link_{i}" for i in range(1, 8)]
+"""The LWR's bodies, in the order of the ``contact_force_links`` slots."""
+
+
+class BodyContact(NamedTuple):
+    """The force of one contact on one body.
+
+    Attributes:
+        body: the body's index in the plant.
+        f_W: the contact force on the body, expressed in the world (N).
+        p_WC: the contact point C (m): a point pair's contact point, or a
+            hydroelastic patch's centroid, where the force acts.
+    """
+
+    body: BodyIndex
+    f_W: np.ndarray
+    p_WC: np.ndarray
+
+
+def body_contact_forces(
+    results: ContactResults,
+    plant: MultibodyPlant,
+    inspector,
+    bodies: Container[BodyIndex],
+) -> list[BodyContact]:
+    """The force that each contact of ``results`` applies to ``bodies``.
+
+    Drake reports a point pair's force as the force on its body B
+    (``PointPairContactInfo.contact_force()``), and a hydroelastic patch's
+    as the force on the body of its geometry M (``F_Ac_W``, at the
+    centroid); the body on the other side receives the opposite force. A
+    contact between two of ``bodies`` is counted once, on B (or M's body).
+
+    Args:
+        results: the plant's ContactResults.
+        plant: the plant that computed them.
+        inspector: its SceneGraph's model inspector, to find the body of a
+            hydroelastic patch's geometries.
+        bodies: the bodies of interest (e.g. the arm's), by index.
+
+    Returns:
+        One :class:`BodyContact` per contact that touches ``bodies``, the
+        point pairs first, in the order of ``results``.
+    """
+    contacts = []
+    for i in range(results.num_point_pair_contacts()):
+        info = results.point_pair_contact_info(i)
+        f_B = np.asarray(info.contact_force())
+        if info.bodyB_index() in bodies:
+            contacts.append(
+                BodyContact(info.bodyB_index(), f_B, np.asarray(info.contact_point()))
+            )
+        elif info.bodyA_index() in bodies:
+            contacts.append(
+                BodyContact(info.bodyA_index(), -f_B, np.asarray(info.contact_point()))
+            )
+    for i in range(results.num_hydroelastic_contacts()):
+        info = results.hydroelastic_contact_info(i)
+        surface = info.contact_surface()
+        f_M = np.asarray(info.F_Ac_W().translational())
+        p_WC = np.asarray(surface.centroid())
+        body_M = plant.GetBodyFromFrameId(inspector.GetFrameId(surface.id_M()))
+        body_N = plant.GetBodyFromFrameId(inspector.GetFrameId(surface.id_N()))
+        if body_M.index() in bodies:
+            contacts.append(BodyContact(body_M.index(), f_M, p_WC))
+        elif body_N.index() in bodies:
+            contacts.append(BodyContact(body_N.index(), -f_M, p_WC))
+    return contacts
+
+
+class _Summary(NamedTuple):
+    """The monitor's outputs, computed together once per input values."""
+
+    force: float
+    force_vector: np.ndarray
+    link_forces: np.ndarray
+    point: np.ndarray
+    speed: float
+    approach_speed: float
 
 
 class ContactMonitor(LeafSystem):
@@ -26,23 +111,55 @@ class ContactMonitor(LeafSystem):
 
     The "main contact" is the contact (point pair or hydroelastic patch) with
     the largest force at that instant; its point C is the contact point (the
-    patch centroid for hydroelastic contact).
+    patch centroid for hydroelastic contact). Every output is zero while
+    nothing touches the arm.
 
-    Input ports:
-        contact_results: the scene plant's ContactResults (abstract).
-        state: the arm's state (q, qdot), 2n.
+    .. pydrake_system::
+
+        name: ContactMonitor
+        input_ports:
+        - contact_results
+        - state
+        output_ports:
+        - contact_force
+        - contact_force_vector
+        - contact_force_links
+        - contact_point
+        - contact_speed
+        - contact_approach_speed
+        - contact (deprecated)
+
+    Input ports: ``contact_results`` (the scene plant's ContactResults,
+    abstract), ``state`` (the arm's q, qdot; 2n).
 
     Output ports:
-        contact: a 17-vector: [0] the magnitude of the total contact force on
-            the arm (N); [1:9] the force magnitude on the base and on links 1
-            to 7 (N); [9] the speed of the arm's point at the main contact
-            (m/s); [10] its component along the contact force, positive when
-            the arm moves into the obstacle (m/s); [11:14] p_WC (m); [14:17]
-            the total contact force on the arm, in the world frame (N).
+
+    - ``contact_force`` (1, N): the magnitude of the total contact force on
+      the arm;
+    - ``contact_force_vector`` (3, N): the total contact force on the arm,
+      expressed in the world;
+    - ``contact_force_links`` (m, N): the magnitude of the contact force on
+      each of the arm's m bodies (the base and links 1 to 7 for the LWR);
+    - ``contact_point`` (3, m): p_WC of the main contact;
+    - ``contact_speed`` (1, m/s): the speed of the arm's material point at
+      C;
+    - ``contact_approach_speed`` (1, m/s): that point's velocity along the
+      contact force on the arm, positive when the arm moves into the
+      obstacle (against the force);
+    - ``contact`` (9 + m): deprecated, to be removed in the next release;
+      the outputs above in one vector, [0] ``contact_force``, [1:1+m]
+      ``contact_force_links``, [1+m] ``contact_speed``, [2+m]
+      ``contact_approach_speed``, [3+m:6+m] ``contact_point``, [6+m:9+m]
+      ``contact_force_vector`` (see :data:`FORCE`, :data:`LINK_FORCES`, ...
+      for the LWR).
     """
 
     def __init__(
-        self, scene_plant: MultibodyPlant, inspector, arm_plant: MultibodyPlant
+        self,
+        scene_plant: MultibodyPlant,
+        inspector,
+        arm_plant: MultibodyPlant,
+        body_names=None,
     ):
         """Builds the monitor.
 
@@ -52,98 +169,200 @@ class ContactMonitor(LeafSystem):
                 (``scene_graph.model_inspector()``), to map geometries to bodies.
             arm_plant: the arm-only plant with the same bodies, used for the
                 velocity of the contact point.
+            body_names: the arm's bodies, in the order of the
+                ``contact_force_links`` slots; None for every body of
+                ``arm_plant`` but the world, in index order.
+
+        Raises:
+            ValueError: a body of ``body_names`` missing from either plant.
         """
         super().__init__()
+        if body_names is None:
+            body_names = [
+                arm_plant.get_body(BodyIndex(i)).name()
+                for i in range(1, arm_plant.num_bodies())
+            ]
+        body_names = list(body_names)
+        for plant, which in ((scene_plant, "scene_plant"), (arm_plant, "arm_plant")):
+            missing = [name for name in body_names if not plant.HasBodyNamed(name)]
+            if missing:
+                raise ValueError(f"ContactMonitor: {which} has no bodies {missing}")
         self._arm_plant = arm_plant
-        # Map the scene plant's bodies to indices 0 (base) .. 7 (link 7).
-        self._slot_of_body = {}
-        for slot, name in enumerate(BODY_NAMES):
-            self._slot_of_body[scene_plant.GetBodyByName(name).index()] = slot
-        self._arm_bodies = [arm_plant.GetBodyByName(name) for name in BODY_NAMES]
+        # The scene plant's arm bodies, by index, and their slots 0 .. m-1.
+        self._slot_of_body = {
+            scene_plant.GetBodyByName(name).index(): slot
+            for slot, name in enumerate(body_names)
+        }
+        self._arm_bodies = [arm_plant.GetBodyByName(name) for name in body_names]
         self._scene_plant = scene_plant
         self._inspector = inspector
         self._results_port = self.DeclareAbstractInputPort(
             "contact_results", AbstractValue.Make(ContactResults())
         )
-        n = arm_plant.num_multibody_states()
-        self._state_port = self.DeclareVectorInputPort("state", n)
-        # Scratch: a context of the arm plant, one per context of this system.
+        self._state_port = self.DeclareVectorInputPort(
+            "state", arm_plant.num_multibody_states()
+        )
+        # The arm plant's context at the state input.
         self._arm_context_entry = self.DeclareCacheEntry(
             description="arm_context",
             value_producer=ValueProducer(
                 allocate=AbstractValue.Make(arm_plant.CreateDefaultContext()).Clone,
-                calc=lambda context, value: None,
+                calc=self._calc_arm_context,
             ),
-            prerequisites_of_calc={self.nothing_ticket()},
+            prerequisites_of_calc={
+                self.input_port_ticket(self._state_port.get_index())
+            },
         )
-        self.DeclareVectorOutputPort(
-            "contact",
-            SIZE,
-            self._calc,
+        m = len(body_names)
+        zero = _Summary(0.0, np.zeros(3), np.zeros(m), np.zeros(3), 0.0, 0.0)
+        self._summary_entry = self.DeclareCacheEntry(
+            description="contact_summary",
+            value_producer=ValueProducer(
+                allocate=AbstractValue.Make(zero).Clone,
+                calc=self._calc,
+            ),
             prerequisites_of_calc={
                 self.input_port_ticket(self._results_port.get_index()),
                 self.input_port_ticket(self._state_port.get_index()),
             },
         )
+        summary = {self._summary_entry.ticket()}
 
-    def _geometry_slot(self, geometry_id):
-        frame_id = self._inspector.GetFrameId(geometry_id)
-        body = self._scene_plant.GetBodyFromFrameId(frame_id)
-        return self._slot_of_body.get(body.index())
+        def declare(name, size, field):
+            if size == 1:
 
-    def _calc(self, context, output: BasicVector) -> None:
-        results = self._results_port.Eval(context)
-        contacts = []  # (slot, f_W on the arm, p_WC)
-        for i in range(results.num_point_pair_contacts()):
-            info = results.point_pair_contact_info(i)
-            # contact_force() is the force on body B, at the contact point.
-            slot_b = self._slot_of_body.get(info.bodyB_index())
-            slot_a = self._slot_of_body.get(info.bodyA_index())
-            f_B = np.asarray(info.contact_force())
-            if slot_b is not None:
-                contacts.append((slot_b, f_B, np.asarray(info.contact_point())))
-            elif slot_a is not None:
-                contacts.append((slot_a, -f_B, np.asarray(info.contact_point())))
-        if results.num_hydroelastic_contacts():
-            for i in range(results.num_hydroelastic_contacts()):
-                info = results.hydroelastic_contact_info(i)
-                surface = info.contact_surface()
-                # F_Ac_W acts on the body of geometry M, at the centroid.
-                f_M = np.asarray(info.F_Ac_W().translational())
-                slot_m = self._geometry_slot(surface.id_M())
-                slot_n = self._geometry_slot(surface.id_N())
-                p_WC = np.asarray(surface.centroid())
-                if slot_m is not None:
-                    contacts.append((slot_m, f_M, p_WC))
-                elif slot_n is not None:
-                    contacts.append((slot_n, -f_M, p_WC))
-        value = np.zeros(SIZE)
-        if contacts:
-            total = np.zeros(3)
-            per_link = np.zeros((8, 3))
-            for slot, f, _ in contacts:
-                total += f
-                per_link[slot] += f
-            value[FORCE] = np.linalg.norm(total)
-            value[FORCE_VECTOR] = total
-            value[LINK_FORCES] = np.linalg.norm(per_link, axis=1)
-            slot, f, p_WC = max(contacts, key=lambda c: np.linalg.norm(c[1]))
-            v_WC = self._point_velocity(context, slot, p_WC)
-            value[SPEED] = np.linalg.norm(v_WC)
-            norm_f = np.linalg.norm(f)
-            if norm_f > 0:
-                # The force pushes the arm out of the obstacle: moving into it
-                # is moving against the force.
-                value[APPROACH_SPEED] = -v_WC @ f / norm_f
-            value[POINT] = p_WC
-        output.SetFromVector(value)
+                def calc(context, output):
+                    output.SetAtIndex(0, getattr(self._summary(context), field))
+            else:
+
+                def calc(context, output):
+                    output.SetFromVector(getattr(self._summary(context), field))
+
+            return self.DeclareVectorOutputPort(
+                name, size, calc, prerequisites_of_calc=summary
+            )
+
+        self._force_port = declare("contact_force", 1, "force")
+        self._force_vector_port = declare("contact_force_vector", 3, "force_vector")
+        self._force_links_port = declare("contact_force_links", m, "link_forces")
+        self._point_port = declare("contact_point", 3, "point")
+        self._speed_port = declare("contact_speed", 1, "speed")
+        self._approach_speed_port = declare(
+            "contact_approach_speed", 1, "approach_speed"
+        )
+        self._contact_port = self.DeclareVectorOutputPort(
+            "contact", 9 + m, self._calc_contact, prerequisites_of_calc=summary
+        )
+
+    def get_contact_results_input_port(self):
+        """The ``contact_results`` input port (the plant's ContactResults)."""
+        return self._results_port
+
+    def get_state_input_port(self):
+        """The ``state`` input port (the arm's q, qdot)."""
+        return self._state_port
+
+    def get_contact_force_output_port(self):
+        """The ``contact_force`` output port (1, N)."""
+        return self._force_port
+
+    def get_contact_force_vector_output_port(self):
+        """The ``contact_force_vector`` output port (3, N, world)."""
+        return self._force_vector_port
+
+    def get_contact_force_links_output_port(self):
+        """The ``contact_force_links`` output port (one per arm body, N)."""
+        return self._force_links_port
+
+    def get_contact_point_output_port(self):
+        """The ``contact_point`` output port (3, p_WC, m)."""
+        return self._point_port
+
+    def get_contact_speed_output_port(self):
+        """The ``contact_speed`` output port (1, m/s)."""
+        return self._speed_port
+
+    def get_contact_approach_speed_output_port(self):
+        """The ``contact_approach_speed`` output port (1, m/s)."""
+        return self._approach_speed_port
+
+    def get_contact_output_port(self):
+        """The deprecated ``contact`` output port (the outputs in one vector).
+
+        Evaluating it warns (DeprecationWarning): use the named ports.
+        """
+        return self._contact_port
+
+    def _summary(self, context) -> _Summary:
+        return self._summary_entry.Eval(context)
+
+    def _calc_arm_context(self, context, value: AbstractValue) -> None:
+        self._arm_plant.SetPositionsAndVelocities(
+            value.get_mutable_value(), self._state_port.Eval(context)
+        )
+
+    def _calc(self, context, value: AbstractValue) -> None:
+        contacts = body_contact_forces(
+            self._results_port.Eval(context),
+            self._scene_plant,
+            self._inspector,
+            self._slot_of_body,
+        )
+        m = len(self._arm_bodies)
+        if not contacts:
+            value.set_value(
+                _Summary(0.0, np.zeros(3), np.zeros(m), np.zeros(3), 0.0, 0.0)
+            )
+            return
+        total = np.zeros(3)
+        per_link = np.zeros((m, 3))
+        for contact in contacts:
+            total += contact.f_W
+            per_link[self._slot_of_body[contact.body]] += contact.f_W
+        main = max(contacts, key=lambda c: np.linalg.norm(c.f_W))
+        v_WC = self._point_velocity(context, self._slot_of_body[main.body], main.p_WC)
+        approach_speed = 0.0
+        norm_f = np.linalg.norm(main.f_W)
+        if norm_f > 0:
+            # The force pushes the arm out of the obstacle: moving into it
+            # is moving against the force.
+            approach_speed = -v_WC @ main.f_W / norm_f
+        value.set_value(
+            _Summary(
+                force=np.linalg.norm(total),
+                force_vector=total,
+                link_forces=np.linalg.norm(per_link, axis=1),
+                point=main.p_WC,
+                speed=np.linalg.norm(v_WC),
+                approach_speed=approach_speed,
+            )
+        )
+
+    def _calc_contact(self, context, output: BasicVector) -> None:
+        warnings.warn(
+            "ContactMonitor's 'contact' output port is deprecated and will be "
+            "removed in the next release; use its named ports (contact_force, "
+            "contact_force_vector, contact_force_links, contact_point, "
+            "contact_speed, contact_approach_speed)",
+            DeprecationWarning,
+            stacklevel=1,
+        )
+        s = self._summary(context)
+        output.SetFromVector(
+            np.concatenate(
+                [
+                    [s.force],
+                    s.link_forces,
+                    [s.speed, s.approach_speed],
+                    s.point,
+                    s.force_vector,
+                ]
+            )
+        )
 
     def _point_velocity(self, context, slot: int, p_WC: np.ndarray) -> np.ndarray:
         arm = self._arm_plant
-        arm_context = self._arm_context_entry.get_mutable_cache_entry_value(
-            context
-        ).GetMutableValueOrThrow()
-        arm.SetPositionsAndVelocities(arm_context, self._state_port.Eval(context))
+        arm_context = self._arm_context_entry.Eval(context)
         body = self._arm_bodies[slot]
         X_WB = arm.EvalBodyPoseInWorld(arm_context, body)
         V_WB = arm.EvalBodySpatialVelocityInWorld(arm_context, body)
