@@ -388,14 +388,14 @@ def leaf_costs(
         )
     monitor = parts.monitor
     mon_context = _fixed_context(monitor, root)
-    contact = monitor.GetOutputPort("contact")
+    contact = monitor.get_contact_force_output_port()
     costs["contact monitor (in contact)"] = with_state(
         mon_context,
-        monitor.GetInputPort("state"),
+        monitor.get_state_input_port(),
         lambda: contact.Eval(mon_context),
     )
     # The supervisor's periodic update as a Simulator runs it (event
-    # dispatch and the abstract state's copies included).
+    # dispatch and the state's copies included).
     supervisor = CollisionSupervisor(scenario.supervisor, num_joints=n)
     sup_sim = Simulator(supervisor)
     sup_context = sup_sim.get_mutable_context()

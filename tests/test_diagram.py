@@ -179,10 +179,10 @@ def test_contact_monitor_and_supervisor_run_only_at_their_samples(monkeypatch):
     # evaluated by its logger only (never by a derivative evaluation), and
     # the supervisor's update runs once per period.
     from lwr_safety.systems.collision_supervisor import CollisionSupervisor
-    from lwr_safety.systems.contact_monitor import ContactMonitor
+    from lwr_safety.systems.contact_monitor import _ContactSummary  # its one calc
 
     counts = {"monitor": 0, "supervisor": 0}
-    monitor_calc, supervisor_next = ContactMonitor._calc, CollisionSupervisor._next
+    monitor_calc, supervisor_next = _ContactSummary._calc, CollisionSupervisor._next
 
     def counting_calc(self, context, output):
         counts["monitor"] += 1
@@ -192,7 +192,7 @@ def test_contact_monitor_and_supervisor_run_only_at_their_samples(monkeypatch):
         counts["supervisor"] += 1
         return supervisor_next(self, state, t, r)
 
-    monkeypatch.setattr(ContactMonitor, "_calc", counting_calc)
+    monkeypatch.setattr(_ContactSummary, "_calc", counting_calc)
     monkeypatch.setattr(CollisionSupervisor, "_next", counting_next)
     scenario = apply_overrides(
         load_scenario("no_relaxation"), ["simulator.duration=0.42"]

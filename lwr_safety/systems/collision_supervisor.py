@@ -18,7 +18,7 @@ from lwr_safety.scenario import SupervisorConfig
 
 
 class _State(NamedTuple):
-    """The supervisor's discrete state, as the vector [mode code, last_high]."""
+    """What the hysteresis needs of the supervisor's discrete state."""
 
     mode: Mode
     # Last update time at which the current mode's own condition held (s).
@@ -67,26 +67,28 @@ class CollisionSupervisor(LeafSystem):
     dimensionless), ``residual_max`` (1: r_CD of eq. (25), Nm). The last two
     are direct feedthrough of the inputs.
 
-    State: the discrete vector [mode code, last_high], last_high the last
-    update time (s) at which the current mode's own condition held, above
-    NOMINAL (the hold time counts from it). It changes in a periodic unrestricted
-    update: Drake handles the unrestricted updates at t_k before the
-    discrete ones, so a discrete block updated at t_k (e.g. the
-    ZeroOrderHold of a sampled controller's torque) reads the mode chosen at
-    t_k.
+    State: the discrete vector [mode code, last_high, count]: last_high the
+    last update time (s) at which the current mode's own condition held,
+    above NOMINAL (the hold time counts from it); count the number of
+    transitions so far. It changes in a periodic unrestricted update: Drake
+    handles the unrestricted updates at t_k before the discrete ones, so a
+    discrete block updated at t_k (e.g. the ZeroOrderHold of a sampled
+    controller's torque) reads the mode chosen at t_k.
 
     Timing: Drake's Simulator handles the publish events at t_k (a
     VectorLogSink's, say) at the end of the step that reaches t_k, and the
     update events at t_k at the start of the next step. A logger therefore
-    logs at t_k the mode of the last update before t_k: a mode change at t_k
-    shows in a log of period ``config.period`` at t_k + ``config.period``.
+    logs at t_k the mode of the last update strictly before t_k (the initial
+    mode at t = 0): a mode change at t_k shows in a log of period
+    ``config.period`` at t_k + ``config.period``.
 
-    Record: every change of mode is appended, as a :class:`Transition`, to a
+    Record: each change of mode is stored, as a :class:`Transition`, in a
     record kept in the context (a cache entry with storage of its own, as
     Drake's VectorLogSink keeps its log), so that each context has its own
-    and a cloned context a copy; read it with :meth:`transitions`. It is
-    emptied at initialization (``Simulator.Initialize``), as a new
-    simulation starts.
+    and a cloned context a copy; read it with :meth:`transitions`. The
+    state's count says how many of its entries are the context's history:
+    a context reset to its default state has none, and an update after a
+    reset overwrites the entries beyond the count.
     """
 
     def __init__(self, config: SupervisorConfig, num_joints: int | None = None):
@@ -114,7 +116,7 @@ class CollisionSupervisor(LeafSystem):
             self._threshold_port = self.DeclareVectorInputPort("threshold", n)
         self._react = getattr(config, "react", True)
         self._state_index = self.DeclareDiscreteState(
-            [float(Mode.NOMINAL), 0.0]  # [mode code, last_high]
+            [float(Mode.NOMINAL), 0.0, 0.0]  # [mode code, last_high, count]
         )
         self.DeclarePeriodicUnrestrictedUpdateEvent(
             period_sec=config.period, offset_sec=0.0, update=self._update
@@ -129,7 +131,6 @@ class CollisionSupervisor(LeafSystem):
             ),
             prerequisites_of_calc={self.nothing_ticket()},
         )
-        self.DeclareInitializationPublishEvent(self._clear_record)
         self._mode_port = self.DeclareVectorOutputPort(
             "mode",
             1,
@@ -197,23 +198,23 @@ class CollisionSupervisor(LeafSystem):
         return self._state(context).mode
 
     def transitions(self, context) -> list[Transition]:
-        """Every transition recorded in ``context`` so far, oldest first."""
-        return list(self._record(context))
+        """Every transition so far in ``context``, oldest first."""
+        return self._record(context)[: self._count(context)]
 
     def _residual(self, context) -> np.ndarray:
         return self._residual_port.Eval(context)
 
     def _state(self, context) -> _State:
-        mode, last_high = context.get_discrete_state(self._state_index).value()
+        mode, last_high, _ = context.get_discrete_state(self._state_index).value()
         return _State(Mode(int(mode)), float(last_high))
+
+    def _count(self, context) -> int:
+        return int(context.get_discrete_state(self._state_index).GetAtIndex(2))
 
     def _record(self, context) -> list[Transition]:
         # The storage of ``context`` itself (no copy).
         value = self._record_entry.get_mutable_cache_entry_value(context)
         return value.GetMutableValueOrThrow()
-
-    def _clear_record(self, context) -> None:
-        self._record(context).clear()
 
     def _calc_mode(self, context, output: BasicVector) -> None:
         mode = context.get_discrete_state(self._state_index).GetAtIndex(0)
@@ -298,9 +299,13 @@ class CollisionSupervisor(LeafSystem):
             # back, nothing downstream invalidated).
             return EventStatus.DidNothing()
         new_state, transition = step
-        state.get_mutable_discrete_state(self._state_index).SetFromVector(
-            [float(new_state.mode), new_state.last_high]
-        )
+        count = self._count(context)
         if transition is not None:
-            self._record(context).append(transition)
+            record = self._record(context)
+            del record[count:]  # what a reset context no longer holds
+            record.append(transition)
+            count += 1
+        state.get_mutable_discrete_state(self._state_index).SetFromVector(
+            [float(new_state.mode), new_state.last_high, float(count)]
+        )
         return EventStatus.Succeeded()

@@ -15,7 +15,14 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.multibody.plant import ContactResults, MultibodyPlant
 from pydrake.multibody.tree import BodyIndex
-from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
+from pydrake.systems.framework import (
+    BasicVector,
+    Diagram,
+    DiagramBuilder,
+    LeafSystem,
+    ValueProducer,
+)
+from pydrake.systems.primitives import Demultiplexer
 
 # Layout of the deprecated ``contact`` output (for the LWR's 8 bodies).
 FORCE = 0  # |sum of contact forces on the arm| (N)
@@ -95,24 +102,17 @@ def body_contact_forces(
     return contacts
 
 
-class _Summary(NamedTuple):
-    """The monitor's outputs, computed together once per input values."""
-
-    force: float
-    force_vector: np.ndarray
-    link_forces: np.ndarray
-    point: np.ndarray
-    speed: float
-    approach_speed: float
-
-
-class ContactMonitor(LeafSystem):
+class ContactMonitor(Diagram):
     """Summarises the contact forces that the arm receives.
 
     The "main contact" is the contact (point pair or hydroelastic patch) with
     the largest force at that instant; its point C is the contact point (the
     patch centroid for hydroelastic contact). Every output is zero while
     nothing touches the arm.
+
+    The outputs are computed together, in one Python call per value of the
+    inputs, and split into the named ports by Drake's ``Demultiplexer`` (in
+    C++, with no Python call per port).
 
     .. pydrake_system::
 
@@ -122,11 +122,11 @@ class ContactMonitor(LeafSystem):
         - state
         output_ports:
         - contact_force
-        - contact_force_vector
         - contact_force_links
-        - contact_point
         - contact_speed
         - contact_approach_speed
+        - contact_point
+        - contact_force_vector
         - contact (deprecated)
 
     Input ports: ``contact_results`` (the scene plant's ContactResults,
@@ -136,22 +136,20 @@ class ContactMonitor(LeafSystem):
 
     - ``contact_force`` (1, N): the magnitude of the total contact force on
       the arm;
-    - ``contact_force_vector`` (3, N): the total contact force on the arm,
-      expressed in the world;
     - ``contact_force_links`` (m, N): the magnitude of the contact force on
       each of the arm's m bodies (the base and links 1 to 7 for the LWR);
-    - ``contact_point`` (3, m): p_WC of the main contact;
     - ``contact_speed`` (1, m/s): the speed of the arm's material point at
       C;
     - ``contact_approach_speed`` (1, m/s): that point's velocity along the
       contact force on the arm, positive when the arm moves into the
       obstacle (against the force);
+    - ``contact_point`` (3, m): p_WC of the main contact;
+    - ``contact_force_vector`` (3, N): the total contact force on the arm,
+      expressed in the world;
     - ``contact`` (9 + m): deprecated, to be removed in the next release;
-      the outputs above in one vector, [0] ``contact_force``, [1:1+m]
-      ``contact_force_links``, [1+m] ``contact_speed``, [2+m]
-      ``contact_approach_speed``, [3+m:6+m] ``contact_point``, [6+m:9+m]
-      ``contact_force_vector`` (see :data:`FORCE`, :data:`LINK_FORCES`, ...
-      for the LWR).
+      the outputs above in this order in one vector (for the LWR, m = 8:
+      :data:`FORCE`, :data:`LINK_FORCES`, :data:`SPEED`,
+      :data:`APPROACH_SPEED`, :data:`POINT`, :data:`FORCE_VECTOR`).
     """
 
     def __init__(
@@ -187,6 +185,87 @@ class ContactMonitor(LeafSystem):
             missing = [name for name in body_names if not plant.HasBodyNamed(name)]
             if missing:
                 raise ValueError(f"ContactMonitor: {which} has no bodies {missing}")
+        m = len(body_names)
+        builder = DiagramBuilder()
+        summary = builder.AddNamedSystem(
+            "summary", _ContactSummary(scene_plant, inspector, arm_plant, body_names)
+        )
+        split = builder.AddNamedSystem("split", Demultiplexer([1, m, 1, 1, 3, 3]))
+        builder.Connect(summary.get_output_port(), split.get_input_port())
+        for name in ("contact_results", "state"):
+            builder.ExportInput(summary.GetInputPort(name), name)
+        for i, name in enumerate(_OUTPUTS):
+            builder.ExportOutput(split.get_output_port(i), name)
+        builder.ExportOutput(summary.get_output_port(), "contact")
+        builder.BuildInto(self)
+        self._body_names = body_names
+
+    @property
+    def body_names(self) -> list[str]:
+        """The arm's bodies, in the order of the ``contact_force_links`` slots."""
+        return list(self._body_names)
+
+    def get_contact_results_input_port(self):
+        """The ``contact_results`` input port (the plant's ContactResults)."""
+        return self.GetInputPort("contact_results")
+
+    def get_state_input_port(self):
+        """The ``state`` input port (the arm's q, qdot)."""
+        return self.GetInputPort("state")
+
+    def get_contact_force_output_port(self):
+        """The ``contact_force`` output port (1, N)."""
+        return self.GetOutputPort("contact_force")
+
+    def get_contact_force_links_output_port(self):
+        """The ``contact_force_links`` output port (one per arm body, N)."""
+        return self.GetOutputPort("contact_force_links")
+
+    def get_contact_speed_output_port(self):
+        """The ``contact_speed`` output port (1, m/s)."""
+        return self.GetOutputPort("contact_speed")
+
+    def get_contact_approach_speed_output_port(self):
+        """The ``contact_approach_speed`` output port (1, m/s)."""
+        return self.GetOutputPort("contact_approach_speed")
+
+    def get_contact_point_output_port(self):
+        """The ``contact_point`` output port (3, p_WC, m)."""
+        return self.GetOutputPort("contact_point")
+
+    def get_contact_force_vector_output_port(self):
+        """The ``contact_force_vector`` output port (3, N, world)."""
+        return self.GetOutputPort("contact_force_vector")
+
+    def get_contact_output_port(self):
+        """The deprecated ``contact`` output port: every output in one vector."""
+        warnings.warn(
+            "ContactMonitor's 'contact' output port is deprecated and will be "
+            "removed in the next release; use its named ports ("
+            + ", ".join(_OUTPUTS)
+            + ")",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return self.GetOutputPort("contact")
+
+
+_OUTPUTS = (
+    "contact_force",
+    "contact_force_links",
+    "contact_speed",
+    "contact_approach_speed",
+    "contact_point",
+    "contact_force_vector",
+)
+"""The named outputs, in the order of the summary vector."""
+
+
+class _ContactSummary(LeafSystem):
+    """The ContactMonitor's outputs in one vector (see ContactMonitor)."""
+
+    def __init__(self, scene_plant, inspector, arm_plant, body_names):
+        super().__init__()
         self._arm_plant = arm_plant
         # The scene plant's arm bodies, by index, and their slots 0 .. m-1.
         self._slot_of_body = {
@@ -214,151 +293,56 @@ class ContactMonitor(LeafSystem):
             },
         )
         m = len(body_names)
-        zero = _Summary(0.0, np.zeros(3), np.zeros(m), np.zeros(3), 0.0, 0.0)
-        self._summary_entry = self.DeclareCacheEntry(
-            description="contact_summary",
-            value_producer=ValueProducer(
-                allocate=AbstractValue.Make(zero).Clone,
-                calc=self._calc,
-            ),
+        self._force_links = slice(1, 1 + m)
+        self._speed = 1 + m
+        self._approach_speed = 2 + m
+        self._point = slice(3 + m, 6 + m)
+        self._force_vector = slice(6 + m, 9 + m)
+        self._size = 9 + m
+        self.DeclareVectorOutputPort(
+            "summary",
+            self._size,
+            self._calc,
             prerequisites_of_calc={
                 self.input_port_ticket(self._results_port.get_index()),
                 self.input_port_ticket(self._state_port.get_index()),
             },
         )
-        summary = {self._summary_entry.ticket()}
-
-        def declare(name, size, field):
-            if size == 1:
-
-                def calc(context, output):
-                    output.SetAtIndex(0, getattr(self._summary(context), field))
-            else:
-
-                def calc(context, output):
-                    output.SetFromVector(getattr(self._summary(context), field))
-
-            return self.DeclareVectorOutputPort(
-                name, size, calc, prerequisites_of_calc=summary
-            )
-
-        self._force_port = declare("contact_force", 1, "force")
-        self._force_vector_port = declare("contact_force_vector", 3, "force_vector")
-        self._force_links_port = declare("contact_force_links", m, "link_forces")
-        self._point_port = declare("contact_point", 3, "point")
-        self._speed_port = declare("contact_speed", 1, "speed")
-        self._approach_speed_port = declare(
-            "contact_approach_speed", 1, "approach_speed"
-        )
-        self._contact_port = self.DeclareVectorOutputPort(
-            "contact", 9 + m, self._calc_contact, prerequisites_of_calc=summary
-        )
-
-    def get_contact_results_input_port(self):
-        """The ``contact_results`` input port (the plant's ContactResults)."""
-        return self._results_port
-
-    def get_state_input_port(self):
-        """The ``state`` input port (the arm's q, qdot)."""
-        return self._state_port
-
-    def get_contact_force_output_port(self):
-        """The ``contact_force`` output port (1, N)."""
-        return self._force_port
-
-    def get_contact_force_vector_output_port(self):
-        """The ``contact_force_vector`` output port (3, N, world)."""
-        return self._force_vector_port
-
-    def get_contact_force_links_output_port(self):
-        """The ``contact_force_links`` output port (one per arm body, N)."""
-        return self._force_links_port
-
-    def get_contact_point_output_port(self):
-        """The ``contact_point`` output port (3, p_WC, m)."""
-        return self._point_port
-
-    def get_contact_speed_output_port(self):
-        """The ``contact_speed`` output port (1, m/s)."""
-        return self._speed_port
-
-    def get_contact_approach_speed_output_port(self):
-        """The ``contact_approach_speed`` output port (1, m/s)."""
-        return self._approach_speed_port
-
-    def get_contact_output_port(self):
-        """The deprecated ``contact`` output port (the outputs in one vector).
-
-        Evaluating it warns (DeprecationWarning): use the named ports.
-        """
-        return self._contact_port
-
-    def _summary(self, context) -> _Summary:
-        return self._summary_entry.Eval(context)
 
     def _calc_arm_context(self, context, value: AbstractValue) -> None:
         self._arm_plant.SetPositionsAndVelocities(
             value.get_mutable_value(), self._state_port.Eval(context)
         )
 
-    def _calc(self, context, value: AbstractValue) -> None:
+    def _calc(self, context, output: BasicVector) -> None:
         contacts = body_contact_forces(
             self._results_port.Eval(context),
             self._scene_plant,
             self._inspector,
             self._slot_of_body,
         )
-        m = len(self._arm_bodies)
-        if not contacts:
-            value.set_value(
-                _Summary(0.0, np.zeros(3), np.zeros(m), np.zeros(3), 0.0, 0.0)
+        value = np.zeros(self._size)
+        if contacts:
+            total = np.zeros(3)
+            per_link = np.zeros((len(self._arm_bodies), 3))
+            for contact in contacts:
+                total += contact.f_W
+                per_link[self._slot_of_body[contact.body]] += contact.f_W
+            value[0] = np.linalg.norm(total)
+            value[self._force_vector] = total
+            value[self._force_links] = np.linalg.norm(per_link, axis=1)
+            main = max(contacts, key=lambda c: np.linalg.norm(c.f_W))
+            v_WC = self._point_velocity(
+                context, self._slot_of_body[main.body], main.p_WC
             )
-            return
-        total = np.zeros(3)
-        per_link = np.zeros((m, 3))
-        for contact in contacts:
-            total += contact.f_W
-            per_link[self._slot_of_body[contact.body]] += contact.f_W
-        main = max(contacts, key=lambda c: np.linalg.norm(c.f_W))
-        v_WC = self._point_velocity(context, self._slot_of_body[main.body], main.p_WC)
-        approach_speed = 0.0
-        norm_f = np.linalg.norm(main.f_W)
-        if norm_f > 0:
-            # The force pushes the arm out of the obstacle: moving into it
-            # is moving against the force.
-            approach_speed = -v_WC @ main.f_W / norm_f
-        value.set_value(
-            _Summary(
-                force=np.linalg.norm(total),
-                force_vector=total,
-                link_forces=np.linalg.norm(per_link, axis=1),
-                point=main.p_WC,
-                speed=np.linalg.norm(v_WC),
-                approach_speed=approach_speed,
-            )
-        )
-
-    def _calc_contact(self, context, output: BasicVector) -> None:
-        warnings.warn(
-            "ContactMonitor's 'contact' output port is deprecated and will be "
-            "removed in the next release; use its named ports (contact_force, "
-            "contact_force_vector, contact_force_links, contact_point, "
-            "contact_speed, contact_approach_speed)",
-            DeprecationWarning,
-            stacklevel=1,
-        )
-        s = self._summary(context)
-        output.SetFromVector(
-            np.concatenate(
-                [
-                    [s.force],
-                    s.link_forces,
-                    [s.speed, s.approach_speed],
-                    s.point,
-                    s.force_vector,
-                ]
-            )
-        )
+            value[self._speed] = np.linalg.norm(v_WC)
+            norm_f = np.linalg.norm(main.f_W)
+            if norm_f > 0:
+                # The force pushes the arm out of the obstacle: moving into it
+                # is moving against the force.
+                value[self._approach_speed] = -v_WC @ main.f_W / norm_f
+            value[self._point] = main.p_WC
+        output.SetFromVector(value)
 
     def _point_velocity(self, context, slot: int, p_WC: np.ndarray) -> np.ndarray:
         arm = self._arm_plant
