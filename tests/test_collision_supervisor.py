@@ -1,13 +1,20 @@
 """The supervisor alone: fixed residual inputs, discrete updates, outputs."""
 
+import dataclasses as dc
+
 import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import ConstantVectorSource, TrajectorySource
+from pydrake.systems.primitives import (
+    ConstantVectorSource,
+    LogVectorOutput,
+    TrajectorySource,
+    ZeroOrderHold,
+)
 from pydrake.trajectories import PiecewisePolynomial
 
-from lwr_safety.modes import Mode
+from lwr_safety.modes import Mode, Transition
 from lwr_safety.scenario import SupervisorConfig
 from lwr_safety.systems.collision_supervisor import (
     CollisionSupervisor,
@@ -131,3 +138,145 @@ def test_outputs():
 def test_bad_config_is_refused():
     with pytest.raises(ValueError, match="r_low"):
         CollisionSupervisor(SupervisorConfig(r_low=[1, 1]), num_joints=7)
+
+
+def _drive(sup, context, steps, t_end):
+    """Simulates ``context`` with the residual held at each (t, r) from t on."""
+    sup.get_residual_input_port().FixValue(context, steps[0][1])
+    simulator = Simulator(sup, context)
+    for (t, r), (t_next, _) in zip(steps, [*steps[1:], (t_end, None)], strict=True):
+        assert context.get_time() == t
+        sup.get_residual_input_port().FixValue(context, r)
+        simulator.AdvanceTo(t_next)
+
+
+def _assert_record(got, expected):
+    assert [dc.replace(t, time=0.0) for t in got] == [
+        dc.replace(t, time=0.0) for t in expected
+    ]
+    np.testing.assert_allclose(
+        [t.time for t in got], [t.time for t in expected], rtol=0, atol=1e-12
+    )
+
+
+# Updates every 1 ms; a residual set at t_k + 0.5 ms is first read at t_k+1.
+_CONFIG = SupervisorConfig(
+    r_low=R_LOW, r_relax=3.0, r_abort=4.0, hold_time=0.0015, period=0.001
+)
+_STEPS_A = [
+    (0.0, _r(0, 0.0)),
+    (0.0025, _r(2, -1.2)),  # CD = 1.2 / 1
+    (0.0045, _r(1, 3.4)),  # r_CD = 3.4 > r_relax
+    (0.0055, _r(1, 2.2)),  # r_CD <= r_relax, CD = 1.1: down after the hold
+    (0.0075, _r(5, 0.5)),  # CD = 0.5 / 0.4: REACTING's condition holds
+    (0.0095, _r(0, 0.0)),  # down after the hold
+    (0.0115, _r(0, 4.5)),  # r_CD > r_abort
+    (0.0125, _r(0, 0.0)),  # latched
+]
+# Each from the thresholds: a rise at the first update that sees the new
+# residual, a fall at the first update 1.5 ms or more after the last one at
+# which the mode's condition held (RELAXED at 5 ms, REACTING at 8 ms).
+_EXPECTED_A = [
+    Transition(0.003, Mode.NOMINAL, Mode.REACTING, 2, -1.2, "CD > 1"),
+    Transition(0.005, Mode.REACTING, Mode.RELAXED, 1, 3.4, "r_CD > r_relax"),
+    Transition(0.007, Mode.RELAXED, Mode.REACTING, 1, 2.2, "r_CD <= r_relax"),
+    Transition(0.011, Mode.REACTING, Mode.NOMINAL, 0, 0.0, "CD <= 1"),
+    Transition(0.012, Mode.NOMINAL, Mode.ABORTED, 0, 4.5, "r_CD > r_abort"),
+]
+_STEPS_B = [(0.0, _r(6, -0.6)), (0.0035, _r(0, 0.0))]
+_EXPECTED_B = [
+    Transition(0.0, Mode.NOMINAL, Mode.REACTING, 6, -0.6, "CD > 1"),
+    Transition(0.005, Mode.REACTING, Mode.NOMINAL, 0, 0.0, "CD <= 1"),
+]
+
+
+def test_each_context_records_its_own_transitions():
+    sup = CollisionSupervisor(_CONFIG)
+    context_a, context_b = sup.CreateDefaultContext(), sup.CreateDefaultContext()
+    assert sup.transitions(context_a) == []
+    _drive(sup, context_a, _STEPS_A[:4], _STEPS_A[4][0])
+    _drive(sup, context_b, _STEPS_B, 0.0065)
+    _drive(sup, context_a, _STEPS_A[4:], 0.0145)
+    _assert_record(sup.transitions(context_a), _EXPECTED_A)
+    _assert_record(sup.transitions(context_b), _EXPECTED_B)
+    assert sup.mode(context_a) == Mode.ABORTED
+    assert sup.mode(context_b) == Mode.NOMINAL
+    assert sup.transitions(sup.CreateDefaultContext()) == []
+
+
+def test_a_cloned_context_continues_its_own_copy_of_the_record():
+    sup = CollisionSupervisor(_CONFIG)
+    context = sup.CreateDefaultContext()
+    _drive(sup, context, _STEPS_A[:5], 0.0085)
+    clone = context.Clone()
+    _assert_record(sup.transitions(clone), _EXPECTED_A[:3])
+    # The clone aborts at the next update; the original goes on as before.
+    _drive(sup, clone, [(0.0085, _r(0, 4.5))], 0.0095)
+    _drive(sup, context, [(0.0085, _STEPS_A[4][1]), *_STEPS_A[5:]], 0.0145)
+    _assert_record(sup.transitions(context), _EXPECTED_A)
+    aborted = Transition(0.009, Mode.REACTING, Mode.ABORTED, 0, 4.5, "r_CD > r_abort")
+    _assert_record(sup.transitions(clone), [*_EXPECTED_A[:3], aborted])
+
+
+def test_a_reset_context_starts_a_new_record():
+    sup = CollisionSupervisor(_CONFIG)
+    context = sup.CreateDefaultContext()
+    _drive(sup, context, _STEPS_A, 0.0145)
+    sup.SetDefaultContext(context)
+    context.SetTime(0.0)
+    assert sup.mode(context) == Mode.NOMINAL
+    assert sup.transitions(context) == []
+    _drive(sup, context, _STEPS_B, 0.0065)
+    _assert_record(sup.transitions(context), _EXPECTED_B)
+
+
+@pytest.mark.parametrize("t_cross", [0.0, 0.0105])
+def test_the_logged_mode_lags_the_update_by_one_sample(t_cross):
+    # Drake publishes at t_k (the loggers) before it updates at t_k: a log
+    # at t_k holds the mode of the last update strictly before t_k. A
+    # discrete block updated at t_k (here a ZeroOrderHold of the mode) reads
+    # the mode chosen at t_k, the unrestricted update coming first.
+    period = 0.001
+    config = SupervisorConfig(r_low=R_LOW, period=period)
+    builder = DiagramBuilder()
+    # CD = 1.5 from t_cross on (0 before).
+    if t_cross == 0.0:
+        times, values = [0.0, 1.0], [_r(3, 1.5)] * 2
+    else:
+        times, values = [0.0, t_cross, 1.0], [_r(3, 0.0), _r(3, 1.5), _r(3, 1.5)]
+    source = builder.AddSystem(
+        TrajectorySource(PiecewisePolynomial.ZeroOrderHold(times, np.asarray(values).T))
+    )
+    sup = builder.AddSystem(CollisionSupervisor(config))
+    hold = builder.AddSystem(ZeroOrderHold(period, 1))
+    builder.Connect(source.get_output_port(), sup.get_residual_input_port())
+    builder.Connect(sup.get_mode_output_port(), hold.get_input_port())
+    mode_log = LogVectorOutput(sup.get_mode_output_port(), builder, period)
+    hold_log = LogVectorOutput(hold.get_output_port(), builder, period)
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    simulator.AdvanceTo(0.015)
+    context = simulator.get_context()
+    # The first update at or after the crossing.
+    t_update = np.ceil(t_cross / period - 1e-9) * period
+    (transition,) = sup.transitions(sup.GetMyContextFromRoot(context))
+    assert transition.time == pytest.approx(t_update, abs=1e-12)
+    assert transition.to_mode == Mode.REACTING
+    t = mode_log.FindLog(context).sample_times()
+    expected = np.where(t > t_update + period / 2, float(Mode.REACTING), 0.0)
+    np.testing.assert_array_equal(mode_log.FindLog(context).data()[0], expected)
+    np.testing.assert_array_equal(hold_log.FindLog(context).data()[0], expected)
+
+
+def test_port_getters():
+    fixed = CollisionSupervisor(SupervisorConfig(r_low=R_LOW))
+    for name in ("residual",):
+        port = getattr(fixed, f"get_{name}_input_port")()
+        assert port.get_name() == name and port.size() == len(R_LOW)
+    for name in ("mode", "collision_index", "residual_max"):
+        port = getattr(fixed, f"get_{name}_output_port")()
+        assert port.get_name() == name and port.size() == 1
+    with pytest.raises(RuntimeError, match="config.threshold == 'dynamic'"):
+        fixed.get_threshold_input_port()
+    dynamic = CollisionSupervisor(SupervisorConfig(r_low=R_LOW, threshold="dynamic"))
+    assert dynamic.get_threshold_input_port().get_name() == "threshold"
