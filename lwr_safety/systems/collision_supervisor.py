@@ -195,21 +195,19 @@ class CollisionSupervisor(LeafSystem):
 
     def mode(self, context) -> Mode:
         """The current mode held in ``context``."""
-        return self._state(context).mode
+        return self._state(context)[0].mode
 
     def transitions(self, context) -> list[Transition]:
         """Every transition so far in ``context``, oldest first."""
-        return self._record(context)[: self._count(context)]
+        return self._record(context)[: self._state(context)[1]]
 
     def _residual(self, context) -> np.ndarray:
         return self._residual_port.Eval(context)
 
-    def _state(self, context) -> _State:
-        mode, last_high, _ = context.get_discrete_state(self._state_index).value()
-        return _State(Mode(int(mode)), float(last_high))
-
-    def _count(self, context) -> int:
-        return int(context.get_discrete_state(self._state_index).GetAtIndex(2))
+    def _state(self, context) -> tuple[_State, int]:
+        """The state held in ``context``, and the count of transitions."""
+        mode, last_high, count = context.get_discrete_state_vector().value().tolist()
+        return _State(Mode(int(mode)), last_high), int(count)
 
     def _record(self, context) -> list[Transition]:
         # The storage of ``context`` itself (no copy).
@@ -217,7 +215,7 @@ class CollisionSupervisor(LeafSystem):
         return value.GetMutableValueOrThrow()
 
     def _calc_mode(self, context, output: BasicVector) -> None:
-        mode = context.get_discrete_state(self._state_index).GetAtIndex(0)
+        mode = context.get_discrete_state_vector().GetAtIndex(0)
         output.SetAtIndex(0, mode if self._react else 0.0)
 
     def _thresholds(self, context) -> list[float]:
@@ -286,20 +284,18 @@ class CollisionSupervisor(LeafSystem):
             )
         return _State(new_mode, last_high), transition
 
-    def _update(self, context, state) -> EventStatus:
+    def _update(self, context, state) -> EventStatus | None:
+        current, count = self._state(context)
         r = self._residual(context)
         if self._threshold_port is None:
-            step = self._next(self._state(context), context.get_time(), r)
+            step = self._next(current, context.get_time(), r)
         else:
-            step = self._next(
-                self._state(context), context.get_time(), r, self._thresholds(context)
-            )
+            step = self._next(current, context.get_time(), r, self._thresholds(context))
         if step is None:
             # The Simulator then keeps the state as it is (nothing to copy
             # back, nothing downstream invalidated).
             return EventStatus.DidNothing()
         new_state, transition = step
-        count = self._count(context)
         if transition is not None:
             record = self._record(context)
             del record[count:]  # what a reset context no longer holds
@@ -308,4 +304,4 @@ class CollisionSupervisor(LeafSystem):
         state.get_mutable_discrete_state(self._state_index).SetFromVector(
             [float(new_state.mode), new_state.last_high, float(count)]
         )
-        return EventStatus.Succeeded()
+        return None  # succeeded
