@@ -11,7 +11,6 @@ are an independent check of the sign: the prismatic joint's is the x
 component of the total force on the arm.
 """
 
-
 import numpy as np
 import pytest
 from pydrake.geometry import (

@@ -227,8 +227,8 @@ class CollisionSupervisor(LeafSystem):
     def _indices(self, r: np.ndarray, r_low=None) -> tuple[float, int, float, int]:
         """CD and its joint (eq. 23), r_CD and its joint (eq. 25).
 
-        collision_index and residual_max on Python floats (fixed thresholds
-        were checked once): a few microseconds per update.
+        As :func:`collision_index` and :func:`residual_max` give them; with
+        the fixed thresholds (checked once) on Python floats.
         """
         r_low = self._r_low_list if r_low is None else r_low
         magnitudes = [abs(x) for x in r.tolist()]

@@ -32,8 +32,6 @@ APPROACH_SPEED = 10  # that velocity along the contact force, into the obstacle 
 POINT = slice(11, 14)  # p_WC of the main contact (m)
 FORCE_VECTOR = slice(14, 17)  # the sum of contact forces on the arm, world (N)
 SIZE = 17
-BODY_NAMES = ["lwr_base_link"] + [f"lwr_link_{i}" for i in range(1, 8)]
-"""The LWR's bodies, in the order of the ``contact_force_links`` slots."""
 
 
 class BodyContact(NamedTuple):
