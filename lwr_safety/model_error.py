@@ -1,6 +1,6 @@
 """Seeded model error: what the robot's model gets wrong about the arm.
 
-:class:`~lwr_safety.scenario.ModelErrorConfig` says how much; this module
+:class:`ModelErrorConfig` says how much; this module
 draws it (the same seed gives the same errors) and builds it in:
 
 - the errors on the links' masses and inertias and on the reflected
@@ -11,22 +11,73 @@ draws it (the same seed gives the same errors) and builds it in:
   JointFriction`) go into the simulated plant only.
 """
 
-from __future__ import annotations
-
 import dataclasses as dc
 import xml.etree.ElementTree as ET
+from typing import TYPE_CHECKING
 
 import numpy as np
 from pydrake.math import RigidTransform
 from pydrake.multibody.tree import RotationalInertia, SpatialInertia
 
-from lwr_safety.scenario import (
-    JUBIEN_COULOMB,
-    JUBIEN_VISCOUS,
-    ModelErrorConfig,
-    RobotConfig,
-    Scenario,
-)
+from lwr_safety.config_fields import field
+from lwr_safety.plant import RobotConfig
+
+if TYPE_CHECKING:
+    from lwr_safety.scenario import Scenario
+
+JUBIEN_COULOMB = [11.9, 11.5, 8.98, 8.35, 8.31, 4.72, 6.04]
+"""The LWR's Coulomb friction F_S per joint (Nm), as identified by Jubien,
+Gautier and Janot (2014); taken link side (see ModelErrorConfig)."""
+
+JUBIEN_VISCOUS = [14.4, 15.3, 6.55, 11.0, 4.29, 2.26, 1.6]
+"""The LWR's viscous friction F_V per joint (Nm s/rad), Jubien, Gautier and
+Janot (2014); taken link side (see ModelErrorConfig)."""
+
+
+@dc.dataclass
+class ModelErrorConfig:
+    """What the robot's model gets wrong, seeded. Off by default.
+
+    The payload and the friction are in the simulated plant only (the robot
+    does not know of them); the errors on the links and the reflected
+    inertias are in the robot's model (controller and observer), so that the
+    simulated arm, its contact geometry and the scene stay the same.
+
+    Friction: Jubien et al.'s F_S and F_V are used as link-side torques. As
+    motor-side values they would be 160x larger at the joint (1,900 Nm of
+    Coulomb friction on joint 1, ten times the arm's torque limits), which
+    no arm that moves could have; they are the joint-space coefficients of
+    the same identified model whose reflected inertias this project uses
+    link side.
+    """
+
+    # Seed of the random errors (integer >= 0).
+    seed: int = field(0, nonnegative=True)
+    # Payload at the flange (kg), in the simulated plant only; 0 = none.
+    payload_mass: float = field(0.0, nonnegative=True)
+    # The payload's centre of mass in the flange frame E, p_EP (m), 3 values.
+    payload_com: list[float] = field([0.0, 0.0, 0.0], length=3)
+    # Error on every link's mass and rotational inertia in the robot's model
+    # (fraction): each is scaled by 1 + u, u uniform in [-x, x], drawn per
+    # link and per quantity. 0.1 = +-10 %.
+    inertia: float = field(0.0, nonnegative=True)
+    # Error on the reflected actuator inertias in the robot's model
+    # (fraction): each joint's scaled by 1 + u, u uniform in [-x, x].
+    reflected_inertia: float = field(0.0, nonnegative=True)
+    # Whether the simulated plant has joint friction, viscous and Coulomb:
+    # tau_f,i = -(F_V,i qd_i + F_S,i tanh(qd_i / friction_velocity)).
+    friction: bool = False
+    # The plant's (and observer.friction's) friction as a multiple of
+    # Jubien et al.'s coefficients (dimensionless).
+    friction_scale: float = field(1.0, nonnegative=True)
+    # Error of the friction the plant has against the model of it
+    # (fraction): each joint's F_S and F_V in the plant are scaled by 1 + u,
+    # u uniform in [-x, x]; observer.friction keeps the unscaled model.
+    friction_error: float = field(0.0, nonnegative=True)
+    # Smoothing speed of the Coulomb term (rad/s): tanh(qd / friction_velocity)
+    # replaces sign(qd), so that the error-controlled integrator copes.
+    friction_velocity: float = field(0.01, positive=True)
+
 
 PAYLOAD_BODY = "payload"
 _INERTIA_KEYS = ("ixx", "iyy", "izz", "ixy", "ixz", "iyz")
@@ -68,7 +119,7 @@ def scaled_model_text(text: str, mass_factors, inertia_factors) -> str:
     return ET.tostring(root, encoding="unicode")
 
 
-def robot_model(scenario: Scenario) -> tuple[RobotConfig, str | None]:
+def robot_model(scenario: "Scenario") -> tuple[RobotConfig, str | None]:
     """The robot's own model of the arm: (robot options, URDF text or None).
 
     With no error the scenario's robot and None (the model file as it is):

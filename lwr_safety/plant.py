@@ -13,8 +13,7 @@ Both apply the scenario's reflected actuator inertias in the same way, so the
 two models agree exactly.
 """
 
-from __future__ import annotations
-
+import dataclasses as dc
 import re
 from pathlib import Path
 
@@ -39,7 +38,95 @@ from pydrake.multibody.plant import (
 from pydrake.multibody.tree import ModelInstanceIndex
 from pydrake.systems.framework import DiagramBuilder
 
-from lwr_safety.scenario import ObstacleConfig, RobotConfig
+from lwr_safety.config_fields import PER_JOINT, field
+
+NUM_JOINTS = 7
+"""The LWR has 7 revolute joints."""
+
+PAPER_EFFORT_LIMITS = [200.0, 200.0, 100.0, 100.0, 100.0, 40.0, 40.0]
+"""The paper's maximum joint torques (Nm), Sect. VI."""
+
+REFLECTED_INERTIA = [3.184, 3.281, 2.01, 1.92, 0.776, 0.391, 0.399]
+"""The LWR's reflected actuator inertias, link side (kg m^2): Jubien,
+Gautier and Janot (2014) for joints 3-7; joints 1 and 2 derived from their
+grouped base parameters ZZ1R and ZZ2R and this model's links (the
+derivation is in models/README.md)."""
+
+CONTACT_MODELS = ("hydroelastic", "point")
+"""The sphere's contact models (:attr:`ObstacleConfig.contact_model`)."""
+
+
+@dc.dataclass
+class RobotConfig:
+    """The arm: initial state and model options."""
+
+    # Initial joint positions (rad), 7 values. The default is the test-1
+    # scene found by the seeded search lwr_safety.scene_search (the commands
+    # are in the README): it fixes the line's start, its constant orientation
+    # and the elbow's self-motion.
+    q0: list[float] = field(
+        [
+            1.500648554575898,
+            1.1280712652249842,
+            -1.4398560737144588,
+            -1.5747846265420082,
+            -1.3546139722603545,
+            -1.0919066159290782,
+            0.254682054508624,
+        ],
+        length=PER_JOINT,
+    )
+    # Initial joint velocities (rad/s), 7 values.
+    v0: list[float] = field([0.0] * NUM_JOINTS, length=PER_JOINT)
+    # Reflected actuator (rotor) inertia on each joint, link side (kg m^2),
+    # 7 values. Added to the diagonal of M(q) for both the simulated arm and
+    # the controller's model, as the paper's M(q) includes them. The default
+    # is the LWR's as identified by Jubien, Gautier and Janot (2014), joints
+    # 1 and 2 derived from their grouped parameters (models/README.md).
+    # Zero = the link-side rigid-body model alone.
+    reflected_inertia: list[float] = field(
+        REFLECTED_INERTIA, length=PER_JOINT, nonnegative=True
+    )
+    # Actuator torque limits (Nm), 7 values: the commanded torque is
+    # saturated at these. The paper's maximum torques by default.
+    effort_limits: list[float] = field(
+        PAPER_EFFORT_LIMITS, length=PER_JOINT, positive=True
+    )
+
+
+@dc.dataclass
+class ObstacleConfig:
+    """The elastic sphere, fixed in the world and unknown to the controller."""
+
+    # Whether the sphere is in the scene at all.
+    enabled: bool = True
+    # Centre of the sphere in the world frame, p_WS (m), 3 values. The default
+    # is the test-1 scene of lwr_safety.scene_search: above the line, beside
+    # the elbow's path (see the README).
+    position: list[float] = field(
+        [-0.23048602239543345, -0.30159053991351636, 0.5725655040332411], length=3
+    )
+    # Sphere radius (m). The paper: 8 cm diameter.
+    radius: float = field(0.04, positive=True)
+    # Contact model of the sphere: "point" (Drake's penalty point contact,
+    # linear in penetration with `point_stiffness`: the paper's "uniform
+    # stiffness") or "hydroelastic" (a compliant hydroelastic sphere against
+    # the arm's rigid geometry; its force grows like d^2, so its secant
+    # stiffness varies by +-44 % over 10-60 N: see models/README.md).
+    contact_model: str = field("point", choices=CONTACT_MODELS)
+    # Hydroelastic modulus of the compliant sphere (Pa); see models/README.md
+    # for the calibration against the paper's 1e4 N/m.
+    hydroelastic_modulus: float = field(1.6e6, positive=True)
+    # Resolution hint of the sphere's pressure-field mesh (m).
+    mesh_resolution_hint: float = field(0.005, positive=True)
+    # Penalty stiffness of the point contact model (N/m); the paper's sphere.
+    point_stiffness: float = field(1.0e4, positive=True)
+    # Hunt-Crossley dissipation of the contact (s/m); 0 = purely elastic.
+    hunt_crossley_dissipation: float = field(0.0, nonnegative=True)
+    # Coulomb friction coefficient of the sphere (dimensionless); 0 = the
+    # paper's radially elastic sphere, which pushes along its normal only.
+    friction: float = field(0.0, nonnegative=True)
+
 
 ARM_MODEL_NAME = "lwr"
 BASE_LINK = "lwr_base_link"
@@ -238,8 +325,14 @@ def effort_limits(plant: MultibodyPlant) -> np.ndarray:
 
 __all__ = [
     "ARM_MODEL_NAME",
+    "CONTACT_MODELS",
     "END_EFFECTOR_LINK",
     "LINK_NAMES",
+    "NUM_JOINTS",
+    "PAPER_EFFORT_LIMITS",
+    "REFLECTED_INERTIA",
+    "ObstacleConfig",
+    "RobotConfig",
     "add_arm",
     "add_obstacle",
     "add_scene_plant",

@@ -7,7 +7,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import Context, Diagram, EventStatus
 
 from lwr_safety import dynamics
@@ -312,9 +312,7 @@ def simulate(
     set_initial_state(diagram, parts, context, scenario)
     check_setup(scenario, parts, context)
     sim = scenario.simulator
-    ResetIntegratorFromFlags(simulator, sim.integrator, sim.max_step)
-    integrator = simulator.get_mutable_integrator()
-    integrator.set_target_accuracy(sim.accuracy)
+    ApplySimulatorConfig(sim.drake_config(), simulator)
     if progress is True:
         progress = progress_printer(sim.duration)
     callback_errors = []

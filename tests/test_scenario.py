@@ -192,8 +192,8 @@ def test_python_api_values_of_the_wrong_type_are_refused():
 
     s = load_scenario("no_relaxation")
     s.observer.K_I = np.full(7, 50.0)  # a numpy array is fine: made a list
-    validate_scenario(s)
-    assert s.observer.K_I == [50.0] * 7
+    assert validate_scenario(s).observer.K_I == [50.0] * 7
+    assert isinstance(s.observer.K_I, np.ndarray)  # in the copy only
     for path, value, words in [
         (("observer", "K_I"), 50.0, ["observer.K_I", "list of numbers"]),
         (("simulator", "duration"), "1.0", ["simulator.duration", "a number"]),

@@ -1,6 +1,7 @@
 """The paper's Cartesian reference: a straight line with constant orientation."""
 
-from __future__ import annotations
+import dataclasses as dc
+import math
 
 import numpy as np
 from pydrake.polynomial import Polynomial
@@ -8,8 +9,49 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import Demultiplexer, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
+from lwr_safety.config_fields import field, field_error
 from lwr_safety.kinematics import TASK_SIZE
-from lwr_safety.scenario import TrajectoryConfig
+
+
+@dc.dataclass
+class TrajectoryConfig:
+    """The Cartesian reference: a straight line, constant orientation."""
+
+    # Start point of the line in the world frame (m), 3 values; an empty list
+    # means the end-effector position at the initial configuration q0.
+    start: list[float] = field([], length=(0, 3))
+    # Direction of the line in the world frame (unit vector after
+    # normalisation), 3 values. The paper's line is horizontal; the default
+    # is the test-1 scene of lwr_safety.scene_search.
+    direction: list[float] = field(
+        [-0.04852620963471837, 0.9988219095406785, 0.0], length=3
+    )
+    # Path length L (m). The paper: 0.89 m.
+    length: float = field(0.89, nonnegative=True)
+    # Motion time T (s). The paper: 0.9 s.
+    duration: float = field(0.9, positive=True)
+    # Rest before the motion starts (s). The paper: 0.1 s.
+    rest_before: float = field(0.1, nonnegative=True)
+    # Rest after the motion ends (s). The paper: 0.1 s.
+    rest_after: float = field(0.1, nonnegative=True)
+    # Fraction of each acceleration (and deceleration) phase spent ramping
+    # the acceleration up or down (dimensionless, in (0, 0.5]): 0.5 gives a
+    # triangular acceleration, smaller values a flatter trapezoid.
+    ramp_fraction: float = 0.25
+    # Constant orientation, as the task's Euler angles (rad), 3 values; an
+    # empty list means the end-effector orientation at q0.
+    orientation: list[float] = field([], length=(0, 3))
+
+    def check(self, name: str = "") -> None:
+        """Refuses a ramp fraction outside (0, 0.5] or a zero direction."""
+        if not 0.0 < self.ramp_fraction <= 0.5:
+            raise field_error(
+                name, "ramp_fraction", f"must be in (0, 0.5], got {self.ramp_fraction}"
+            )
+        if math.hypot(*self.direction) < 1e-9:
+            raise field_error(
+                name, "direction", f"must be a nonzero vector, got {self.direction}"
+            )
 
 
 def trapezoidal_acceleration_profile(

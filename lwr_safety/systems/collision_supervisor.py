@@ -7,9 +7,85 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from lwr_safety.config_fields import PER_JOINT, field, field_error
 from lwr_safety.modes import Mode, Transition
-from lwr_safety.scenario import SupervisorConfig
 from lwr_safety.systems.momentum_observer import collision_index, residual_max
+
+STRATEGIES = ("redundancy", "reflex")
+"""The reaction strategies (:attr:`SupervisorConfig.strategy`)."""
+
+THRESHOLDS = ("dynamic", "fixed")
+"""The detection thresholds (:attr:`SupervisorConfig.threshold`)."""
+
+
+@dc.dataclass
+class SupervisorConfig:
+    """The collision supervisor, eqs. (23), (25), (26)."""
+
+    # Reaction strategy: "redundancy" (the paper's method: reflex in the null
+    # space, relaxation, abort) or "reflex" (the baseline of eq. (9): on the
+    # first detection abandon the task for tau = g + K_R r).
+    strategy: str = field("redundancy", choices=STRATEGIES)
+    # Update period of the discrete supervisor (s).
+    period: float = field(1.0e-3, positive=True)
+    # Detection thresholds r_low (Nm), 7 values, eq. (23). The paper: 1 % of
+    # the maximum torques.
+    r_low: list[float] = field(
+        [2.0, 2.0, 1.0, 1.0, 1.0, 0.4, 0.4], length=PER_JOINT, positive=True
+    )
+    # Relaxation threshold r_relax (Nm), eq. (25); null = never relax.
+    r_relax: float | None = field(None, positive=True)
+    # Abort threshold r_abort (Nm), eq. (26); null = never abort.
+    r_abort: float | None = field(None, positive=True)
+    # Hold time (s): the supervisor returns from REACTING or RELAXED to a
+    # lower level only after the residual has stayed below that level's
+    # threshold for this long. 0 = return at once.
+    hold_time: float = field(0.0, nonnegative=True)
+    # Detection threshold: "fixed" (r_low, the paper's) or "dynamic" (r_low
+    # plus a bound on the residual's model error that grows with the motion:
+    # r_thr,i = r_low,i + F[k_v,i |qd_i| + k_a,i |qdd_i| + k_tau,i |tau_i|],
+    # F the observer's filter K_I / (s + K_I); see DynamicThreshold).
+    threshold: str = field("fixed", choices=THRESHOLDS)
+    # Dynamic threshold: gain on the measured joint speed |qd_i| (Nm s/rad),
+    # 7 values.
+    threshold_velocity_gain: list[float] = field(
+        [0.0] * 7, length=PER_JOINT, nonnegative=True
+    )
+    # Dynamic threshold: gain on the measured joint acceleration |qdd_i|
+    # (kg m^2), 7 values: inertia errors, above all the reflected inertias'.
+    threshold_acceleration_gain: list[float] = field(
+        [0.0] * 7, length=PER_JOINT, nonnegative=True
+    )
+    # Dynamic threshold: gain on the commanded torque |tau_i|
+    # (dimensionless), 7 values: the residual's share of tau that model
+    # error leaves, e.g. 0.1 for +-10 % masses and inertias.
+    threshold_torque_gain: list[float] = field(
+        [0.0] * 7, length=PER_JOINT, nonnegative=True
+    )
+    # Whether the controller reacts. False = detect only: the supervisor
+    # records its modes (transitions, CD) but its mode output stays NOMINAL,
+    # so that the motion, and the residual, are those of the free task (what
+    # a detection campaign measures).
+    react: bool = True
+
+    def check(self, name: str = "") -> None:
+        """Refuses thresholds out of order: r_low < r_relax < r_abort."""
+        top = max(self.r_low)
+        if self.r_relax is not None and self.r_relax <= top:
+            raise field_error(
+                name,
+                "r_relax",
+                f"must exceed every r_low (max {top} Nm), got {self.r_relax}",
+            )
+        if self.r_abort is not None:
+            floor = self.r_relax if self.r_relax is not None else top
+            which = "r_relax" if self.r_relax is not None else "every r_low"
+            if self.r_abort <= floor:
+                raise field_error(
+                    name,
+                    "r_abort",
+                    f"must exceed {which} ({floor} Nm), got {self.r_abort}",
+                )
 
 
 @dc.dataclass(frozen=True)

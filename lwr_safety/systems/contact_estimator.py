@@ -59,8 +59,6 @@ so that each update computes the links' poses and Jacobians once, with no
 per-candidate Python work.
 """
 
-from __future__ import annotations
-
 import dataclasses as dc
 import math
 
@@ -71,7 +69,35 @@ from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.framework import LeafSystem
 
 from lwr_safety import dynamics
+from lwr_safety.config_fields import PER_JOINT, field
 from lwr_safety.plant import LINK_NAMES
+
+
+@dc.dataclass
+class EstimatorConfig:
+    """The contact estimator (:class:`ContactEstimator`)."""
+
+    # Whether the diagram holds the estimator (its logs are absent without it).
+    enabled: bool = True
+    # Update period (s): one estimate per period while the residual is above
+    # threshold. The default is the logging period.
+    period: float = field(1.0e-3, positive=True)
+    # Per-joint thresholds of |r_j| (Nm), 7 values: the estimator runs when
+    # one is exceeded; the last joint above threshold bounds the contact link
+    # from below. The default is the supervisor's r_low.
+    threshold: list[float] = field(
+        [2.0, 2.0, 1.0, 1.0, 1.0, 0.4, 0.4], length=PER_JOINT, positive=True
+    )
+    # Friction coefficient of the cone the estimated force must lie in
+    # (dimensionless); 0 = a normal push only (the paper's sphere).
+    friction: float = field(0.0, nonnegative=True)
+    # Spacing of the candidate contact points on the links' surfaces (m).
+    spacing: float = field(0.01, positive=True)
+    # Whether to undo the observer's first-order lag (eq. (8), with
+    # observer.K_I) before the fit: the fitted torque is the external torque
+    # over the last period rather than the lagging residual.
+    lag_compensation: bool = True
+
 
 # The outputs, each the whole of one discrete state group (a state output
 # port: no Python callback when a logger reads it), in this order.

@@ -1,11 +1,80 @@
 """JointSensing: the joint positions and velocities the robot measures."""
 
-from __future__ import annotations
+import dataclasses as dc
+import math
 
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from lwr_safety.config_fields import PER_JOINT, field
+
 VELOCITY_MODES = ("true", "differentiated")
+
+ENCODER_RESOLUTION_MOTOR_SIDE = 2.0 * math.pi / (2**14 * 160)
+"""Assumed link-side resolution of the LWR's motor position sensor (rad):
+2^14 counts per motor turn (an assumption; DLR does not publish the count)
+through the 160:1 gear, 2.4e-6 rad."""
+
+ENCODER_RESOLUTION_LINK_SIDE = math.radians(0.01)
+"""Resolution of the DLR LWR's link-side absolute position sensor (rad):
+0.01 deg, as DLR's description of the arm's sensors gives it."""
+
+
+@dc.dataclass
+class SensingConfig:
+    """What the robot measures and the torque its motors apply.
+
+    Every option is off by default (the paper's perfect measurements). The
+    controller and the observer both see the measured state; the observer
+    integrates the commanded torque, as on the real robot. Noise and delay
+    need the sampled loop (controller.period = observer.period > 0).
+    The measurement is :class:`JointSensing`'s; the torque noise and delay
+    are :class:`~lwr_safety.systems.actuator_model.ActuatorModel`'s.
+    """
+
+    # Seed of the measurement and actuator noise (integer >= 0): the same
+    # seed gives the same noise, sample by sample.
+    seed: int = field(0, nonnegative=True)
+    # Encoder resolution (rad): measured positions are rounded to multiples
+    # of it; 0 = exact. The LWR's motor sensor through its gear: about
+    # 2.4e-6 rad (ENCODER_RESOLUTION_MOTOR_SIDE, assumed); its link-side
+    # sensor: 1.75e-4 rad (0.01 deg).
+    encoder_resolution: float = field(0.0, nonnegative=True)
+    # Measured velocity: "true" (the plant's, plus velocity_noise) or
+    # "differentiated" (backward difference of the measured positions at
+    # each sample, through a first-order low-pass at velocity_cutoff).
+    velocity: str = field("true", choices=VELOCITY_MODES)
+    # Standard deviation of the white noise added to the true velocity
+    # (rad/s), with velocity "true"; one draw per sample.
+    velocity_noise: float = field(0.0, nonnegative=True)
+    # Cut-off frequency of the differentiated velocity's low-pass (Hz).
+    velocity_cutoff: float = field(100.0, positive=True)
+    # Standard deviation of the white noise on the torque the motors apply
+    # (Nm), 7 values; one draw per sample. The observer does not see it.
+    torque_noise: list[float] = field([0.0] * 7, length=PER_JOINT, nonnegative=True)
+    # Whether the motors apply the torque one sample late (the commanded
+    # torque of t_k acts over [t_k+1, t_k+2)).
+    torque_delay: bool = False
+
+    def sampled_option(self) -> str | None:
+        """The first option that exists at the samples only, or None.
+
+        Noise, a delay and differentiated velocities need the sampled loop.
+        """
+        if self.velocity == "differentiated":
+            return "velocity"
+        if self.velocity_noise > 0:
+            return "velocity_noise"
+        if any(v > 0 for v in self.torque_noise):
+            return "torque_noise"
+        if self.torque_delay:
+            return "torque_delay"
+        return None
+
+
+def sensing_needs_samples(sensing: SensingConfig) -> bool:
+    """Whether the sensing options need the sampled loop (noise, delay, differences)."""
+    return sensing.sampled_option() is not None
 
 
 def seeded_normal(seed: int, stream: int, k: int, scale) -> np.ndarray:

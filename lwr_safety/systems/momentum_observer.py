@@ -5,7 +5,7 @@
 signals the supervisor computes from its output.
 """
 
-from __future__ import annotations
+import dataclasses as dc
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -14,6 +14,25 @@ from pydrake.multibody.tree import MultibodyForces
 from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 from lwr_safety import dynamics
+from lwr_safety.config_fields import PER_JOINT, field
+
+
+@dc.dataclass
+class ObserverConfig:
+    """The momentum residual observer, eq. (7)."""
+
+    # Observer gain K_I (1/s), 7 values. The paper: 100.
+    K_I: list[float] = field([100.0] * 7, length=PER_JOINT, positive=True)
+    # Sampling period of the observer (s): 0 = the continuous-state observer
+    # (the paper's); > 0 = the discrete-time residual updated at this period,
+    # e.g. 1e-3 for the real LWR's 1 kHz (see MomentumObserver). It must
+    # then equal controller.period, as the observer integrates the torque
+    # held over each period.
+    period: float = field(0.0, nonnegative=True)
+    # Whether f of eq. (7) includes the joint friction model (viscous and
+    # Coulomb, Jubien et al.'s values times model_error.friction_scale):
+    # the observer then cancels the friction it knows of.
+    friction: bool = False
 
 
 class _Scratch:

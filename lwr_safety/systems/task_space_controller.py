@@ -4,8 +4,6 @@ The paper's eqs. (18)-(21), (24) and (26) (De Luca and Ferrajoli, IROS 2008),
 on the arm-only plant (the controller does not know the obstacle).
 """
 
-from __future__ import annotations
-
 import copy
 import dataclasses as dc
 import math
@@ -16,6 +14,7 @@ from pydrake.math import RollPitchYaw
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
+from lwr_safety.config_fields import PER_JOINT, field
 from lwr_safety.dynamics import (
     compiled_task_space_law,
     coriolis_times_v,
@@ -34,7 +33,42 @@ from lwr_safety.kinematics import (
 )
 from lwr_safety.modes import Mode
 from lwr_safety.plant import effort_limits as plant_effort_limits
-from lwr_safety.scenario import ControllerConfig
+
+
+@dc.dataclass
+class ControllerConfig:
+    """The task-space controller, eqs. (20), (21), (24), (26)."""
+
+    # Cartesian stiffness K_P (1/s^2), 6 values (x, y, z, then the three Euler
+    # angles). The paper: 170.
+    K_P: list[float] = field([170.0] * 6, length=6, positive=True)
+    # Cartesian damping K_D (1/s), 6 values. The paper: 20.
+    K_D: list[float] = field([20.0] * 6, length=6, positive=True)
+    # Null-space joint damping K_V0 (Nm s/rad), 7 values, eq. (24).
+    K_V0: list[float] = field(
+        [25.0, 20.0, 15.0, 10.0, 7.5, 6.5, 5.0], length=PER_JOINT, positive=True
+    )
+    # Null-space reflex gain K_R0 (dimensionless), 7 values, eq. (24).
+    K_R0: list[float] = field([50.0] * 7, length=PER_JOINT, nonnegative=True)
+    # Abort reflex gain K_R (dimensionless), 7 values, eq. (26). The paper:
+    # 150. Also the gain of the reflex baseline, eq. (9).
+    K_R: list[float] = field([150.0] * 7, length=PER_JOINT, nonnegative=True)
+    # Abort joint damping K_V (Nm s/rad), 7 values, eq. (26). The paper:
+    # 2 K_V0.
+    K_V: list[float] = field(
+        [50.0, 40.0, 30.0, 20.0, 15.0, 13.0, 10.0], length=PER_JOINT, positive=True
+    )
+    # Damping of the task-space inverse near singularities (dimensionless):
+    # the floor on the eigenvalues of the Jacobi-scaled J M^-1 J^T, relative
+    # to its largest; see TaskSpaceController.
+    singularity_damping: float = field(1.0e-6, nonnegative=True)
+    # Whether the commanded torque is clipped at the robot's effort limits.
+    saturate: bool = True
+    # Sampling period of the controller (s): 0 = continuous (the paper's);
+    # > 0 = a zero-order hold, e.g. 1e-3 for the real LWR's 1 kHz: the torque
+    # is computed from the state sampled every period and held until the next.
+    period: float = field(0.0, nonnegative=True)
+
 
 _EIGEN_FLOOR = 1e-14
 """Relative floor of the damped eigenvalues, used even when the damping is 0."""
