@@ -1,90 +1,49 @@
 """Scenario: everything one experiment needs, loaded from YAML.
 
-A scenario composes the config dataclasses of the parts it runs, each defined
-beside its part: :class:`~lwr_safety.plant.RobotConfig` and
-:class:`~lwr_safety.plant.ObstacleConfig` beside the plant, the blocks'
-configs beside the blocks (``lwr_safety.systems``), the model error beside
-:mod:`lwr_safety.model_error` and the simulator's section, which gives
-Drake's own ``SimulatorConfig``, in :mod:`lwr_safety.simulator_config`.
-
-A named scenario (``no_relaxation``, ``orientation_relaxation``,
-``task_abort``, ``reflex``, ...) is a YAML file shipped in
-``lwr_safety/scenarios``; a path to any YAML file works too. A YAML file
-only needs the fields it changes: the others keep the dataclasses' defaults,
-which are the paper's values (De Luca and Ferrajoli, IROS 2008, Sect. VI)
-wherever the paper gives one. Drake's ``yaml_load_typed`` reads it, and
-reads the ``field=value`` overrides over it in a second pass.
-
-Every field is in SI units (m, rad, s, N, Nm, kg m^2, Pa); the comment beside
-it says which, and its rules (length, sign, choices) sit beside it too.
-Validation (:func:`validate_scenario`) refuses a bad scenario with a
-:class:`ScenarioError` naming the field, the value and what is allowed.
+A scenario composes the config dataclasses of its parts, each defined beside
+its part with every field's SI unit and rules. A named scenario
+(``no_relaxation``, ``task_abort``, ``reflex``, ...) is a YAML file shipped in
+``lwr_safety/scenarios``; any YAML path works too. A file holds only the
+fields it changes; the defaults are the paper's values (De Luca and Ferrajoli,
+IROS 2008, Sect. VI) wherever it gives one. Drake's ``yaml_load_typed`` reads
+the file, then any ``field=value`` overrides; a bad field is refused with a
+:class:`ScenarioError` naming it, its value and what is allowed.
 """
 
+import contextlib
 import dataclasses as dc
 import os
 from importlib import resources
 from pathlib import Path
 
-from pydrake.common.yaml import (
-    yaml_dump,
-    yaml_dump_typed,
-    yaml_load_data,
-    yaml_load_typed,
-)
+from pydrake.common import yaml
 
 from lwr_safety.config_fields import ConfigError, checked, field_error, yaml_error
-from lwr_safety.model_error import JUBIEN_COULOMB, JUBIEN_VISCOUS, ModelErrorConfig
-from lwr_safety.plant import (
-    NUM_JOINTS,
-    PAPER_EFFORT_LIMITS,
-    REFLECTED_INERTIA,
-    ObstacleConfig,
-    RobotConfig,
-)
+
+# The configs live beside their parts; "X as X" also exports a name from here.
+from lwr_safety.model_error import JUBIEN_COULOMB as JUBIEN_COULOMB
+from lwr_safety.model_error import JUBIEN_VISCOUS as JUBIEN_VISCOUS
+from lwr_safety.model_error import ModelErrorConfig
+from lwr_safety.plant import NUM_JOINTS as NUM_JOINTS
+from lwr_safety.plant import PAPER_EFFORT_LIMITS as PAPER_EFFORT_LIMITS
+from lwr_safety.plant import REFLECTED_INERTIA as REFLECTED_INERTIA
+from lwr_safety.plant import ObstacleConfig, RobotConfig
 from lwr_safety.simulator_config import SimulatorConfig
 from lwr_safety.systems.cartesian_trajectory import TrajectoryConfig
 from lwr_safety.systems.collision_supervisor import SupervisorConfig
 from lwr_safety.systems.contact_estimator import EstimatorConfig
 from lwr_safety.systems.joint_sensing import (
-    ENCODER_RESOLUTION_LINK_SIDE,
-    ENCODER_RESOLUTION_MOTOR_SIDE,
-    SensingConfig,
-    sensing_needs_samples,
+    ENCODER_RESOLUTION_LINK_SIDE as ENCODER_RESOLUTION_LINK_SIDE,
+)
+from lwr_safety.systems.joint_sensing import (
+    ENCODER_RESOLUTION_MOTOR_SIDE as ENCODER_RESOLUTION_MOTOR_SIDE,
+)
+from lwr_safety.systems.joint_sensing import SensingConfig
+from lwr_safety.systems.joint_sensing import (
+    sensing_needs_samples as sensing_needs_samples,
 )
 from lwr_safety.systems.momentum_observer import ObserverConfig
 from lwr_safety.systems.task_space_controller import ControllerConfig
-
-__all__ = [
-    "ENCODER_RESOLUTION_LINK_SIDE",
-    "ENCODER_RESOLUTION_MOTOR_SIDE",
-    "JUBIEN_COULOMB",
-    "JUBIEN_VISCOUS",
-    "NUM_JOINTS",
-    "PAPER_EFFORT_LIMITS",
-    "REFLECTED_INERTIA",
-    "ControllerConfig",
-    "EstimatorConfig",
-    "ModelErrorConfig",
-    "ObserverConfig",
-    "ObstacleConfig",
-    "RobotConfig",
-    "Scenario",
-    "ScenarioError",
-    "SensingConfig",
-    "SimulatorConfig",
-    "SupervisorConfig",
-    "TrajectoryConfig",
-    "apply_overrides",
-    "as_scenario",
-    "is_scenario_path",
-    "load_scenario",
-    "scenario_dir",
-    "scenario_names",
-    "scenario_to_yaml",
-    "sensing_needs_samples",
-    "validate_scenario",
-]
 
 
 @dc.dataclass
@@ -144,24 +103,27 @@ class ScenarioError(ConfigError):
 
 
 def validate_scenario(scenario: Scenario) -> Scenario:
-    """A checked copy of ``scenario``: lengths, signs, choices, threshold order.
+    """A checked copy of ``scenario``: types, lengths, signs, choices, orders.
 
-    The input is left as it is. Vectors given as tuples or numpy arrays are
+    The input is left as it is; vectors given as tuples or numpy arrays are
     lists of floats in the copy.
 
     Raises:
-        ScenarioError: naming the first bad field, its value and what is
-            allowed.
+        ScenarioError: naming the first bad field, its value and what is allowed.
     """
     if not isinstance(scenario, Scenario):
-        raise ScenarioError(
-            f"validate_scenario: expected a Scenario, got {scenario!r} "
-            f"({type(scenario).__name__})"
-        )
-    try:
+        raise ScenarioError(f"expected a Scenario, got {scenario!r}")
+    with _named("scenario "):
         return checked(scenario, joints=NUM_JOINTS)
+
+
+@contextlib.contextmanager
+def _named(prefix: str):
+    """Raises a ConfigError inside as a ScenarioError starting with ``prefix``."""
+    try:
+        yield
     except ConfigError as e:
-        raise ScenarioError(f"scenario {e}", e.field) from None
+        raise ScenarioError(f"{prefix}{e}", e.field) from None
 
 
 def scenario_dir() -> Path:
@@ -174,14 +136,19 @@ def scenario_names() -> list[str]:
     return sorted(p.stem for p in scenario_dir().glob("*.yaml"))
 
 
-def _load(text: str, defaults: Scenario) -> Scenario:
-    """``defaults`` with the YAML ``text`` read over it (not yet validated)."""
+def _data(text: str):
+    """The plain data of the YAML ``text``; None for an empty document."""
     try:
-        data = yaml_load_data(data=text) if text.strip() else None
+        return yaml.yaml_load_data(data=text) if text.strip() else None
     except Exception as e:  # noqa: BLE001 - Drake raises RuntimeError.
         raise ScenarioError(f"not valid YAML: {e}") from None
+
+
+def _load(text: str, defaults: Scenario) -> Scenario:
+    """``defaults`` with the YAML ``text`` read over it (not yet validated)."""
+    data = _data(text)
     try:
-        return yaml_load_typed(
+        return yaml.yaml_load_typed(
             schema=Scenario, data=text if data is not None else "{}", defaults=defaults
         )
     except Exception as e:  # noqa: BLE001 - any refusal of Drake's loader.
@@ -193,20 +160,17 @@ def _load(text: str, defaults: Scenario) -> Scenario:
 
 def _parse(text: str, source: str, defaults: Scenario) -> Scenario:
     """:func:`_load`, its errors naming ``source`` (a file, a scenario)."""
-    try:
+    with _named(f"{source}: "):
         return _load(text, defaults)
-    except ScenarioError as e:
-        raise ScenarioError(f"{source}: {e}", e.field) from None
 
 
 def is_scenario_path(name_or_path) -> bool:
     """Whether ``name_or_path`` is taken as a path rather than a shipped name.
 
-    A ``pathlib.Path`` (any ``os.PathLike``) is a path; text is a path when
-    it contains a folder separator or ends in ``.yaml`` or ``.yml``. Any
-    other text is a shipped scenario's name, whatever files the current
-    folder holds: ``task_abort`` is the shipped scenario even beside a
-    ``task_abort/`` result folder, and ``./task_abort.yaml`` is the file.
+    A ``pathlib.Path`` (any ``os.PathLike``) is a path; so is text with a
+    folder separator or ending in ``.yaml`` or ``.yml``, whatever files the
+    current folder holds: ``task_abort`` is the shipped scenario even beside
+    a ``task_abort/`` result folder, and ``./task_abort.yaml`` is the file.
     """
     if isinstance(name_or_path, os.PathLike):
         return True
@@ -218,22 +182,11 @@ def is_scenario_path(name_or_path) -> bool:
 def load_scenario(name_or_path: str | os.PathLike = "no_relaxation") -> Scenario:
     """Loads a shipped scenario by name, or a YAML file by path.
 
-    A YAML file holds only the fields it changes; the others keep the
-    defaults of the dataclasses (the paper's values). To vary a named
-    scenario, copy its file (``lwr-safety list`` shows where they are) or
-    use :func:`apply_overrides`.
-
-    Names and paths never shadow each other (:func:`is_scenario_path`): a
-    ``Path``, or text with a folder separator or ending in ``.yaml``/``.yml``,
-    is a file; other text is a shipped name. To load a local file named
-    like a shipped scenario, write it as a path (``./task_abort.yaml``).
-
-    Args:
-        name_or_path: a name from :func:`scenario_names`, or a path to a
-            YAML file (text or ``os.PathLike``).
-
-    Returns:
-        The validated scenario.
+    A ``Path``, or text with a folder separator or ending in ``.yaml`` or
+    ``.yml``, is a file (:func:`is_scenario_path`); other text is a shipped
+    name, never shadowed by a local file (``./task_abort.yaml`` reads one).
+    To vary a named scenario, copy its file (``lwr-safety list`` shows where
+    they are) or use :func:`apply_overrides`.
 
     Raises:
         ScenarioError: an argument that is neither text nor a path, an
@@ -275,21 +228,12 @@ def load_scenario(name_or_path: str | os.PathLike = "no_relaxation") -> Scenario
             )
         text = candidate.read_text()
         source = f"scenario {name!r}"
-    scenario = _parse(text, source, Scenario())
-    try:
-        return validate_scenario(scenario)
-    except ScenarioError as e:
-        raise ScenarioError(f"{source}: {e}", e.field) from None
+    with _named(f"{source}: "):
+        return validate_scenario(_load(text, Scenario()))
 
 
 def as_scenario(scenario, argument: str = "scenario") -> Scenario:
-    """``scenario`` as a validated :class:`Scenario`.
-
-    Args:
-        scenario: a :class:`Scenario` (a validated copy is returned), a
-            shipped scenario's name or a path to a YAML file
-            (:func:`load_scenario`).
-        argument: the argument's name, for the error message.
+    """``scenario`` (a Scenario, a shipped name or a YAML path), validated.
 
     Raises:
         ScenarioError: anything else (naming ``argument``, the value and
@@ -303,13 +247,6 @@ def as_scenario(scenario, argument: str = "scenario") -> Scenario:
         f"{argument} must be a Scenario, a shipped scenario's name or a path to "
         f"a YAML file, got {scenario!r} ({type(scenario).__name__})"
     )
-
-
-def _merged(old, new):
-    """``new`` over ``old``: mappings merged key by key, anything else replaced."""
-    if isinstance(old, dict) and isinstance(new, dict):
-        return {**old, **{k: _merged(old.get(k), v) for k, v in new.items()}}
-    return new
 
 
 def apply_overrides(scenario: Scenario, overrides: list[str]) -> Scenario:
@@ -331,31 +268,33 @@ def apply_overrides(scenario: Scenario, overrides: list[str]) -> Scenario:
                 f"override {item!r}: expected FIELD=VALUE, e.g. supervisor.r_relax=3"
             )
         key, text = (part.strip() for part in item.split("=", 1))
-        *sections, last = key.split(".")
-        if not all([*sections, last]):
+        if not all(key.split(".")):
             raise ScenarioError(f"override {item!r}: empty field name")
-        try:
-            value = yaml_load_data(data=text or "null")
-        except Exception as e:  # noqa: BLE001 - Drake raises RuntimeError.
-            raise ScenarioError(f"override {item!r}: not valid YAML: {e}") from None
-        node = document
-        for part in sections:
-            if not isinstance(node.get(part), dict):
-                node[part] = {}
-            node = node[part]
-        node[last] = _merged(node.get(last), value)
+        with _named(f"override {item!r}: "):
+            value = _data(text)
+        for part in reversed(key.split(".")):
+            value = {part: value}
+        document = _merged(document, value)
         owners[key] = item
     try:
-        return validate_scenario(_load(yaml_dump(document), scenario))
+        return validate_scenario(_load(yaml.yaml_dump(document), scenario))
     except ScenarioError as e:
+        # The override that set the field, or the section it is in.
         for key, item in reversed(owners.items()):
-            if f"{e.field}.".startswith(f"{key}.") or (
-                e.field and key.startswith(f"{e.field}.")
+            if e.field and (
+                f"{e.field}.".startswith(f"{key}.") or key.startswith(f"{e.field}.")
             ):
                 raise ScenarioError(f"override {item!r}: {e}", e.field) from None
         raise
 
 
+def _merged(old, new):
+    """``new`` over ``old``: mappings merged key by key, anything else replaced."""
+    if isinstance(old, dict) and isinstance(new, dict):
+        return {**old, **{k: _merged(old.get(k), v) for k, v in new.items()}}
+    return new
+
+
 def scenario_to_yaml(scenario: Scenario) -> str:
     """Serialises a scenario to YAML text that :func:`load_scenario` reads."""
-    return yaml_dump_typed(scenario)
+    return yaml.yaml_dump_typed(scenario)
