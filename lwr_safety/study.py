@@ -37,6 +37,7 @@ from pathlib import Path
 
 from matplotlib.figure import Figure
 
+from lwr_safety.config_fields import get_field
 from lwr_safety.engine import (
     ENGINE_COLUMNS,
     RESULT_COLUMN,
@@ -196,15 +197,6 @@ def _parse_value(value):
     return text
 
 
-def _current(scenario: Scenario, field: str):
-    obj = scenario
-    for part in field.split("."):
-        if not hasattr(obj, part):
-            return None
-        obj = getattr(obj, part)
-    return obj
-
-
 def _is_scalar_number(value) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
@@ -256,7 +248,7 @@ def sweep_scenarios(scenario, field: str, values: Iterable) -> list[Scenario]:
     values = _check_list(values, "values", "values (one per run)")
     if not values:
         raise ScenarioError(f"sweep of '{field}': no values given")
-    current = _current(base, field)
+    current = get_field(base, field)
     out = []
     for value in values:
         parsed = _parse_value(value)
@@ -464,7 +456,9 @@ def strategy_scenarios(base="no_relaxation", strategies=STRATEGIES) -> list[Scen
     out = []
     for name in strategies:
         shipped = load_scenario(name)
-        overrides = [f"{f}={_yaml_text(_current(shipped, f))}" for f in STRATEGY_FIELDS]
+        overrides = [
+            f"{f}={_yaml_text(get_field(shipped, f))}" for f in STRATEGY_FIELDS
+        ]
         copy = apply_overrides(scenario, overrides)
         out.append(dc.replace(copy, name=name, description=shipped.description))
     return out
