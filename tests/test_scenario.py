@@ -104,6 +104,30 @@ BAD = [
     ("trajectory: {ramp_fraction: 0.7}", ["trajectory.ramp_fraction", "0.5"]),
     ("trajectory: {direction: [0, 0, 0]}", ["trajectory.direction", "nonzero"]),
     ("obstacle: {position: [0, .nan, 0]}", ["obstacle.position", "finite"]),
+    ("trajectory: {start: [1, 2]}", ["trajectory.start", "0 or 3 values", "2"]),
+    ("trajectory: {ramp_fraction: .nan}", ["trajectory.ramp_fraction", "finite"]),
+    ("sensing: {seed: 1.5}", ["sensing.seed", "an integer", "1.5"]),
+    ("sensing: {seed: -1}", ["sensing.seed", ">= 0", "-1"]),
+    ("sensing: {velocity: numeric}", ["sensing.velocity", "'numeric'", "true"]),
+    ("supervisor: {r_relax: hello}", ["supervisor.r_relax", "a number or null"]),
+    ("simulator: {duration: null}", ["simulator.duration", "null is not allowed"]),
+    ("observer: null", ["'observer'", "null is not allowed", "mapping of fields"]),
+    ("observer: 3", ["'observer'", "mapping of fields", "3"]),
+    ("name: [1]", ["'name'", "a string"]),
+    ("[1, 2]", ["<top>", "mapping of fields"]),
+    (
+        "observer: {K_I: 50}",
+        ["observer.K_I", "7 values", "got 50", "[50, 50, 50, 50, 50, 50, 50]"],
+    ),
+    ("observer: {period: 0.001}", ["observer.period", "controller.period (0.0 s)"]),
+    (
+        "simulator: {logging_period: 2}",
+        ["simulator.logging_period", "simulator.duration (1.1 s)", "2"],
+    ),
+    (
+        "sensing: {torque_delay: true}",
+        ["sensing.torque_delay", "sampled loop", "controller.period 0.0"],
+    ),
 ]
 
 
@@ -254,3 +278,177 @@ def test_an_invalid_file_is_named_in_the_error(tmp_path):
     path.write_text("observer: {K_I: [1, 2]}\n")
     with pytest.raises(ScenarioError, match=r"bad\.yaml: scenario field 'observer"):
         load_scenario(path)
+
+
+def test_a_scalar_for_a_vector_says_what_to_write_and_that_works():
+    base = load_scenario("no_relaxation")
+    with pytest.raises(ScenarioError) as info:
+        apply_overrides(base, ["observer.K_I=1e6"])
+    message = str(info.value)
+    assert message.startswith("override 'observer.K_I=1e6': ")
+    assert "7 values" in message
+    hint = message.split("write ")[-1]
+    assert hint == "[1e6, 1e6, 1e6, 1e6, 1e6, 1e6, 1e6]"
+    assert apply_overrides(base, [f"observer.K_I={hint}"]).observer.K_I == [1e6] * 7
+
+
+def test_overrides_are_one_pass_over_the_scenario():
+    base = load_scenario("task_abort")
+    s = apply_overrides(
+        base,
+        [
+            "supervisor.r_abort=6",
+            "observer={period: 1e-3}",
+            "observer.friction=true",
+            "controller.period=1e-3",
+            "supervisor.r_abort=7",  # a later override of a field wins
+            "supervisor.r_relax=",  # an empty value is null
+        ],
+    )
+    assert s.supervisor.r_abort == 7.0 and s.supervisor.r_relax is None
+    assert s.observer.period == 1e-3 and s.observer.friction
+    assert s.observer.K_I == base.observer.K_I  # the section's other fields stay
+    assert s.controller.period == 1e-3
+    assert (base.supervisor.r_abort, base.observer.period) == (4.0, 0.0)
+
+
+@pytest.mark.parametrize(
+    "overrides, owner",
+    [
+        (["supervisor.r_relax=3", "supervisor.r_abort=2"], "supervisor.r_abort=2"),
+        (["simulator.duration=0.5", "observer.K_I=[1,2]"], "observer.K_I=[1,2]"),
+        (["observer={K_I: 3}"], "observer={K_I: 3}"),
+        (["nothing.here=1"], "nothing.here=1"),
+    ],
+)
+def test_an_override_error_names_the_override(overrides, owner):
+    with pytest.raises(ScenarioError) as info:
+        apply_overrides(load_scenario("no_relaxation"), overrides)
+    assert str(info.value).startswith(f"override {owner!r}: scenario field ")
+
+
+def test_validation_returns_a_normalised_copy_and_leaves_its_input():
+    import copy
+
+    import numpy as np
+
+    from lwr_safety.scenario import validate_scenario
+
+    s = load_scenario("no_relaxation")
+    s.robot.q0 = np.array(s.robot.q0)
+    s.trajectory.direction = (1, 0, 0)
+    s.simulator.duration = np.float64(0.5)
+    s.sensing.seed = np.int64(3)
+    s.obstacle.enabled = np.bool_(False)
+    before = copy.deepcopy(s)
+    checked = validate_scenario(s)
+    assert checked is not s and checked.robot is not s.robot
+    assert checked.robot.q0 == list(before.robot.q0)
+    assert checked.trajectory.direction == [1.0, 0.0, 0.0]
+    assert type(checked.simulator.duration) is float
+    assert type(checked.sensing.seed) is int and checked.sensing.seed == 3
+    assert checked.obstacle.enabled is False
+    # The input holds what it held.
+    assert isinstance(s.robot.q0, np.ndarray)
+    assert (s.robot.q0 == before.robot.q0).all()
+    assert s.trajectory.direction == (1, 0, 0)
+    assert type(s.sensing.seed) is np.int64
+    # The copy shares no list with the input.
+    checked.supervisor.r_low[0] = 99.0
+    assert s.supervisor.r_low[0] == before.supervisor.r_low[0]
+
+
+def test_every_default_field_reads_back_through_drakes_loader(tmp_path):
+    # Every section's field types are types (not postponed annotations),
+    # which yaml_load_typed needs; a changed value in each section reads back.
+    s = apply_overrides(
+        Scenario(),
+        [
+            "robot.v0=[0, 0, 0, 0, 0, 0, 0.1]",
+            "obstacle.radius=0.05",
+            "trajectory.start=[0.1, 0.2, 0.3]",
+            "observer.friction=true",
+            "controller.saturate=false",
+            "supervisor.r_relax=3",
+            "estimator.spacing=0.02",
+            "simulator.integrator=radau3",
+            "sensing.encoder_resolution=1e-5",
+            "model_error.seed=4",
+        ],
+    )
+    path = tmp_path / "all.yaml"
+    path.write_text(scenario_to_yaml(s))
+    loaded = load_scenario(path)
+    assert loaded == s and loaded != Scenario()
+
+
+def test_each_rule_kind_of_a_field_is_checked_with_its_name():
+    import dataclasses as dc
+
+    from lwr_safety.config_fields import (
+        PER_JOINT,
+        ConfigError,
+        checked,
+        field,
+        get_field,
+    )
+
+    @dc.dataclass
+    class Inner:
+        gains: list[float] = field([1.0, 2.0], length=PER_JOINT, positive=True)
+        offset: list[float] = field([], length=(0, 3))
+        mode: str = field("a", choices=("a", "b"))
+        rate: float = field(0.0, nonnegative=True)
+        scale: float = 1.0
+
+    @dc.dataclass
+    class Outer:
+        inner: Inner = dc.field(default_factory=Inner)
+
+    assert checked(Outer(), joints=2) == Outer()
+    assert get_field(Outer(), "inner.mode") == "a"
+    assert get_field(Outer(), "inner.nothing") is None
+    for name, value, words in [
+        ("gains", [1.0, 2.0, 3.0], ["expected 2 values", "got 3"]),
+        ("gains", [1.0, 0.0], ["every value must be > 0"]),
+        ("offset", [1.0], ["expected 0 or 3 values"]),
+        ("mode", "c", ["'c' is not one of a, b"]),
+        ("rate", -1.0, ["must be >= 0", "-1.0"]),
+        ("scale", float("inf"), ["must be finite"]),
+        ("scale", "1", ["expected a number", "'1'"]),
+        ("mode", 1, ["expected a string"]),
+    ]:
+        bad = Outer(inner=dc.replace(Inner(), **{name: value}))
+        with pytest.raises(ConfigError) as info:
+            checked(bad, "outer", joints=2)
+        assert info.value.field == f"outer.inner.{name}"
+        for word in [f"field 'outer.inner.{name}'", *words]:
+            assert word in str(info.value), str(info.value)
+    # Without the joint count, a per-joint vector's length is not checked.
+    assert checked(Outer(inner=Inner(gains=[1.0] * 5))).inner.gains == [1.0] * 5
+
+
+def test_the_simulator_section_is_drakes_simulator_config():
+    from pydrake.systems.analysis import (
+        ApplySimulatorConfig,
+        ExtractSimulatorConfig,
+        Simulator,
+    )
+    from pydrake.systems.primitives import ConstantVectorSource
+
+    s = apply_overrides(
+        Scenario(),
+        [
+            "simulator.integrator=radau3",
+            "simulator.accuracy=1e-5",
+            "simulator.max_step=2e-3",
+        ],
+    )
+    simulator = Simulator(ConstantVectorSource([1.0]))
+    ApplySimulatorConfig(s.simulator.drake_config(), simulator)
+    # What Drake reads back from the integrator it made.
+    extracted = ExtractSimulatorConfig(simulator)
+    assert extracted.integration_scheme == "radau3"
+    assert extracted.max_step_size == 2e-3
+    assert extracted.accuracy == 1e-5
+    assert extracted.use_error_control

@@ -58,6 +58,21 @@ def test_build_diagram_validates_the_scenario():
         build_diagram(short(), meshcat=object())
 
 
+def test_simulate_runs_a_checked_copy_and_leaves_the_scenario():
+    s = short()
+    s.observer.K_I = np.full(7, 100.0)
+    s.trajectory.direction = (0.0, 1.0, 0.0)
+    s.trajectory.rest_before = 0
+    result = simulate(s)
+    assert isinstance(s.observer.K_I, np.ndarray)
+    assert s.trajectory.direction == (0.0, 1.0, 0.0)
+    assert result.scenario.observer.K_I == [100.0] * 7
+    assert result.scenario.trajectory.direction == [0.0, 1.0, 0.0]
+    # The reference follows the direction it was given: +y, not x or z.
+    step = result.logs["x_desired"][-1, :3] - result.logs["x_desired"][0, :3]
+    assert step[1] > 1e-4 and abs(step[0]) < 1e-12 and abs(step[2]) < 1e-12
+
+
 def test_a_line_out_of_reach_is_refused_before_the_run():
     s = apply_overrides(short(), ["trajectory.length=5"])
     with pytest.raises(ScenarioError, match=r"trajectory\.length.*beyond the arm's"):
