@@ -58,7 +58,7 @@ import time
 import timeit
 
 import numpy as np
-from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
@@ -301,8 +301,7 @@ def run_from_start(diagram, plant, arm, scenario):
     plant_context = plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
     plant.SetPositions(plant_context, arm, scenario.robot.q0)
     plant.SetVelocities(plant_context, arm, scenario.robot.v0)
-    ResetIntegratorFromFlags(simulator, sim_config.integrator, sim_config.max_step)
-    simulator.get_mutable_integrator().set_target_accuracy(sim_config.accuracy)
+    ApplySimulatorConfig(sim_config.drake_config(), simulator)
     start = time.perf_counter()
     simulator.Initialize()
     simulator.AdvanceTo(sim_config.duration)
@@ -337,8 +336,7 @@ def leaf_costs(
     root = simulator.get_mutable_context()
     set_initial_state(diagram, parts, root, scenario)
     sim_config = scenario.simulator
-    ResetIntegratorFromFlags(simulator, sim_config.integrator, sim_config.max_step)
-    simulator.get_mutable_integrator().set_target_accuracy(sim_config.accuracy)
+    ApplySimulatorConfig(sim_config.drake_config(), simulator)
     simulator.Initialize()
     simulator.AdvanceTo(t_contact)
 
