@@ -211,9 +211,8 @@ def _type_name(tp, optional: bool, metadata, joints) -> str:
     elif dc.is_dataclass(tp):
         text = "a mapping of fields"
     else:
-        text = {float: "a number", int: "an integer", bool: "true or false"}.get(
-            tp, "a string"
-        )
+        names = {float: "a number", int: "an integer", bool: "true or false"}
+        text = names.get(tp, "a string" if tp is str else f"a {tp.__name__}")
     return f"{text} or null" if optional else text
 
 
