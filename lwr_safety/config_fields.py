@@ -173,6 +173,86 @@ def yaml_error(
     return None
 
 
+def load_typed(schema, text: str, data, defaults, *, joints: int | None = None):
+    """Drake's ``yaml_load_typed`` of ``text`` over ``defaults``, errors naming fields.
+
+    Args:
+        schema: the dataclass read.
+        text: the YAML document.
+        data: the same document as plain data (``yaml_load_data``); None
+            for an empty one.
+        defaults: the instance whose fields the document does not set are kept.
+        joints: the arm's joint count, for the expected vector lengths.
+
+    Raises:
+        ConfigError: naming the first refused field (:func:`yaml_kind_error`,
+            :func:`yaml_error`), or with Drake's own message when no one
+            field is at fault.
+    """
+    error = yaml_kind_error(schema, data, joints=joints)
+    if error is None:
+        try:
+            return yaml_load_typed(
+                schema=schema,
+                data=text if data is not None else "{}",
+                defaults=defaults,
+            )
+        except Exception as e:  # noqa: BLE001 - any refusal of Drake's loader.
+            error = yaml_error(schema, data, joints=joints) or ConfigError(str(e))
+    raise error
+
+
+def yaml_kind_error(
+    schema, data, name: str = "", *, joints: int | None = None
+) -> ConfigError | None:
+    """A YAML value of the wrong kind that Drake's loader would still take.
+
+    Drake's loader iterates over whatever it is given for a list, so that
+    ``K_I: '5555555'`` would read as seven 5.0s, and converts text to a
+    flag or a float to an integer; each is refused here, before loading.
+
+    Returns:
+        The error for the first such field, naming it; None when there is none.
+    """
+    if not isinstance(data, Mapping):
+        return None
+    hints = _hints(schema)
+    fields = {f.name: f for f in dc.fields(schema)}
+    for key, value in data.items():
+        if key not in fields or value is None:
+            continue
+        path = _join(name, str(key))
+        tp, optional = _unwrap(hints[key])
+        if dc.is_dataclass(tp):
+            error = yaml_kind_error(tp, value, path, joints=joints)
+        elif typing.get_origin(tp) is list:
+            ok = isinstance(value, list) and all(_is_number_text(v) for v in value)
+            error = (
+                None
+                if ok
+                else _type_error(
+                    path, tp, optional, value, fields[key].metadata, joints
+                )
+            )
+        else:
+            ok = {
+                bool: lambda v: isinstance(v, bool),
+                int: lambda v: isinstance(v, int) and not isinstance(v, bool),
+                float: _is_number_text,
+                str: lambda v: isinstance(v, str),
+            }.get(tp, lambda v: True)(value)
+            error = (
+                None
+                if ok
+                else _type_error(
+                    path, tp, optional, value, fields[key].metadata, joints
+                )
+            )
+        if error is not None:
+            return error
+    return None
+
+
 @functools.cache
 def _hints(cls) -> dict:
     return typing.get_type_hints(cls)

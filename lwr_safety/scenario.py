@@ -18,7 +18,7 @@ from pathlib import Path
 
 from pydrake.common import yaml
 
-from lwr_safety.config_fields import ConfigError, checked, field_error, yaml_error
+from lwr_safety.config_fields import ConfigError, checked, field_error, load_typed
 
 # The configs live beside their parts; "X as X" also exports a name from here.
 from lwr_safety.model_error import JUBIEN_COULOMB as JUBIEN_COULOMB
@@ -148,14 +148,9 @@ def _load(text: str, defaults: Scenario) -> Scenario:
     """``defaults`` with the YAML ``text`` read over it (not yet validated)."""
     data = _data(text)
     try:
-        return yaml.yaml_load_typed(
-            schema=Scenario, data=text if data is not None else "{}", defaults=defaults
-        )
-    except Exception as e:  # noqa: BLE001 - any refusal of Drake's loader.
-        error = yaml_error(Scenario, data, joints=NUM_JOINTS)
-        if error is None:
-            raise ScenarioError(str(e)) from None
-        raise ScenarioError(f"scenario {error}", error.field) from None
+        return load_typed(Scenario, text, data, defaults, joints=NUM_JOINTS)
+    except ConfigError as e:
+        raise ScenarioError(f"scenario {e}" if e.field else str(e), e.field) from None
 
 
 def _parse(text: str, source: str, defaults: Scenario) -> Scenario:

@@ -114,6 +114,13 @@ BAD = [
     ("observer: null", ["'observer'", "null is not allowed", "mapping of fields"]),
     ("observer: 3", ["'observer'", "mapping of fields", "3"]),
     ("name: [1]", ["'name'", "a string"]),
+    # Kinds that Drake's loader would convert rather than refuse.
+    ("observer: {K_I: '5555555'}", ["observer.K_I", "list of numbers", "5555555"]),
+    ("observer: {K_I: {a: 1}}", ["observer.K_I", "list of numbers", "'a'"]),
+    ("observer: {K_I: [1, 1, 1, 1, 1, 1, x]}", ["observer.K_I", "list of numbers"]),
+    ("estimator: {enabled: 'true'}", ["estimator.enabled", "true or false"]),
+    ("sensing: {seed: 1.0}", ["sensing.seed", "an integer", "1.0"]),
+    ("name: 3", ["'name'", "a string", "3"]),
     ("[1, 2]", ["<top>", "mapping of fields"]),
     (
         "observer: {K_I: 50}",
