@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from lwr_safety.metrics import Metrics
+from lwr_safety.modes import Mode, Transition
 from lwr_safety.output import atomic_folder
 from lwr_safety.scenario import (
     Scenario,
@@ -35,11 +36,11 @@ class SimulationResult:
         logs: evenly sampled arrays, shaped (N,) or (N, k); see the README
             for the keys and units (``time`` in s, ``q`` in rad, ``tau`` in
             Nm, ``contact_force`` in N, ``x`` in m and rad, ``mode`` codes...).
-        transitions: the supervisor's mode changes, as dicts with ``time``
-            (s), ``from``, ``to`` (mode names), ``joint`` (1-based), ``value``
-            (Nm) and ``cause``.
-        metrics: numbers computed from the logs (see
-            :func:`lwr_safety.metrics.compute_metrics`).
+        transitions: the supervisor's mode changes
+            (:class:`lwr_safety.modes.Transition`), in time order.
+        metrics: numbers computed from the logs
+            (:class:`lwr_safety.metrics.Metrics`); None for a failed run
+            whose metrics could not be computed.
         stats: how the run went: wall time (s), real-time factor, integrator
             steps and derivative evaluations.
         partial: True for a run that stopped before ``simulator.duration``
@@ -49,22 +50,19 @@ class SimulationResult:
 
     scenario: Scenario
     logs: dict[str, np.ndarray]
-    transitions: list[dict]
-    metrics: dict
+    transitions: list[Transition]
+    metrics: Metrics | None
     stats: dict
     partial: bool = False
     error: str | None = None
-
-    def __post_init__(self):
-        # Renamed metric keys keep reading, with a DeprecationWarning.
-        if isinstance(self.metrics, dict) and not isinstance(self.metrics, Metrics):
-            self.metrics = Metrics(self.metrics)
 
     def save(self, path, force: bool = False) -> Path:
         """Writes the result into the folder ``path``, atomically.
 
         The folder holds ``logs.npz`` (numpy arrays), ``result.json``
-        (metrics, transitions, stats, and ``partial`` and ``error``) and
+        (metrics, transitions, stats, and ``partial`` and ``error``, in
+        their JSON forms :meth:`Metrics.as_dict` and
+        :meth:`Transition.as_dict`) and
         ``scenario.yaml`` (the scenario that made it): all readable without
         this package. The files are written into a temporary folder beside
         ``path``, renamed to ``path`` at the end (see
@@ -89,8 +87,8 @@ class SimulationResult:
             "scenario": self.scenario.name,
             "partial": bool(self.partial),
             "error": self.error,
-            "metrics": self.metrics,
-            "transitions": self.transitions,
+            "metrics": {} if self.metrics is None else self.metrics.as_dict(),
+            "transitions": [t.as_dict() for t in self.transitions],
             "stats": self.stats,
         }
         with atomic_folder(folder, force=force) as tmp:
@@ -103,6 +101,10 @@ class SimulationResult:
     def load(cls, path) -> "SimulationResult":
         """Reads a result written by :meth:`save`; never unpickles.
 
+        The logs of a result saved without ``gravity_torque`` get it,
+        computed from the saved scenario's arm model
+        (:func:`model_gravity_torques`).
+
         Raises:
             ResultFileError: a missing, truncated or malformed file, or an
                 invalid saved scenario, naming the file and the problem.
@@ -113,16 +115,74 @@ class SimulationResult:
             raise ResultFileError(f"result folder '{folder}': {what}")
         logs = _load_logs(folder / LOGS_FILE)
         scenario = _load_scenario_file(folder / SCENARIO_FILE)
-        payload = _load_payload(folder / RESULT_FILE)
+        path = folder / RESULT_FILE
+        payload = _load_payload(path)
+        if "gravity_torque" not in logs and "q" in logs:
+            logs["gravity_torque"] = model_gravity_torques(scenario, logs["q"])
         return cls(
             scenario=scenario,
             logs=logs,
-            transitions=payload["transitions"],
-            metrics=payload["metrics"],
+            transitions=[
+                transition_from_dict(t, f"result file '{path}'")
+                for t in payload["transitions"]
+            ],
+            metrics=_metrics(payload["metrics"], path),
             stats=payload["stats"],
             partial=payload.get("partial", False),
             error=payload.get("error"),
         )
+
+
+def transition_from_dict(data, where: str = "transition") -> Transition:
+    """A :class:`Transition` from its JSON form (:meth:`Transition.as_dict`).
+
+    Raises:
+        ResultFileError: a missing or malformed entry, named with ``where``.
+    """
+    keys = ("time", "from", "to", "joint", "value", "cause")
+    if not isinstance(data, dict) or any(k not in data for k in keys):
+        raise ResultFileError(
+            f"{where}: a transition must be an object with {', '.join(keys)}; "
+            f"got {data!r}"
+        )
+    try:
+        return Transition(
+            time=float(data["time"]),
+            from_mode=Mode[data["from"]],
+            to_mode=Mode[data["to"]],
+            joint=int(data["joint"]) - 1,
+            value=float(data["value"]),
+            cause=str(data["cause"]),
+        )
+    except (KeyError, TypeError, ValueError):
+        names = ", ".join(m.name for m in Mode)
+        raise ResultFileError(
+            f"{where}: bad transition {data!r} (the modes are {names})"
+        ) from None
+
+
+def _metrics(data: dict, path: Path) -> Metrics | None:
+    if not data:
+        return None  # a failed run whose metrics could not be computed
+    try:
+        return Metrics.from_dict(data)
+    except (KeyError, TypeError, ValueError) as e:
+        raise ResultFileError(
+            f"result file '{path}': bad 'metrics' entry: {type(e).__name__}: {e}"
+        ) from None
+
+
+def model_gravity_torques(scenario: Scenario, q) -> np.ndarray:
+    """g(q) (Nm) of the scenario's arm model at each row of ``q``, (N, n).
+
+    The model the robot's own systems use (with the scenario's model error):
+    the ``gravity_torque`` that :func:`lwr_safety.simulation.simulate` logs.
+    """
+    from lwr_safety.metrics import gravity_torques
+    from lwr_safety.model_error import robot_model
+    from lwr_safety.plant import make_arm_plant
+
+    return gravity_torques(make_arm_plant(*robot_model(scenario)), q)
 
 
 def _load_logs(path: Path) -> dict[str, np.ndarray]:

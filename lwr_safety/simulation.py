@@ -10,9 +10,8 @@ import numpy as np
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import Context, Diagram, EventStatus
 
-from lwr_safety import dynamics
 from lwr_safety.diagram import DiagramParts, build_diagram, check_meshcat
-from lwr_safety.metrics import compute_metrics
+from lwr_safety.metrics import compute_metrics, gravity_torques
 from lwr_safety.results import SimulationResult
 from lwr_safety.scenario import Scenario, ScenarioError, as_scenario
 from lwr_safety.setup_checks import STRETCHED_ELBOW, check_reach, check_setup
@@ -117,6 +116,8 @@ def _logs(parts: DiagramParts, context: Context) -> dict[str, np.ndarray]:
     for name in ("tau_applied", "threshold"):
         if name in data:
             logs[name] = data[name]
+    # g(q) of the robot's own arm model, for the torque plots and metrics.
+    logs["gravity_torque"] = gravity_torques(parts.arm_plant, logs["q"])
     return logs
 
 
@@ -364,20 +365,10 @@ def _result(simulator, parts, context, scenario, wall, error=None):
     """The result of the run so far (partial when ``error`` is given)."""
     sim = scenario.simulator
     logs = _logs(parts, context)
-    transitions = [
-        t.as_dict()
-        for t in parts.supervisor.transitions(
-            parts.supervisor.GetMyContextFromRoot(context)
-        )
-    ]
-    metrics = compute_metrics(logs, transitions, r_low=scenario.supervisor.r_low)
-    # The steady torque against gravity at the final configuration (Nm).
-    arm_context = parts.arm_plant.CreateDefaultContext()
-    parts.arm_plant.SetPositions(arm_context, logs["q"][-1])
-    g_final = dynamics.gravity(parts.arm_plant, arm_context)
-    metrics["final_torque_minus_gravity"] = float(
-        np.max(np.abs(logs["tau"][-1] - g_final))
+    transitions = list(
+        parts.supervisor.transitions(parts.supervisor.GetMyContextFromRoot(context))
     )
+    metrics = compute_metrics(logs, transitions, r_low=scenario.supervisor.r_low)
     stats = _stats(simulator, wall, sim.duration)
     if error is not None:
         reached = float(context.get_time())
@@ -427,7 +418,7 @@ def _failure(
                 scenario=scenario,
                 logs=logs,
                 transitions=[],
-                metrics={},
+                metrics=None,
                 stats={"wall_time": wall, "time_reached": t},
                 partial=True,
                 error=message,
