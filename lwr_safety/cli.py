@@ -48,7 +48,8 @@ import threading
 import warnings
 from pathlib import Path
 
-from lwr_safety.output import check_writable_target, safe_name
+from lwr_safety.formatting import format_metrics, format_transitions, format_value
+from lwr_safety.output import check_writable_target, ensure_writable_dir, safe_name
 from lwr_safety.scenario import (
     ScenarioError,
     apply_overrides,
@@ -57,102 +58,15 @@ from lwr_safety.scenario import (
     scenario_dir,
     scenario_names,
 )
+from lwr_safety.simulation import SimulationFailedError, simulate
 
 PROG = "lwr-safety"
 EXIT_USAGE = 2
 EXIT_FAILURE = 1
 
-METRIC_UNITS = {
-    "peak_contact_force": "N",
-    "peak_contact_force_time": "s",
-    "contact_speed_at_peak_impact": "m/s",
-    "contact_speed_at_peak_force": "m/s",
-    "max_contact_speed_at_peak_impact": "m/s",
-    "max_contact_speed": "m/s",
-    "approach_speed_at_peak_impact": "m/s",
-    "first_detection_time": "s",
-    "max_detection_delay": "s",
-    "max_detection_delay_from_threshold": "s",
-    "peak_orientation_angle_deg": "deg",
-    "peak_position_error": "m",
-    "final_position_error": "m",
-    "peak_orientation_error_rpy_norm_deg": "deg",
-    "final_orientation_error_rpy_norm_deg": "deg",
-    "peak_orientation_geodesic_deg": "deg",
-    "final_orientation_geodesic_deg": "deg",
-    "peak_residual": "Nm",
-    "peak_contact_torque": "Nm",
-    "abort_time": "s",
-    "rest_time": "s",
-    "rest_time_relative": "s",
-    "abort_residual": "Nm",
-    "final_joint_speed": "rad/s",
-    "final_torque_minus_gravity": "Nm",
-}
-"""The unit of each metric of :func:`lwr_safety.metrics.compute_metrics`."""
-
 
 class UsageError(Exception):
     """A command line that cannot run as given (exit status 2)."""
-
-
-def _format_value(value) -> str:
-    if value is None:
-        return "-"
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    if isinstance(value, float):
-        return f"{value:.4g}"
-    if isinstance(value, list):
-        if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
-            return "[" + ", ".join(f"{v:.3g}" for v in value) + "]"
-        return ", ".join(str(v) for v in value) if value else "-"
-    return str(value)
-
-
-def format_metrics(metrics: dict) -> str:
-    """The metrics of one run as a readable two-column table, then the impacts."""
-    rows = []
-    for key, value in metrics.items():
-        if key == "impacts":
-            continue
-        unit = METRIC_UNITS.get(key, "")
-        text = _format_value(value)
-        if unit and value is not None:
-            text = f"{text} {unit}"
-        rows.append((key, text))
-    width = max(len(k) for k, _ in rows) if rows else 0
-    lines = [f"  {k:<{width}}  {v}" for k, v in rows]
-    impacts = metrics.get("impacts") or []
-    if impacts:
-        lines.append("")
-        lines.append("  impacts:")
-        lines.append(
-            f"  {'#':>3}  {'start [s]':>9}  {'end [s]':>8}  {'peak [N]':>8}  "
-            f"{'speed [m/s]':>11}  links"
-        )
-        for k, i in enumerate(impacts, start=1):
-            lines.append(
-                f"  {k:>3}  {i['start']:>9.3f}  {i['end']:>8.3f}  "
-                f"{i['peak_force']:>8.2f}  {i['speed']:>11.3f}  {', '.join(i['links'])}"
-            )
-    return "\n".join(lines)
-
-
-def format_transitions(transitions: list[dict]) -> str:
-    """The supervisor's mode changes, one line each."""
-    if not transitions:
-        return "  (none)"
-    lines = []
-    for t in transitions:
-        joint = t.get("joint")
-        value = t.get("value")
-        why = t.get("cause", "")
-        where = ""
-        if joint is not None and value is not None:
-            where = f" (r_{joint} = {value:.3g} Nm)"
-        lines.append(f"  t = {t['time']:.3f} s  {t['from']} -> {t['to']}{where}  {why}")
-    return "\n".join(lines)
 
 
 def _load_named(text: str):
@@ -185,8 +99,6 @@ def _cmd_list(args) -> int:
 
 
 def _cmd_simulate(args) -> int:
-    from lwr_safety.reproduce import ensure_writable_dir
-
     scenario = apply_overrides(_load_named(args.scenario), args.overrides)
     out = Path(args.out) if args.out else Path("results") / safe_name(scenario.name)
     html = Path(args.html) if args.html else None
@@ -195,9 +107,6 @@ def _cmd_simulate(args) -> int:
     check_writable_target(out, force=args.force)
     if html is not None:
         ensure_writable_dir(html.parent if str(html.parent) else Path("."))
-    # Imported only now: a bad input is reported before Drake's diagram loads.
-    from lwr_safety.simulation import SimulationFailedError, simulate
-
     meshcat = None
     if args.meshcat:
         from pydrake.geometry import Meshcat
@@ -228,7 +137,7 @@ def _cmd_simulate(args) -> int:
     stats = result.stats
     print(
         f"\n  {stats['wall_time']:.2f} s wall, real-time factor "
-        f"{_format_value(stats.get('real_time_factor'))}, {stats['steps']} steps"
+        f"{format_value(stats.get('real_time_factor'))}, {stats['steps']} steps"
     )
     print(f"saved in {folder}")
     if html is not None:
@@ -355,10 +264,8 @@ def _cmd_campaign_isolation(args) -> int:
     for key, target in summary["targets"].items():
         verdict = {True: "met", False: "NOT met", None: "no data"}[target["met"]]
         value = target["value"]
-        shown = "-" if value is None else f"{value:.4g}"
-        print(
-            f"  {key}: {shown} (target {TARGETS[key][0]} {TARGETS[key][1]}) {verdict}"
-        )
+        op, bound = TARGETS[key]
+        print(f"  {key}: {format_value(value)} (target {op} {bound}) {verdict}")
     print(f"table in {out / 'isolation.csv'}, summary in {out / 'summary.json'}")
     return 0
 

@@ -241,13 +241,22 @@ class Metrics(_JsonView):
         """``dict.get`` on the JSON form, a renamed key read under its new name."""
         return self.as_dict().get(_new_name(key), default)
 
+    @property
+    def missing(self) -> frozenset:
+        """The metrics that a loaded JSON form lacked (None here, absent there)."""
+        return getattr(self, "_missing", frozenset())
+
     def as_dict(self) -> dict:
         """The JSON form, as in ``result.json`` and ``metrics.json``.
 
-        Impacts as dicts, tuples as lists, modes by name.
+        Impacts as dicts, tuples as lists, modes by name; the metrics
+        :attr:`missing` from a loaded form stay absent, and its entries
+        that are no metric are kept.
         """
         out = {}
         for f in dc.fields(self):
+            if f.name in self.missing:
+                continue
             value = getattr(self, f.name)
             if f.name == "impacts":
                 value = [impact.as_dict() for impact in value]
@@ -256,7 +265,6 @@ class Metrics(_JsonView):
             elif isinstance(value, tuple):
                 value = list(value)
             out[f.name] = value
-        # Entries of a loaded JSON form that are no field, kept as they were.
         out.update(getattr(self, "_extra", {}))
         return out
 
@@ -265,7 +273,8 @@ class Metrics(_JsonView):
         """Metrics from their JSON form (e.g. a saved ``result.json``).
 
         The old names of :data:`RENAMED_KEYS` are read under the new ones; a
-        metric missing there (a result saved by an older version) is None.
+        metric missing there (a result saved by an older version) is None
+        and listed in :attr:`missing`.
         """
         data = dict(data)
         for old, new in RENAMED_KEYS.items():
@@ -279,6 +288,9 @@ class Metrics(_JsonView):
             known[name] = tuple(known[name] or ())
         metrics = cls(**known)
         object.__setattr__(metrics, "_extra", extra)
+        object.__setattr__(
+            metrics, "_missing", frozenset(k for k in known if k not in data)
+        )
         return metrics
 
 

@@ -278,6 +278,22 @@ def check_writable_target(target, force: bool = False) -> Path:
     return folder
 
 
+def ensure_writable_dir(path) -> Path:
+    """Creates the folder ``path`` if needed and checks that it is writable.
+
+    Raises:
+        OSError: the folder cannot be created or written (e.g. it is a file,
+            or permission is denied), with a message naming it.
+    """
+    folder = Path(path)
+    if folder.exists() and not folder.is_dir():
+        raise OSError(
+            errno.ENOTDIR, f"output folder '{folder}' exists and is not a folder"
+        )
+    probe_writable(folder, folder)
+    return folder
+
+
 def probe_writable(folder: Path, shown) -> None:
     """Creates ``folder`` if needed and writes (then removes) a file in it.
 

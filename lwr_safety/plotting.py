@@ -1,11 +1,12 @@
-"""Plots of one run, laid out like the paper's Figs. 2-12.
+"""Plots of one run, laid out like the paper's Figs. 2-12, and of a study.
 
-Every function takes a :class:`~lwr_safety.results.SimulationResult` and
-returns a ``matplotlib.figure.Figure`` (made without pyplot, so it works in
+Every function but :func:`plot_sweep` (the rows of a study) takes a
+:class:`~lwr_safety.results.SimulationResult`; each returns a
+``matplotlib.figure.Figure`` (made without pyplot, so it works in
 scripts, tests and notebooks alike; a notebook shows a returned figure).
 Common to all of them:
 
-- the impact intervals (``result.metrics["impacts"]``: contact force above
+- the impact intervals (``result.metrics.impacts``: contact force above
   :data:`lwr_safety.metrics.IMPACT_FORCE_THRESHOLD`) are shaded;
 - the supervisor's mode is a coloured band along the top of each axes
   (orange REACTING, purple RELAXED, red ABORTED; none while NOMINAL) and each
@@ -23,18 +24,24 @@ Artists that tests look for carry a ``gid``: ``"r_low"``, ``"r_relax"``,
 (g(q) beside the torques), ``"limit"`` (effort limits, drawn when reached).
 """
 
+import math
+from collections.abc import Sequence
+
 import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
 from lwr_safety import paper
+from lwr_safety.formatting import UNITS, format_value
 from lwr_safety.metrics import (
     filtered_contact_torque,
     orientation_error,
     position_error,
 )
 from lwr_safety.modes import Mode
+from lwr_safety.study.specs import ISO_CAVEAT, ISO_TS_15066_UPPER_ARM_ELBOW, _check_list
+from lwr_safety.study.tables import _check_rows
 
 MODE_COLORS = {
     Mode.NOMINAL: "0.55",
@@ -80,15 +87,13 @@ def _window_mask(time, window):
 
 def _decorate(ax, result, window=None) -> None:
     """Shades the impacts and marks the mode changes on one axes."""
-    for impact in result.metrics.get("impacts", []):
-        if window is not None and (
-            impact["end"] < window[0] or impact["start"] > window[1]
-        ):
+    for impact in _impacts(result):
+        if window is not None and (impact.end < window[0] or impact.start > window[1]):
             continue
         # An impact of one sample is still shown, a logging period wide.
-        end = max(impact["end"], impact["start"] + _period(result))
+        end = max(impact.end, impact.start + _period(result))
         ax.axvspan(
-            impact["start"],
+            impact.start,
             end,
             color=IMPACT_COLOR,
             alpha=0.8,
@@ -97,12 +102,12 @@ def _decorate(ax, result, window=None) -> None:
             gid="impact",
         )
     for transition in result.transitions:
-        t = transition["time"]
+        t = transition.time
         if window is not None and not window[0] <= t <= window[1]:
             continue
         ax.axvline(
             t,
-            color=MODE_COLORS[Mode[transition["to"]]],
+            color=MODE_COLORS[transition.to_mode],
             lw=0.9,
             ls=":",
             zorder=1,
@@ -115,6 +120,11 @@ def _decorate(ax, result, window=None) -> None:
     else:
         time = _time(result)
         ax.set_xlim(time[0], time[-1])
+
+
+def _impacts(result) -> tuple:
+    """The run's impacts; none for a failed run without metrics."""
+    return () if result.metrics is None else result.metrics.impacts
 
 
 def _mode_band(ax, result) -> None:
@@ -151,7 +161,7 @@ def _period(result) -> float:
 def _context_handles(result, window=None) -> list:
     """Legend entries for the contact shading, the mode bands and mode changes."""
     handles = []
-    if result.metrics.get("impacts"):
+    if _impacts(result):
         handles.append(Patch(color=IMPACT_COLOR, label="contact (F > 0.1 N)"))
     visited = sorted({Mode(int(m)) for m in np.unique(result.logs["mode"])})
     for mode in visited:
@@ -398,21 +408,6 @@ def _autoscale_to_signal(ax, signal, floor) -> None:
     ax.set_ylim(-1.1 * peak, 1.1 * peak)
 
 
-def _gravity_torques(result) -> np.ndarray:
-    """g(q(t)) (Nm), (N, 7), from the arm-only model of the scenario."""
-    from lwr_safety import dynamics
-    from lwr_safety.plant import make_arm_plant
-
-    plant = make_arm_plant(result.scenario.robot)
-    context = plant.CreateDefaultContext()
-    q = np.asarray(result.logs["q"])
-    g = np.empty_like(q)
-    for k in range(len(q)):
-        plant.SetPositions(context, q[k])
-        g[k] = dynamics.gravity(plant, context)
-    return g
-
-
 def plot_torques(
     result, joints=None, window=None, caption=None, gravity=None
 ) -> Figure:
@@ -423,16 +418,17 @@ def plot_torques(
         joints: the 1-based joints to plot (default all; Fig. 12: 1-3).
         window: the time interval (s) shown, or None for the whole run.
         caption: the title; default the paper's wording.
-        gravity: also draw the gravity torque g(q) (dashed), to compare with
-            the steady torque after an abort; default: when the run aborted.
+        gravity: also draw the gravity torque g(q) (dashed, the logged
+            ``gravity_torque``), to compare with the steady torque after an
+            abort; default: when the run aborted.
     """
     joints = tuple(range(1, 8)) if joints is None else tuple(joints)
     time = _time(result)
     mask = _window_mask(time, window)
     tau = np.asarray(result.logs["tau"])
     if gravity is None:
-        gravity = result.metrics.get("abort_time") is not None
-    g = _gravity_torques(result) if gravity else None
+        gravity = result.metrics is not None and result.metrics.abort_time is not None
+    g = np.asarray(result.logs["gravity_torque"]) if gravity else None
     limits = result.scenario.robot.effort_limits
     fig, axes = _joint_grid(len(joints), extra_panel=False)
     for ax, j in zip(axes, joints, strict=False):
@@ -717,4 +713,130 @@ def plot_contact_estimate(result, window=None) -> Figure:
         f"Contact estimate against the plant (scenario '{result.scenario.name}')",
         fontsize=10,
     )
+    return fig
+
+
+# ---------------------------------------------------------------- studies
+
+DEFAULT_PLOT_KEYS = (
+    "peak_contact_force",
+    "peak_position_error",
+    "peak_orientation_geodesic_deg",
+    "final_position_error",
+)
+"""The metrics :func:`plot_sweep` draws when none are given."""
+
+_FORCE_KEYS = ("peak_contact_force",)
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _numeric(values) -> bool:
+    return all(
+        _is_number(v) and math.isfinite(v) for v in values if v is not None
+    ) and any(v is not None for v in values)
+
+
+def _label(key: str) -> str:
+    unit = UNITS.get(key)
+    return f"{key} [{unit}]" if unit else key
+
+
+def plot_sweep(
+    rows: Sequence[dict], x_key: str = "value", y_keys: Sequence[str] | None = None
+) -> Figure:
+    """One panel per metric against the swept value (or the strategy).
+
+    A numeric x gives lines with markers; any other x (strategy names, null
+    or list values) gives one labelled position per row. Force panels
+    (``peak_contact_force``) carry the ISO/TS 15066 upper arm / elbow limits
+    as horizontal lines (``gid`` ``"iso_transient"`` and
+    ``"iso_quasi_static"``), with the caveat of
+    :data:`ISO_TS_15066_UPPER_ARM_ELBOW` in their legend. Rows where a metric
+    is None are left out of that panel.
+
+    Args:
+        rows: rows from :func:`lwr_safety.study.sweep` or
+            :func:`lwr_safety.study.compare_strategies`.
+        x_key: the row key on the x axis.
+        y_keys: the row keys to plot; :data:`DEFAULT_PLOT_KEYS` if None.
+
+    Returns:
+        A matplotlib Figure (made without pyplot).
+    """
+    rows = _check_rows(rows)
+    if not rows:
+        raise ValueError("plot_sweep: no rows")
+    if y_keys is None:
+        y_keys = list(DEFAULT_PLOT_KEYS)
+    y_keys = _check_list(y_keys, "y_keys", "row keys")
+    known = set().union(*(row.keys() for row in rows))
+    for argument, keys in (("x_key", [x_key]), ("y_keys", y_keys)):
+        unknown = [k for k in keys if k not in known]
+        if unknown:
+            raise ValueError(
+                f"plot_sweep: {argument} {unknown[0]!r} is not a row key; the "
+                f"rows have: {', '.join(sorted(map(str, known)))}"
+            )
+    if not y_keys:
+        raise ValueError("plot_sweep: y_keys is empty")
+    xs = [row.get(x_key) for row in rows]
+    numeric = _numeric(xs)
+    if numeric:
+        positions = [float(x) if x is not None else None for x in xs]
+    else:
+        positions = list(range(len(rows)))
+    fig = Figure(figsize=(7.0, 1.9 * len(y_keys) + 1.0), layout="constrained")
+    axes = fig.subplots(len(y_keys), 1, sharex=True, squeeze=False)[:, 0]
+    for ax, key in zip(axes, y_keys, strict=True):
+        pts = [
+            (p, row.get(key))
+            for p, row in zip(positions, rows, strict=True)
+            if p is not None and _is_number(row.get(key))
+        ]
+        if pts:
+            px, py = zip(*pts, strict=True)
+            ax.plot(px, py, "o-" if numeric else "o", color="tab:blue", gid="metric")
+        if key in _FORCE_KEYS:
+            limits = ISO_TS_15066_UPPER_ARM_ELBOW
+            ax.axhline(
+                limits["transient_force"],
+                color="tab:red",
+                ls="--",
+                gid="iso_transient",
+                label=f"transient {limits['transient_force']:.0f} N",
+            )
+            ax.axhline(
+                limits["quasi_static_force"],
+                color="tab:orange",
+                ls=":",
+                gid="iso_quasi_static",
+                label=f"quasi-static {limits['quasi_static_force']:.0f} N",
+            )
+            ax.set_ylim(bottom=0.0)
+            ax.legend(
+                title="ISO/TS 15066 upper arm/elbow",
+                fontsize="x-small",
+                title_fontsize="x-small",
+                loc="best",
+            )
+        ax.set_ylabel(_label(key), fontsize="small")
+        ax.grid(True, alpha=0.3)
+    if not numeric:
+        axes[-1].set_xticks(
+            positions, [format_value(x, separator=",") for x in xs], rotation=15
+        )
+    field = rows[0].get("field", x_key) if x_key == "value" else x_key
+    axes[-1].set_xlabel(field)
+    scenario = rows[0].get("scenario", "")
+    title = (
+        "reaction strategies on one geometry"
+        if field == "strategy"
+        else f"{scenario}: sweep of {field}"
+    )
+    if any(k in _FORCE_KEYS for k in y_keys):
+        title += "\n" + ISO_CAVEAT
+    fig.suptitle(title, fontsize="small")
     return fig

@@ -1,0 +1,176 @@
+"""Running the paper's tests for a reproduction, and the whole reproduction."""
+
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from lwr_safety.output import (
+    atomic_folder,
+    check_writable_target,
+    ensure_writable_dir,
+    safe_name,
+)
+from lwr_safety.reproduce.claims import PAPER_SCENARIOS
+from lwr_safety.reproduce.report import (
+    COMPARISON_FILE,
+    METRICS_FILE,
+    SECOND_LABEL,
+    animation_file,
+    write_comparison,
+    write_figures,
+    write_metrics_json,
+)
+from lwr_safety.scenario import ScenarioError, apply_overrides, load_scenario
+from lwr_safety.simulation import SimulationFailedError, simulate
+
+HYDROELASTIC_OVERRIDE = "obstacle.contact_model=hydroelastic"
+"""The override that swaps the point-contact sphere for the hydroelastic one."""
+
+
+def _log(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
+
+
+def run_scenarios(
+    out_dir,
+    names: Sequence[str] = PAPER_SCENARIOS,
+    overrides: Sequence[str] = (),
+    html: bool = True,
+    progress: bool = True,
+    log: Callable[[str], None] = _log,
+    force: bool = False,
+) -> dict:
+    """Runs scenarios and saves each result in ``out_dir/<name>/``.
+
+    Each result is saved atomically (:meth:`SimulationResult.save`), in a
+    folder named after the scenario made safe
+    (:func:`lwr_safety.output.safe_name`: nothing is written outside
+    ``out_dir``). Every result folder is checked before the first run.
+
+    Args:
+        out_dir: the output folder.
+        names: the scenarios (names or YAML paths).
+        overrides: ``field=value`` overrides applied to every scenario (e.g.
+            a shorter ``simulator.duration``).
+        html: write each run's HTML animation into ``out_dir``.
+        progress: draw a progress bar of simulated time on stderr.
+        log: where the one-line announcements go.
+        force: replace results already in ``out_dir``.
+
+    Returns:
+        The results, by scenario name, in run order.
+
+    Raises:
+        ScenarioError: a bad name, override or field, before any run.
+        OSError: ``out_dir`` cannot be written, or holds a result for one of
+            the scenarios and ``force`` is False, before any run.
+        lwr_safety.simulation.SimulationFailedError: a run failed; its
+            partial result is saved, marked partial, in its folder.
+    """
+    if isinstance(names, str):
+        raise ScenarioError(
+            f"names must be a list of scenario names or paths, got the text {names!r}"
+        )
+    scenarios = [
+        apply_overrides(load_scenario(name), list(overrides)) for name in names
+    ]
+    folder = ensure_writable_dir(out_dir)
+    for scenario in scenarios:
+        check_writable_target(folder / safe_name(scenario.name), force=force)
+    results = {}
+    for k, scenario in enumerate(scenarios, start=1):
+        log(f"[{k}/{len(scenarios)}] {scenario.name}: {scenario.description}")
+        html_path = folder / animation_file(scenario.name) if html else None
+        result_dir = folder / safe_name(scenario.name)
+        try:
+            result = simulate(scenario, progress=progress, html_path=html_path)
+        except SimulationFailedError as e:
+            if e.result is not None:
+                e.result.save(result_dir, force=force)
+                log(f"      failed {e}; partial result in {result_dir}")
+            raise
+        result.save(result_dir, force=force)
+        stats = result.stats
+        log(
+            f"      {stats['wall_time']:.1f} s wall, {stats['steps']} steps; "
+            f"peak force {result.metrics.peak_contact_force:.1f} N, "
+            f"{result.metrics.num_impacts} impacts"
+        )
+        results[scenario.name] = result
+    return results
+
+
+def reproduce(
+    out_dir,
+    names: Sequence[str] = PAPER_SCENARIOS,
+    overrides: Sequence[str] = (),
+    html: bool = True,
+    progress: bool = True,
+    log: Callable[[str], None] = _log,
+    hydroelastic: bool = True,
+    force: bool = False,
+) -> dict:
+    """Runs the paper's tests and writes figures, metrics, table, animations.
+
+    The folder is written atomically (:func:`lwr_safety.output.atomic_folder`):
+    everything goes into a temporary folder beside ``out_dir``, renamed to
+    ``out_dir`` once the comparison is written, so that an interrupted or
+    failed run leaves ``out_dir`` as it was; a second run into the same
+    folder at the same time is refused.
+
+    Args:
+        out_dir: the output folder (created; its parents too).
+        names: the scenarios to run (default the paper's three).
+        overrides: ``field=value`` overrides applied to every scenario.
+        html: write the HTML animations.
+        progress: draw progress bars on stderr.
+        log: where the per-scenario announcements go.
+        hydroelastic: also run every scenario with the compliant
+            hydroelastic sphere on the same scene (saved in
+            ``out_dir/hydroelastic/``), as two more columns of the
+            comparison, so that a reader sees which claims survive the
+            contact model.
+        force: replace an earlier output in ``out_dir`` (without it, a
+            folder holding one is refused before any run).
+
+    Returns:
+        The results, by scenario name.
+
+    Raises:
+        ScenarioError: a bad name, override or field, before any run.
+        OSError: ``out_dir`` cannot be written, holds an earlier output and
+            ``force`` is False, or another run is writing it.
+    """
+    folder = Path(out_dir)
+    if isinstance(names, str):
+        raise ScenarioError(
+            f"names must be a list of scenario names or paths, got the text {names!r}"
+        )
+    # Every input is checked before the first run.
+    for name in names:
+        apply_overrides(load_scenario(name), list(overrides))
+        if hydroelastic:
+            apply_overrides(load_scenario(name), [*overrides, HYDROELASTIC_OVERRIDE])
+    check_writable_target(folder, force=force)
+    with atomic_folder(folder, force=force) as tmp:
+        results = run_scenarios(
+            tmp, names, overrides, html=html, progress=progress, log=log
+        )
+        second = None
+        if hydroelastic:
+            second = run_scenarios(
+                tmp / SECOND_LABEL,
+                names,
+                [*overrides, HYDROELASTIC_OVERRIDE],
+                html=False,
+                progress=progress,
+                log=log,
+            )
+        figures = write_figures(results, tmp)
+        write_metrics_json(results, tmp, second)
+        write_comparison(results, tmp, second)
+    log(
+        f"wrote {len(figures)} figures, {METRICS_FILE} and {COMPARISON_FILE} "
+        f"in {folder}"
+    )
+    return results
