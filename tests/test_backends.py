@@ -203,8 +203,14 @@ def test_paper_scenarios_same_metrics_on_both_backends(name):
         b: simulate(apply_overrides(load_scenario(name), [f"simulator.backend={b}"]))
         for b in BACKENDS
     }
-    _metrics_close(results["compiled"].metrics, results["drake"].metrics, rtol=1e-4)
-    modes = [[(t["from"], t["to"]) for t in r.transitions] for r in results.values()]
+    _metrics_close(
+        results["compiled"].metrics.as_dict(),
+        results["drake"].metrics.as_dict(),
+        rtol=1e-4,
+    )
+    modes = [
+        [(t.from_mode, t.to_mode) for t in r.transitions] for r in results.values()
+    ]
     assert modes[0] == modes[1]
 
 

@@ -98,7 +98,7 @@ def test_reflex_baseline_applies_eq_9_after_detection():
     scenario = apply_overrides(load_scenario("reflex"), ["simulator.duration=0.43"])
     result = simulate(scenario)
     logs = result.logs
-    assert [t["to"] for t in result.transitions] == ["REFLEX"]
+    assert [t.to_mode for t in result.transitions] == [Mode.REFLEX]
     after = np.flatnonzero(logs["mode"] == Mode.REFLEX)
     assert after.size and np.all(logs["mode"][after[0] :] == Mode.REFLEX)
     plant = make_arm_plant()

@@ -1,13 +1,22 @@
 """Metrics on synthetic logs whose answers are known in closed form."""
 
+import dataclasses as dc
+import inspect
+import json
+import re
+
 import numpy as np
 import pytest
 
+from lwr_safety.formatting import IMPACT_UNITS, UNITS
 from lwr_safety.metrics import (
+    Impact,
+    Metrics,
     compute_metrics,
     filtered_contact_torque,
     find_impacts,
 )
+from lwr_safety.modes import Mode, Transition
 
 DT = 1e-3
 
@@ -87,14 +96,7 @@ def test_errors_wrap_angles_and_rest_time():
     logs["v"][:500, 1] = 1.0
     logs["v"][500:, 1] = 1e-3
     transitions = [
-        {
-            "time": 0.3,
-            "from": "RELAXED",
-            "to": "ABORTED",
-            "joint": 1,
-            "value": 5.0,
-            "cause": "r_CD > r_abort",
-        }
+        Transition(0.3, Mode.RELAXED, Mode.ABORTED, 0, 5.0, "r_CD > r_abort")
     ]
     m = compute_metrics(logs, transitions)
     assert m["peak_orientation_error_rpy_norm_deg"] == pytest.approx(np.degrees(0.02))
@@ -173,8 +175,8 @@ def test_relative_rest_time_and_abort_joint_and_impact():
         logs["contact_force_links"][window, 4] = 20.0
     abort = 0.4105  # between samples: the first sample after it is at 0.411
     transitions = [
-        {"time": 0.2, "from": "NOMINAL", "to": "REACTING", "joint": 2, "value": 3.0},
-        {"time": abort, "from": "RELAXED", "to": "ABORTED", "joint": 1, "value": 4.5},
+        Transition(0.2, Mode.NOMINAL, Mode.REACTING, 1, 3.0, "CD > 1"),
+        Transition(abort, Mode.RELAXED, Mode.ABORTED, 0, 4.5, "r_CD > r_abort"),
     ]
     # Joint 1 decays exponentially from 1 rad/s at the abort (time constant
     # 0.02 s), joint 2 from 0.1 rad/s. Both peak at the first sample after
@@ -187,14 +189,14 @@ def test_relative_rest_time_and_abort_joint_and_impact():
     logs["v"][after, 0] = decay[after]
     logs["v"][after, 1] = -0.1 * decay[after]
     m = compute_metrics(logs, transitions)
-    assert m["abort_joint"] == 1 and m["abort_residual"] == 4.5
-    assert m["abort_impact"] == 2
+    assert m.abort_joint == 1 and m.abort_residual == 4.5  # joint 1, 1-based
+    assert m.abort_impact == 2
     # An abort 10 ms after the second impact's last sample in contact (the
     # residual's lag) still belongs to it; one 50 ms after belongs to none.
-    late = [dict(transitions[0]), dict(transitions[1], time=0.44)]
-    assert compute_metrics(logs, late)["abort_impact"] == 2
-    later = [dict(transitions[0]), dict(transitions[1], time=0.48)]
-    assert compute_metrics(logs, later)["abort_impact"] is None
+    late = [transitions[0], dc.replace(transitions[1], time=0.44)]
+    assert compute_metrics(logs, late).abort_impact == 2
+    later = [transitions[0], dc.replace(transitions[1], time=0.48)]
+    assert compute_metrics(logs, later).abort_impact is None
     assert m["rest_time_relative"] - abort == pytest.approx(
         0.5e-3 + 0.02 * np.log(20), abs=DT
     )
@@ -227,9 +229,48 @@ def test_the_rpy_norm_is_named_for_what_it_is_and_the_old_name_still_reads():
     with pytest.warns(DeprecationWarning):
         assert "final_orientation_error_deg" in m
     # An older result's old key is read under the new name; pickling (the
-    # study's workers) keeps the type.
-    from lwr_safety.metrics import Metrics
-
-    old = Metrics({"peak_orientation_error_deg": 7.0})
+    # study's workers) keeps the type and the values.
+    old = Metrics.from_dict({"peak_orientation_error_deg": 7.0})
     assert dict(old) == {"peak_orientation_error_rpy_norm_deg": 7.0}
-    assert type(pickle.loads(pickle.dumps(m))) is Metrics
+    copy = pickle.loads(pickle.dumps(m))
+    assert type(copy) is Metrics and copy.as_dict() == m.as_dict()
+
+
+def test_every_metric_has_a_unit_in_the_table_and_its_doc():
+    """The units table covers each field of Metrics and Impact, and the unit
+    of each is the one its docstring gives in parentheses."""
+    for cls, table in ((Metrics, UNITS), (Impact, IMPACT_UNITS)):
+        fields = [f.name for f in dc.fields(cls)]
+        assert set(fields) <= set(table), set(fields) - set(table)
+        doc = inspect.getdoc(cls)
+        for name in fields:
+            match = re.search(rf"^    {name}: (.*?)(?=^    \w+:|\Z)", doc, re.M | re.S)
+            assert match, name
+            entry = " ".join(match.group(1).split())
+            unit = table[name]
+            if unit:
+                assert re.search(rf"\({re.escape(unit)}[;,)]", entry), (name, entry)
+            else:
+                assert not re.search(r"\((s|m|N|Nm|m/s|rad/s|deg)[;,)]", entry), (
+                    name,
+                    entry,
+                )
+    # Impact is the unit table's only other record; the study rows' own
+    # keys are in UNITS too.
+    assert set(IMPACT_UNITS) == {f.name for f in dc.fields(Impact)}
+
+
+def test_metrics_in_attributes_and_json_form_agree():
+    logs = _logs()
+    window = (logs["time"] >= 0.2) & (logs["time"] <= 0.25)
+    logs["contact_force"][window] = 30.0
+    logs["contact_force_links"][window, 4] = 30.0
+    transitions = [Transition(0.21, Mode.NOMINAL, Mode.REFLEX, 3, 2.0, "CD > 1")]
+    m = compute_metrics(logs, transitions)
+    (impact,) = m.impacts
+    assert impact.links == ("link 4",) and m["impacts"][0]["links"] == ["link 4"]
+    assert m.modes_visited == (Mode.NOMINAL, Mode.REFLEX)
+    assert m["modes_visited"] == ["NOMINAL", "REFLEX"]
+    assert m.abort_time == 0.21 and m["abort_joint"] == 4
+    assert list(m) == [f.name for f in dc.fields(Metrics)]
+    assert Metrics.from_dict(json.loads(json.dumps(m.as_dict()))) == m

@@ -274,14 +274,14 @@ def test_paper_tests_keep_their_outcome_when_sampled(paper_runs, name):
     )
     # The same transitions: the first detection within one supervisor
     # period, the later ones within five.
-    assert [t["to"] for t in sampled.transitions] == [
-        t["to"] for t in continuous.transitions
+    assert [t.to_mode for t in sampled.transitions] == [
+        t.to_mode for t in continuous.transitions
     ]
     period = scenario.supervisor.period
     a, b = sampled.transitions[0], continuous.transitions[0]
-    assert abs(a["time"] - b["time"]) <= period + 1e-9
+    assert abs(a.time - b.time) <= period + 1e-9
     for a, b in zip(sampled.transitions, continuous.transitions, strict=True):
-        assert abs(a["time"] - b["time"]) <= 5 * period + 1e-9
+        assert abs(a.time - b.time) <= 5 * period + 1e-9
     if c["abort_time"] is not None:
         assert abs(s["abort_time"] - c["abort_time"]) <= scenario.supervisor.period
 
