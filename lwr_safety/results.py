@@ -56,6 +56,16 @@ class SimulationResult:
     partial: bool = False
     error: str | None = None
 
+    def __post_init__(self):
+        # Metrics and transitions given in their JSON form are read into
+        # their types.
+        if isinstance(self.metrics, dict):
+            self.metrics = _metrics(self.metrics, "metrics")
+        self.transitions = [
+            t if isinstance(t, Transition) else transition_from_dict(t)
+            for t in self.transitions
+        ]
+
     def save(self, path, force: bool = False) -> Path:
         """Writes the result into the folder ``path``, atomically.
 
@@ -126,7 +136,7 @@ class SimulationResult:
                 transition_from_dict(t, f"result file '{path}'")
                 for t in payload["transitions"]
             ],
-            metrics=_metrics(payload["metrics"], path),
+            metrics=_metrics(payload["metrics"], f"result file '{path}'"),
             stats=payload["stats"],
             partial=payload.get("partial", False),
             error=payload.get("error"),
@@ -161,14 +171,14 @@ def transition_from_dict(data, where: str = "transition") -> Transition:
         ) from None
 
 
-def _metrics(data: dict, path: Path) -> Metrics | None:
+def _metrics(data: dict, where) -> Metrics | None:
     if not data:
         return None  # a failed run whose metrics could not be computed
     try:
         return Metrics.from_dict(data)
     except (KeyError, TypeError, ValueError) as e:
         raise ResultFileError(
-            f"result file '{path}': bad 'metrics' entry: {type(e).__name__}: {e}"
+            f"{where}: bad metrics: {type(e).__name__}: {e}"
         ) from None
 
 

@@ -10,6 +10,8 @@ import pytest
 from helpers import run_cli
 
 from lwr_safety import cli
+from lwr_safety.formatting import UNITS
+from lwr_safety.modes import Mode, Transition
 from lwr_safety.results import SimulationResult
 from lwr_safety.scenario import scenario_dir
 
@@ -141,15 +143,15 @@ def test_simulate_saves_the_result_and_prints_its_metrics(tmp_path):
     # Every metric is printed, with its unit, and the value is the saved one.
     for key, value in result.metrics.items():
         if isinstance(value, float) and not key.startswith("saturated"):
-            assert key in cli.METRIC_UNITS, key  # every float has a unit
-    for key, unit in cli.METRIC_UNITS.items():
-        assert key in result.metrics
-        value = result.metrics[key]
+            assert UNITS[key], key  # every float but a fraction has a unit
+        if key == "impacts":
+            continue
+        unit = UNITS[key]
         line = next(ln for ln in proc.stdout.splitlines() if ln.split()[:1] == [key])
         if isinstance(value, float):
             printed = float(line.split()[1])
             assert printed == pytest.approx(value, rel=1e-3, abs=1e-12)
-            assert line.rstrip().endswith(unit)
+            assert line.rstrip().endswith(f" {unit}" if unit else line.split()[1])
     assert str(out) in proc.stdout
     # Progress in simulated time went to stderr, reaching the end.
     assert "t =  0.030 / 0.030 s" in proc.stderr
@@ -203,10 +205,27 @@ def test_format_metrics_lists_impacts():
             }
         ],
     }
+    metrics |= {"peak_residual": [1.5, 0.25], "undetected_impacts": 0, "modes": []}
     text = cli.format_metrics(metrics)
     assert "12.5 N" in text
     assert re.search(r"abort_time\s+-$", text, re.M)
     assert re.search(r"1\s+0.250\s+0.300\s+12.50\s+1.500\s+link 4", text)
+    assert re.search(r"peak_residual\s+\[1.5, 0.25\] Nm$", text, re.M)
+    assert re.search(r"undetected_impacts\s+0$", text, re.M)
+    assert re.search(r"modes\s+-$", text, re.M)  # an empty list
+
+
+def test_format_transitions_one_line_each():
+    transitions = [
+        Transition(0.25, Mode.NOMINAL, Mode.REACTING, 3, -2.5, "CD > 1"),
+        Transition(0.3125, Mode.REACTING, Mode.ABORTED, 0, 4.75, "r_CD > r_abort"),
+    ]
+    lines = cli.format_transitions(transitions).splitlines()
+    assert lines == [
+        "  t = 0.250 s  NOMINAL -> REACTING (r_4 = -2.5 Nm)  CD > 1",
+        "  t = 0.312 s  REACTING -> ABORTED (r_1 = 4.75 Nm)  r_CD > r_abort",
+    ]
+    assert cli.format_transitions([]) == "  (none)"
 
 
 def test_simulate_with_live_meshcat_does_not_wait_without_a_terminal(tmp_path):

@@ -7,10 +7,12 @@ import numpy as np
 import pytest
 
 from lwr_safety import output
+from lwr_safety.metrics import Metrics
 from lwr_safety.output import (
     OutputExistsError,
     OutputLockedError,
     atomic_folder,
+    ensure_writable_dir,
     folder_lock,
     safe_name,
 )
@@ -150,7 +152,11 @@ def _result():
     n = 5
     logs = {"time": np.linspace(0.0, 0.004, n), "q": np.zeros((n, 7))}
     return SimulationResult(
-        scenario=Scenario(), logs=logs, transitions=[], metrics={"a": 1.0}, stats={}
+        scenario=Scenario(),
+        logs=logs,
+        transitions=[],
+        metrics=Metrics.from_dict({"peak_contact_force": 1.0}),
+        stats={},
     )
 
 
@@ -169,7 +175,16 @@ def test_save_refuses_to_overwrite_without_force(tmp_path):
     with pytest.raises(OutputExistsError, match="force"):
         _result().save(folder)
     again = _result()
-    again.metrics = {"a": 2.0}
+    again.metrics = Metrics.from_dict({"peak_contact_force": 2.0})
     again.save(folder, force=True)
     payload = json.loads((folder / "result.json").read_text())
-    assert payload["metrics"] == {"a": 2.0} and payload["partial"] is False
+    assert payload["metrics"] == {"peak_contact_force": 2.0}
+    assert payload["partial"] is False
+
+
+def test_ensure_writable_dir_creates_the_folder_and_refuses_a_file(tmp_path):
+    folder = ensure_writable_dir(tmp_path / "a" / "b")
+    assert folder.is_dir() and list(folder.iterdir()) == []  # the probe is gone
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(OSError, match="'.*file' exists and is not a folder"):
+        ensure_writable_dir(tmp_path / "file")

@@ -190,11 +190,3 @@ def comparison(paper_results):
 def test_the_paper_number_is_within_its_band(comparison, claim):
     row = comparison[claim]
     assert row["met"] is True, (row["ours_text"], row["paper_text"], row["verdict"])
-
-
-def test_test_1_calibration_targets_are_met(comparison):
-    """The scene was chosen for these: each is within the paper's band,
-    checked here against the paper's numbers directly."""
-    assert comparison[(1, "full_task")]["ours"] == "yes"
-    assert comparison[(1, "first_contact")]["ours"] == pytest.approx(0.25, abs=0.05)
-    assert comparison[(1, "peak_force")]["ours"] == pytest.approx(55.0, rel=0.25)

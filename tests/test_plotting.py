@@ -27,7 +27,7 @@ def result():
     )
     r = simulate(scenario)
     # The premises of the tests below.
-    assert r.metrics["num_impacts"] >= 1
+    assert r.metrics.num_impacts >= 1
     assert len(r.transitions) >= 2
     return r
 
@@ -90,14 +90,14 @@ def test_impacts_are_shaded_and_mode_changes_marked(result):
     (ax,) = fig.axes
     spans = [p for p in ax.patches if p.get_gid() == "impact"]
     assert len(spans) == result.metrics["num_impacts"]
-    for span, impact in zip(spans, result.metrics["impacts"], strict=True):
+    for span, impact in zip(spans, result.metrics.impacts, strict=True):
         x = np.asarray(span.get_xy())[:, 0] if not isinstance(span, Rectangle) else None
         if x is None:
             x = np.array([span.get_x(), span.get_x() + span.get_width()])
-        assert x.min() == pytest.approx(impact["start"])
-        assert x.max() >= impact["end"] - 1e-12
+        assert x.min() == pytest.approx(impact.start)
+        assert x.max() >= impact.end - 1e-12
     marks = sorted(float(ln.get_xdata()[0]) for ln in lines_with_gid(ax, "transition"))
-    assert marks == pytest.approx(sorted(t["time"] for t in result.transitions))
+    assert marks == pytest.approx(sorted(t.time for t in result.transitions))
 
 
 def test_position_and_orientation_errors_units_and_data(result):
@@ -129,8 +129,12 @@ def test_torques_of_joints_1_to_3_with_gravity(result):
         assert ax.get_ylabel() == rf"$\tau_{j}$ [Nm]"
         (g,) = lines_with_gid(ax, "gravity")
         (tau,) = [ln for ln in ax.get_lines() if ln.get_label() == rf"$\tau_{j}$"]
-        # At rest before the motion the controller commands gravity alone:
-        # the gravity curve (from the arm model) meets the logged torque.
+        # The curve is the logged g(q) (tested against Pinocchio in
+        # test_results); at rest before the motion the controller commands
+        # gravity alone: it meets the logged torque.
+        np.testing.assert_array_equal(
+            g.get_ydata(), result.logs["gravity_torque"][:, j - 1]
+        )
         assert g.get_ydata()[0] == pytest.approx(tau.get_ydata()[0], abs=1e-6)
     assert axes[-1].get_xlabel() == "t [s]"
 

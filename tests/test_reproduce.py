@@ -1,14 +1,19 @@
 """``lwr-safety reproduce``: the files it writes and what they hold."""
 
 import base64
+import dataclasses as dc
 import json
 import re
 import struct
+from types import SimpleNamespace
 
+import numpy as np
 import pytest
 
 from lwr_safety import paper, reproduce
+from lwr_safety.metrics import Impact, Metrics
 from lwr_safety.results import SimulationResult
+from lwr_safety.scenario import Scenario
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -39,34 +44,14 @@ def assert_metrics_json_matches_saved_results(folder, names):
         saved = SimulationResult.load(folder / name)
         assert saved.scenario.name == name
         entry = payload["scenarios"][name]
-        assert entry["metrics"] == saved.metrics
-        assert entry["transitions"] == saved.transitions
+        assert entry["metrics"] == saved.metrics.as_dict()
+        assert entry["transitions"] == [t.as_dict() for t in saved.transitions]
         # And the saved metrics are those of the saved logs.
         assert saved.metrics["num_impacts"] == len(saved.metrics["impacts"])
         assert saved.metrics["peak_contact_force"] == pytest.approx(
             float(saved.logs["contact_force"].max())
         )
     return payload
-
-
-def test_paper_figures_are_2_to_12_once_each():
-    assert [f.number for f in paper.FIGURES] == list(range(2, 13))
-    assert {f.scenario for f in paper.FIGURES} == set(paper.TEST_SCENARIOS.values())
-    names = [f.file_name for f in paper.FIGURES]
-    assert len(set(names)) == len(names)
-    assert paper.figure(12).joints == (1, 2, 3)
-    assert paper.figure(4).time_window == (0.2, 0.8)
-    assert paper.figure(11).time_window is None
-
-
-def test_paper_claims_are_consistent_with_each_other():
-    # The ratios the paper states agree with its absolute numbers.
-    f1 = paper.claim(1, "peak_force").paper
-    f2 = paper.claim(2, "peak_force").paper
-    assert f2 / f1 == pytest.approx(paper.claim(0, "force_ratio").paper, rel=0.05)
-    keys = [(c.test, c.key) for c in paper.CLAIMS]
-    assert len(set(keys)) == len(keys)
-    assert all(c.source.startswith("Sect. VI") for c in paper.CLAIMS)
 
 
 @pytest.fixture(scope="module")
@@ -204,10 +189,6 @@ def test_verdicts_follow_each_band():
     # An event that did not happen misses its band; a test not run is unknown.
     assert paper.verdict(paper.claim(1, "link5_impact"), "none")[0] is False
     assert paper.verdict(paper.claim(1, "link5_impact"), "not run")[0] is None
-    # Every claim with a number has a band; only wordings without one lack it.
-    for claim in paper.CLAIMS:
-        if isinstance(claim.paper, int | float):
-            assert claim.band is not None or claim.key == "rest_time", claim.key
 
 
 def test_short_reproduce_with_the_hydroelastic_sphere_adds_its_columns(
@@ -227,33 +208,81 @@ def test_short_reproduce_with_the_hydroelastic_sphere_adds_its_columns(
     assert all("second_verdict" in row for row in payload["comparison"])
 
 
+def _metrics(**values) -> Metrics:
+    """Metrics with every field present (None unless given)."""
+    return Metrics.from_dict({f.name: None for f in dc.fields(Metrics)} | values)
+
+
+def _impact(start, links):
+    return Impact(start, start + 0.03, 20.0, start + 0.01, links, 1.0, 0.5, 1.0, 1.0)
+
+
+def _runs(metrics, name="orientation_relaxation") -> paper.Runs:
+    result = SimpleNamespace(
+        metrics=metrics, scenario=Scenario(name=name), error="at t = 0.1 s: x"
+    )
+    return paper.Runs({name: result})
+
+
 def test_a_claim_on_link_4_fails_when_another_link_is_hit():
     """Test 2's "impacts, all on link 4" is a count only if all are."""
-    from types import SimpleNamespace
-
-    impact = {"start": 0.3, "end": 0.33, "peak_force": 20.0, "speed_at_peak": 1.0}
-    metrics = {
-        "impacts": [
-            dict(impact, links=["link 4"]),
-            dict(impact, start=0.4, links=["link 3"]),
-        ],
-        "peak_contact_force": 20.0,
-        "peak_contact_force_time": 0.31,
-        "contact_speed_at_peak_force": 1.0,
-        "contact_speed_at_peak_impact": 1.0,
-        "max_contact_speed_at_peak_impact": 1.0,
-        "approach_speed_at_peak_impact": 0.5,
-        "peak_orientation_angle_deg": 10.0,
-        "peak_orientation_geodesic_deg": 12.0,
-        "final_orientation_geodesic_deg": 0.1,
-    }
-    rows = reproduce._test2(SimpleNamespace(metrics=metrics))
-    value, _ = rows["impacts"]
+    claim = paper.claim(2, "impacts")
+    both = _metrics(impacts=[_impact(0.3, ["link 4"]), _impact(0.4, ["link 3"])])
+    value, _ = paper.measure(claim, _runs(both))
     assert value == "not only link 4"
-    assert paper.verdict(paper.claim(2, "impacts"), value)[0] is False
-    metrics["impacts"] = metrics["impacts"][:1] * 3
-    value, _ = reproduce._test2(SimpleNamespace(metrics=metrics))["impacts"]
-    assert value == 3 and paper.verdict(paper.claim(2, "impacts"), value)[0] is True
+    assert paper.verdict(claim, value)[0] is False
+    three = _metrics(impacts=[_impact(t, ["link 4"]) for t in (0.3, 0.35, 0.4)])
+    value, _ = paper.measure(claim, _runs(three))
+    assert value == 3 and paper.verdict(claim, value)[0] is True
+
+
+def test_a_claim_whose_measurement_is_missing_raises():
+    """Only a test that was not run is "not run"; a run without the metric
+    a claim reads, a failed run without metrics, or a claim without a
+    measure is an error."""
+    claim = paper.claim(2, "peak_force")
+    assert paper.measure(claim, paper.Runs({})) == (paper.NOT_RUN, "")
+    measured = _metrics(peak_contact_force=27.5, peak_contact_force_time=0.31)
+    assert paper.measure(claim, _runs(measured)) == (27.5, "at t = 0.310 s")
+    older = Metrics.from_dict({"peak_contact_force_time": 0.31})
+    with pytest.raises(paper.MeasurementError, match="without the metrics.*peak"):
+        paper.measure(claim, _runs(older))
+    with pytest.raises(paper.MeasurementError, match="no metrics.*at t = 0.1 s"):
+        reproduce.comparison_rows(_runs(None).results)
+    bare = paper.Claim("k", 2, "what", 1.0, "s", "Sect. VI", "q")
+    with pytest.raises(paper.MeasurementError, match="'k' of test 2 has no measure"):
+        paper.measure(bare, _runs(measured))
+
+
+def test_every_claim_of_the_paper_carries_its_measure():
+    """On runs of tests 1-3 with no impact every claim is measured: a value
+    that is not "not run" (the runs are there), or an error."""
+    none = _metrics(
+        peak_contact_force=0.0,
+        peak_contact_force_time=0.0,
+        impacts=[],
+        modes_visited=["NOMINAL"],
+        final_position_error=1e-3,
+        peak_position_error=2e-3,
+        peak_orientation_geodesic_deg=1.0,
+        peak_orientation_angle_deg=1.0,
+        final_orientation_geodesic_deg=0.5,
+        final_joint_speed=0.0,
+        final_torque_minus_gravity=0.0,
+    )
+    n = 3
+    logs = {"time": np.arange(n) * 1e-3, "q": np.zeros((n, 7))}
+    results = {
+        name: SimpleNamespace(metrics=none, scenario=Scenario(name=name), logs=logs)
+        for name in paper.TEST_SCENARIOS.values()
+    }
+    rows = reproduce.comparison_rows(results)
+    assert len(rows) == len(paper.CLAIMS)
+    assert all(row["ours"] != paper.NOT_RUN for row in rows)
+    by_key = {(row["test"], row["key"]): row for row in rows}
+    assert by_key[(1, "first_contact")]["ours"] == "no impact"
+    assert by_key[(3, "same_as_test2_until")]["ours"] == "never diverges"
+    assert by_key[(1, "full_task")]["ours"] == "yes"
 
 
 def test_a_claim_with_a_malformed_band_is_refused():

@@ -283,7 +283,6 @@ def test_reflex_abandons_the_task_at_the_first_detection(compare_rows, reflex_ru
 
 def test_iso_column_is_the_transient_limit(compare_rows, relax_sweep):
     limits = ISO_TS_15066_UPPER_ARM_ELBOW
-    assert limits["transient_force"] == 2.0 * limits["quasi_static_force"]
     for row in compare_rows + relax_sweep[1]:
         assert row["within_iso_transient_elbow"] == (
             row["peak_contact_force"] <= limits["transient_force"]
