@@ -57,6 +57,7 @@ from collections.abc import Callable, Iterable, Iterator, Sequence
 from functools import partial
 from pathlib import Path
 
+from lwr_safety.formatting import csv_cell
 from lwr_safety.output import (
     OutputExistsError,
     atomic_file,
@@ -436,19 +437,6 @@ def _announce(announce: bool, client, where: str) -> None:
 # --- the table ---------------------------------------------------------------
 
 
-def _cell(value) -> str:
-    """A CSV cell: lists joined with ``;``, None empty, flags true/false."""
-    if value is None:
-        return ""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, (list, tuple)):
-        return ";".join(_cell(v) for v in value)
-    if isinstance(value, float):
-        return repr(value)
-    return str(value)
-
-
 def write_csv(records: Sequence[dict], path, columns: Sequence[str], units=None):
     """Writes records as CSV: a header of the columns (with units), one line each.
 
@@ -470,7 +458,7 @@ def write_csv(records: Sequence[dict], path, columns: Sequence[str], units=None)
     writer = csv.writer(text)
     writer.writerow([f"{c} [{units[c]}]" if c in units else c for c in columns])
     for record in records:
-        writer.writerow([_cell(record.get(c)) for c in columns])
+        writer.writerow([csv_cell(record.get(c)) for c in columns])
     with atomic_file(path) as tmp:
         tmp.write_text(text.getvalue(), newline="")
     return Path(path)

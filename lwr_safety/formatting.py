@@ -84,19 +84,28 @@ def units_of(keys: Iterable[str]) -> dict[str, str]:
     return {key: UNITS[key] for key in keys if UNITS.get(key)}
 
 
+def _is_list(value) -> bool:
+    return isinstance(value, list | tuple)
+
+
 def _is_number(value) -> bool:
     return isinstance(value, int | float) and not isinstance(value, bool)
 
 
 def format_value(
-    value, unit: str = "", digits: int = 4, missing: str = "-", separator: str = ", "
+    value,
+    unit: str = "",
+    digits: int = 4,
+    missing: str = "-",
+    separator: str = ", ",
+    brackets: bool = True,
 ) -> str:
     """A value as text for people, with its unit.
 
     None (and an empty list) is ``missing``, a flag ``yes`` or ``no``, a
     whole number as it is, a float with ``digits`` significant digits, a list
-    of numbers in brackets, any other list joined with ``separator``. The
-    unit follows every value but a missing one.
+    joined with ``separator`` (a list of numbers in brackets, if
+    ``brackets``). The unit follows every value but a missing one.
 
     Args:
         value: a number, text, flag, None, or a list of them.
@@ -104,6 +113,7 @@ def format_value(
         digits: the significant digits of a float.
         missing: the text of None.
         separator: what joins the items of a list.
+        brackets: put a list of numbers in brackets.
     """
     if value is None or (isinstance(value, list | tuple) and not value):
         return missing
@@ -113,7 +123,8 @@ def format_value(
         text = f"{value:.{digits}g}"
     elif isinstance(value, list | tuple):
         items = separator.join(format_value(v, "", digits, missing) for v in value)
-        text = f"[{items}]" if all(_is_number(v) for v in value) else items
+        numbers = all(_is_number(v) for v in value)
+        text = f"[{items}]" if brackets and numbers else items
     else:
         text = str(value)
     return f"{text} {unit}" if unit else text
@@ -154,8 +165,9 @@ def format_metrics(metrics: Mapping) -> str:
         metrics: a :class:`lwr_safety.metrics.Metrics` (or a dict of its
             JSON form, as in ``result.json``).
     """
+    # Vectors (per joint) with 3 significant digits, to keep the lines short.
     rows = [
-        (key, format_value(value, UNITS.get(key, "")))
+        (key, format_value(value, UNITS.get(key, ""), 3 if _is_list(value) else 4))
         for key, value in metrics.items()
         if key != "impacts"
     ]

@@ -826,7 +826,9 @@ def plot_sweep(
         ax.grid(True, alpha=0.3)
     if not numeric:
         axes[-1].set_xticks(
-            positions, [format_value(x, separator=",") for x in xs], rotation=15
+            positions,
+            [format_value(x, separator=",", brackets=False) for x in xs],
+            rotation=15,
         )
     field = rows[0].get("field", x_key) if x_key == "value" else x_key
     axes[-1].set_xlabel(field)

@@ -124,7 +124,7 @@ def _check_rows(rows) -> list[dict]:
 
 def _format(value) -> str:
     """A table cell: lists joined with "," to keep the columns narrow."""
-    return format_value(value, separator=",")
+    return format_value(value, separator=",", brackets=False)
 
 
 _TABLE_COLUMNS = (
