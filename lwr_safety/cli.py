@@ -48,6 +48,7 @@ import threading
 import warnings
 from pathlib import Path
 
+from lwr_safety import simulation
 from lwr_safety.formatting import format_metrics, format_transitions, format_value
 from lwr_safety.output import check_writable_target, ensure_writable_dir, safe_name
 from lwr_safety.scenario import (
@@ -58,7 +59,6 @@ from lwr_safety.scenario import (
     scenario_dir,
     scenario_names,
 )
-from lwr_safety.simulation import SimulationFailedError, simulate
 
 PROG = "lwr-safety"
 EXIT_USAGE = 2
@@ -117,10 +117,10 @@ def _cmd_simulate(args) -> int:
             meshcat.StartRecording(frames_per_second=100.0)
     print(f"{scenario.name}: {scenario.description}", file=sys.stderr, flush=True)
     try:
-        result = simulate(
+        result = simulation.simulate(
             scenario, progress=not args.quiet, meshcat=meshcat, html_path=html
         )
-    except SimulationFailedError as e:
+    except simulation.SimulationFailedError as e:
         if args.debug or e.result is None:
             raise
         folder = e.result.save(out, force=args.force)

@@ -4,6 +4,7 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from lwr_safety import simulation
 from lwr_safety.output import (
     atomic_folder,
     check_writable_target,
@@ -21,7 +22,6 @@ from lwr_safety.reproduce.report import (
     write_metrics_json,
 )
 from lwr_safety.scenario import ScenarioError, apply_overrides, load_scenario
-from lwr_safety.simulation import SimulationFailedError, simulate
 
 HYDROELASTIC_OVERRIDE = "obstacle.contact_model=hydroelastic"
 """The override that swaps the point-contact sphere for the hydroelastic one."""
@@ -83,8 +83,10 @@ def run_scenarios(
         html_path = folder / animation_file(scenario.name) if html else None
         result_dir = folder / safe_name(scenario.name)
         try:
-            result = simulate(scenario, progress=progress, html_path=html_path)
-        except SimulationFailedError as e:
+            result = simulation.simulate(
+                scenario, progress=progress, html_path=html_path
+            )
+        except simulation.SimulationFailedError as e:
             if e.result is not None:
                 e.result.save(result_dir, force=force)
                 log(f"      failed {e}; partial result in {result_dir}")

@@ -2,10 +2,10 @@
 
 from collections.abc import Callable, Iterable, Sequence
 
+from lwr_safety import simulation
 from lwr_safety.engine import RESULT_COLUMN, check_progress, run_records, task_key
 from lwr_safety.formatting import yaml_text
 from lwr_safety.scenario import ScenarioError
-from lwr_safety.simulation import simulate
 from lwr_safety.study.specs import (
     STRATEGIES,
     _check_list,
@@ -37,7 +37,7 @@ def run_scenario(task: dict) -> dict:
         The row, with the run's SimulationResult in ``result`` (kept only
         when the study saves results).
     """
-    result = simulate(task["scenario"])
+    result = simulation.simulate(task["scenario"])
     row = row_from_result(result, task["field"], task["value"])
     row[RESULT_COLUMN] = result
     return row
