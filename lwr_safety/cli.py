@@ -195,14 +195,13 @@ def _study_options(args) -> dict:
 
 def _finish_study(rows, scenario, out: Path, stem: str) -> int:
     """Prints the table, writes the figure and the scenario; 1 if a run failed."""
-    from lwr_safety.output import atomic_file, atomic_write_text
+    from lwr_safety.output import atomic_write_text, write_figure
     from lwr_safety.scenario import scenario_to_yaml
     from lwr_safety.study import failed_rows, format_table, plot_sweep
 
     print(format_table(rows))
     atomic_write_text(out / "scenario.yaml", scenario_to_yaml(scenario))
-    with atomic_file(out / f"{stem}.png") as tmp:
-        plot_sweep(rows, "value").savefig(tmp, dpi=110, format="png")
+    write_figure(plot_sweep(rows, "value"), out / f"{stem}.png")
     print(
         f"table in {out / f'{stem}.csv'} and {stem}.parquet, figure in "
         f"{out / f'{stem}.png'}, base scenario in {out / 'scenario.yaml'}"

@@ -262,6 +262,17 @@ def atomic_write_text(path, text: str) -> Path:
     return Path(path)
 
 
+FIGURE_DPI = 110
+"""The resolution of the PNG figures the package writes (dots per inch)."""
+
+
+def write_figure(figure, path, dpi: float = FIGURE_DPI) -> Path:
+    """Writes a matplotlib figure as PNG through a temporary file renamed at the end."""
+    with atomic_file(path) as tmp:
+        figure.savefig(tmp, dpi=dpi, format="png")
+    return Path(path)
+
+
 def check_writable_target(target, force: bool = False) -> Path:
     """Checks, before any work, that ``target`` can be written as a folder.
 

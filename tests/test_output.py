@@ -15,6 +15,7 @@ from lwr_safety.output import (
     ensure_writable_dir,
     folder_lock,
     safe_name,
+    write_figure,
 )
 from lwr_safety.results import SimulationResult
 from lwr_safety.scenario import Scenario
@@ -180,6 +181,23 @@ def test_save_refuses_to_overwrite_without_force(tmp_path):
     payload = json.loads((folder / "result.json").read_text())
     assert payload["metrics"] == {"peak_contact_force": 2.0}
     assert payload["partial"] is False
+
+
+def test_write_figure_writes_a_png_or_nothing(tmp_path):
+    from matplotlib.figure import Figure
+
+    fig = Figure()
+    fig.add_subplot().plot([0, 1], [1, 0])
+    path = write_figure(fig, tmp_path / "f.png")
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+    class Broken(Figure):
+        def savefig(self, *args, **kwargs):
+            raise RuntimeError("no disk")
+
+    with pytest.raises(RuntimeError):
+        write_figure(Broken(), tmp_path / "g.png")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["f.png"]
 
 
 def test_ensure_writable_dir_creates_the_folder_and_refuses_a_file(tmp_path):

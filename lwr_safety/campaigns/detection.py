@@ -784,7 +784,7 @@ def detection_campaign(
         ScenarioError: bad arguments (before any run).
         OSError: ``out`` cannot be written or holds a result (no ``force``).
     """
-    from lwr_safety.output import atomic_folder, check_writable_target
+    from lwr_safety.output import atomic_folder, check_writable_target, write_figure
 
     conditions = dict(conditions or {})
     tasks = make_tasks(
@@ -826,7 +826,7 @@ def detection_campaign(
     with atomic_folder(out, force=force) as tmp:
         write_campaign_csv(rows, tmp / "campaign.csv")
         (tmp / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-        plot_roc(rows).savefig(tmp / "roc.png", dpi=110)
+        write_figure(plot_roc(rows), tmp / "roc.png")
         folder = tmp / "scenarios"
         folder.mkdir()
         for row in rows:

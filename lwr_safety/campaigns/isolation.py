@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from lwr_safety.campaigns.scenes import SPHERE_LINKS, random_scenes
-from lwr_safety.output import atomic_file, atomic_write_text
+from lwr_safety.output import atomic_write_text, write_figure
 from lwr_safety.scenario import Scenario, load_scenario
 from lwr_safety.simulation import simulate
 
@@ -409,8 +409,7 @@ def run_campaign(
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     for stem, plot in (("confusion", plot_confusion), ("histograms", plot_histograms)):
         fig = plot(frame, min_force)
-        with atomic_file(out / f"{stem}.png") as tmp:
-            fig.savefig(tmp, dpi=110, format="png")
+        write_figure(fig, out / f"{stem}.png")
         import matplotlib.pyplot as plt
 
         plt.close(fig)

@@ -5,7 +5,7 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from lwr_safety import paper
-from lwr_safety.output import safe_name
+from lwr_safety.output import safe_name, write_figure
 from lwr_safety.reproduce.claims import PAPER_SCENARIOS, comparison_rows
 
 METRICS_FILE = "metrics.json"
@@ -38,15 +38,12 @@ def write_figures(results: dict, out_dir) -> list[Path]:
         result = results.get(fig_spec.scenario)
         if result is None:
             continue
-        fig = plot_paper_figure(result, fig_spec.number)
         path = folder / fig_spec.file_name
-        fig.savefig(path, dpi=110)
-        written.append(path)
+        written.append(write_figure(plot_paper_figure(result, fig_spec.number), path))
     for name, result in results.items():
         if "contact_link_estimate" in result.logs:
             path = folder / estimate_file(name)
-            plot_contact_estimate(result).savefig(path, dpi=110)
-            written.append(path)
+            written.append(write_figure(plot_contact_estimate(result), path))
     return written
 
 
