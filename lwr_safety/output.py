@@ -262,6 +262,17 @@ def atomic_write_text(path, text: str) -> Path:
     return Path(path)
 
 
+FIGURE_DPI = 110
+"""The resolution of the PNG figures the package writes (dots per inch)."""
+
+
+def write_figure(figure, path, dpi: float = FIGURE_DPI) -> Path:
+    """Writes a matplotlib figure as PNG through a temporary file renamed at the end."""
+    with atomic_file(path) as tmp:
+        figure.savefig(tmp, dpi=dpi, format="png")
+    return Path(path)
+
+
 def check_writable_target(target, force: bool = False) -> Path:
     """Checks, before any work, that ``target`` can be written as a folder.
 
@@ -275,6 +286,22 @@ def check_writable_target(target, force: bool = False) -> Path:
     """
     folder = check_target(target, force)
     probe_writable(folder.absolute().parent, folder)
+    return folder
+
+
+def ensure_writable_dir(path) -> Path:
+    """Creates the folder ``path`` if needed and checks that it is writable.
+
+    Raises:
+        OSError: the folder cannot be created or written (e.g. it is a file,
+            or permission is denied), with a message naming it.
+    """
+    folder = Path(path)
+    if folder.exists() and not folder.is_dir():
+        raise OSError(
+            errno.ENOTDIR, f"output folder '{folder}' exists and is not a folder"
+        )
+    probe_writable(folder, folder)
     return folder
 
 
