@@ -227,7 +227,9 @@ def test_the_shipped_scenarios_pass_every_check_silently():
 
 def test_the_watchdog_stops_a_stalled_run_and_keeps_its_partial_result(monkeypatch):
     """A controller that takes 20 ms per evaluation from t = 2 ms, with
-    10 us steps: one logging period (1 ms) takes seconds of wall time."""
+    10 us steps: one logging period (1 ms) takes seconds of wall time. Before
+    2 ms a logging period takes about 0.02 s, far below the 2 s watchdog
+    even on a loaded machine."""
     original = TaskSpaceController._calc_torque
 
     def slow(self, context):
@@ -237,14 +239,14 @@ def test_the_watchdog_stops_a_stalled_run_and_keeps_its_partial_result(monkeypat
 
     monkeypatch.setattr(TaskSpaceController, "_calc_torque", slow)
     s = scenario(
-        "simulator.duration=0.05", "simulator.max_step=1e-5", "simulator.watchdog=0.3"
+        "simulator.duration=0.05", "simulator.max_step=1e-5", "simulator.watchdog=2"
     )
     with pytest.raises(SimulationFailedError) as info:
         simulate(s)
     error = info.value
     message = str(error)
     assert message.startswith(f"at t = {error.time:.4g} s (")
-    assert "no progress for" in message and "simulator.watchdog = 0.3 s" in message
+    assert "no progress for" in message and "simulator.watchdog = 2 s" in message
     step = float(message.split("the last step ")[1].split(" s")[0])
     assert 0 < step <= 1e-5 * (1 + 1e-6)
     assert 2e-3 <= error.time < 4e-3
