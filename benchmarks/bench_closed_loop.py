@@ -18,9 +18,8 @@ Prints, for each paper scenario, measured in one run on this machine:
 4. the accuracy: the metrics (peak contact force, final position and
    orientation errors, largest peak residual) against a reference run of the
    same scenario at 100x tighter integrator accuracy (``--reference-factor``;
-   ``--no-reference`` to skip; ``--reference-integrator runge_kutta3`` for
-   task_abort, whose radau3 reference at 1e-6 did not finish within 15
-   minutes on the 2-core machine).
+   ``--no-reference`` to skip; ``--reference-integrator`` to run the
+   reference with another integrator scheme).
 
 With ``--backends compiled drake`` (the default) the closed loop runs on
 each backend of the observer and the controller (``simulator.backend``),
@@ -44,9 +43,8 @@ The machine is shared and noisy: compare figures from the same run.
     python benchmarks/bench_closed_loop.py --repeats 3 \\
         --scenarios no_relaxation --no-reference
     python benchmarks/bench_closed_loop.py --repeats 3 --no-reference \\
-        --set "robot.reflected_inertia=[3.18, 3.28, 2.01, 1.92, 0.776, 0.391, 0.399]"
-    python benchmarks/bench_closed_loop.py --sampled 1e-3 --repeats 3 \\
-        --set simulator.integrator=runge_kutta3
+        --scenarios no_relaxation_link_side
+    python benchmarks/bench_closed_loop.py --sampled 1e-3 --repeats 3
     python benchmarks/bench_closed_loop.py --estimator --repeats 5
 """
 
