@@ -7,40 +7,29 @@ signals the supervisor computes from its output.
 
 from __future__ import annotations
 
+import dataclasses as dc
+
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.multibody.tree import MultibodyForces
 from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 from lwr_safety import dynamics
 
 
-class _Scratch:
-    """Per-context scratch: the internal plant context and dynamic terms.
+@dc.dataclass
+class _ObserverTerms:
+    """The observer's dynamic terms at one state.
 
-    The terms are computed from it once per value of the ``state`` input.
+    Attributes:
+        state: the state input they were computed at, as a list.
+        p: the momentum M(q) qd (Nm s), n values.
+        beta: C^T(q, qd) qd - g(q) - f(q, qd) (Nm), n values.
     """
 
-    def __init__(self, plant: MultibodyPlant):
-        self.plant = plant
-        self.plant_context = plant.CreateDefaultContext()
-        self.forces = MultibodyForces(plant)
-        n = plant.num_velocities()
-        self.state = None  # The state the terms were computed at.
-        self.p = np.zeros(n)
-        self.terms = np.zeros(n)
-
-    def __deepcopy__(self, memo):
-        # Every cache entry value gets its own plant context.
-        other = _Scratch.__new__(_Scratch)
-        other.plant = self.plant
-        other.plant_context = self.plant_context.Clone()
-        other.forces = MultibodyForces(self.plant)
-        other.state = None if self.state is None else self.state.copy()
-        other.p = self.p.copy()
-        other.terms = self.terms.copy()
-        return other
+    state: list
+    p: np.ndarray
+    beta: np.ndarray
 
 
 class MomentumObserver(LeafSystem):
@@ -98,13 +87,16 @@ class MomentumObserver(LeafSystem):
     never the simulated scene): M(q), g(q) = gravity, f = joint damping and
     every other force element (:func:`lwr_safety.dynamics.dissipative_forces`)
     and C^T qd (:class:`lwr_safety.dynamics.CoriolisTransposeTimesV`, exact).
-    They are computed once per context per value of the ``state`` input, in a
-    cache entry that also holds the internal plant context. Two backends
-    compute them, with the same values to rounding: ``"compiled"``, one call
-    per state into :class:`lwr_safety.dynamics.ArmDynamics` (the plant's
-    tree, compiled; gravity and joint damping are the only force elements
-    it models), and ``"drake"``, Drake's queries on the plant through
-    pydrake (any force element).
+    They are cache entries, as in Drake's InverseDynamics: the robot model's
+    context with the measured state set depends on the ``state`` input, and
+    p = M qd and C^T qd - g - f on it (or, compiled, on the ``state`` input
+    directly). Two backends compute them, with the same values to rounding:
+    ``"compiled"``, one call per state into
+    :class:`lwr_safety.dynamics.ArmDynamics` (the plant's tree, compiled;
+    gravity and joint damping are the only force elements it models; the
+    value is kept when the state input has the value it was computed at, as
+    at a Simulator's step start), and ``"drake"``, Drake's queries on the
+    model's context through pydrake (any force element).
 
     .. pydrake_system::
 
@@ -205,19 +197,29 @@ class MomentumObserver(LeafSystem):
             )
             z_ticket = self.xd_ticket()
         state_ticket = self.input_port_ticket(self._state_port.get_index())
-        self._scratch = self.DeclareCacheEntry(
-            description="plant context and dynamic terms",
-            value_producer=ValueProducer(
-                allocate=lambda: AbstractValue.Make(_Scratch(plant)),
-                calc=self._calc_scratch,
+        self._plant_context_entry = self.DeclareCacheEntry(
+            "the robot model's context at the measured state",
+            ValueProducer(
+                allocate=lambda: AbstractValue.Make(plant.CreateDefaultContext()),
+                calc=self._calc_plant_context,
             ),
-            prerequisites_of_calc={state_ticket},
+            {state_ticket},
+        )
+        self._terms_entry = self.DeclareCacheEntry(
+            "p = M qd and C^T qd - g - f",
+            ValueProducer(
+                allocate=lambda: AbstractValue.Make(None),
+                calc=self._calc_terms,
+            ),
+            {state_ticket}
+            if self._model is not None
+            else {self._plant_context_entry.ticket()},
         )
         self._residual_port = self.DeclareVectorOutputPort(
             "residual",
             BasicVector(n),
             self._calc_residual,
-            prerequisites_of_calc={state_ticket, z_ticket},
+            prerequisites_of_calc={self._terms_entry.ticket(), z_ticket},
         )
         self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
 
@@ -248,38 +250,37 @@ class MomentumObserver(LeafSystem):
         """The ``residual`` output port (n)."""
         return self._residual_port
 
-    def _calc_scratch(self, context, abstract_value):
-        scratch = abstract_value.get_mutable_value()
-        plant, plant_context = scratch.plant, scratch.plant_context
-        x = self._state_port.Eval(context)
-        # A list compares faster than an array, with the same value semantics.
-        x_list = x.tolist()
-        if x_list == scratch.state:
-            # The same state as last computed in this context (a Simulator
-            # invalidates the state at every step start, after the publish
-            # events evaluated the residual at that very state).
-            return
-        scratch.state = x_list
-        n = self._n
-        if self._observer_terms is not None:
-            # p = M v and C^T v - g - f, one compiled call.
-            terms = self._observer_terms(x[:n], x[n:])
-            scratch.p = terms[:n]
-            scratch.terms = terms[n:]
-            if self._friction is not None:
-                scratch.terms = scratch.terms + self._friction(x[n:])
-            return
-        plant.SetPositionsAndVelocities(plant_context, x)
-        v = x[n:]
-        scratch.p = plant.CalcMassMatrix(plant_context) @ v
-        # -g - f: every force element (gravity, damping, ...), Drake's sign.
-        forces = dynamics.force_element_forces(plant, plant_context, scratch.forces)
-        scratch.terms = self._coriolis_transpose(plant_context, v) + forces
-        if self._friction is not None:
-            scratch.terms = scratch.terms + self._friction(v)
+    def _calc_plant_context(self, context, value):
+        self._plant.SetPositionsAndVelocities(
+            value.get_mutable_value(), self._state_port.Eval(context)
+        )
 
-    def _eval_scratch(self, context) -> _Scratch:
-        return self._scratch.Eval(context)
+    def _calc_terms(self, context, value):
+        n = self._n
+        x = self._state_port.Eval(context)
+        if self._observer_terms is not None:
+            state = x.tolist()
+            terms = value.get_value()
+            if terms is not None and terms.state == state:
+                return  # Computed at this state already.
+            # p = M v and C^T v - g - f, one compiled call.
+            out = self._observer_terms(x[:n], x[n:])
+            p, beta = out[:n], out[n:]
+        else:
+            state = None
+            plant = self._plant
+            plant_context = self._plant_context_entry.Eval(context)
+            v = x[n:]
+            p = plant.CalcMassMatrix(plant_context) @ v
+            # -g - f: every force element (gravity, damping, ...), Drake's sign.
+            forces = dynamics.force_element_forces(plant, plant_context)
+            beta = self._coriolis_transpose(plant_context, v) + forces
+        if self._friction is not None:
+            beta = beta + self._friction(x[n:])
+        value.set_value(_ObserverTerms(state=state, p=p, beta=beta))
+
+    def _eval_terms(self, context) -> _ObserverTerms:
+        return self._terms_entry.Eval(context)
 
     def _z(self, context) -> np.ndarray:
         if self._period == 0:
@@ -287,7 +288,7 @@ class MomentumObserver(LeafSystem):
         return context.get_discrete_state(0).CopyToVector()
 
     def _residual(self, context) -> np.ndarray:
-        return self._K * (self._eval_scratch(context).p - self._z(context))
+        return self._K * (self._eval_terms(context).p - self._z(context))
 
     def _calc_residual(self, context, output):
         output.SetFromVector(self._residual(context))
@@ -296,24 +297,24 @@ class MomentumObserver(LeafSystem):
         """dz/dt = tau + C^T qd - g - f + r (continuous-state observer only)."""
         if self._period > 0:
             return  # No continuous state: nothing to evaluate.
-        scratch = self._eval_scratch(context)
+        terms = self._eval_terms(context)
         z = context.get_continuous_state_vector().CopyToVector()
-        r = self._K_I * (scratch.p - z)
+        r = self._K_I * (terms.p - z)
         tau = self._actuation_port.Eval(context)
-        derivatives.get_mutable_vector().SetFromVector(tau + scratch.terms + r)
+        derivatives.get_mutable_vector().SetFromVector(tau + terms.beta + r)
 
     def _discrete_update(self, context, discrete_state):
         """z_{k+1} = z_k + T (tau_k + C^T qd_k - g_k - f_k + r_k)."""
-        scratch = self._eval_scratch(context)
+        terms = self._eval_terms(context)
         z = context.get_discrete_state(0).CopyToVector()
-        r = self._K * (scratch.p - z)
+        r = self._K * (terms.p - z)
         tau = self._actuation_port.Eval(context)
         discrete_state.get_mutable_vector(0).SetFromVector(
-            z + self._period * (tau + scratch.terms + r)
+            z + self._period * (tau + terms.beta + r)
         )
 
     def _initialize(self, context, state):
-        p = self._eval_scratch(context).p
+        p = self._eval_terms(context).p
         if self._period == 0:
             state.get_mutable_continuous_state().get_mutable_vector().SetFromVector(p)
         else:
@@ -327,10 +328,10 @@ class MomentumObserver(LeafSystem):
             q0: the robot's initial positions (n).
             v0: the robot's initial velocities (n).
         """
-        scratch = _Scratch(self._plant)
         plant = self._plant
-        plant.SetPositionsAndVelocities(scratch.plant_context, np.r_[q0, v0])
-        p0 = plant.CalcMassMatrix(scratch.plant_context) @ np.asarray(v0, float)
+        plant_context = plant.CreateDefaultContext()
+        plant.SetPositionsAndVelocities(plant_context, np.r_[q0, v0])
+        p0 = plant.CalcMassMatrix(plant_context) @ np.asarray(v0, float)
         if self._period == 0:
             context.SetContinuousState(p0)
         else:

@@ -6,16 +6,18 @@ on the arm-only plant (the controller does not know the obstacle).
 
 from __future__ import annotations
 
-import copy
 import dataclasses as dc
+import functools
 import math
 
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RollPitchYaw
 from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import Frame
 from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
+from lwr_safety.damped_svd import DampedSvd, TaskDynamics, dynamically_consistent_terms
 from lwr_safety.dynamics import (
     compiled_task_space_law,
     coriolis_times_v,
@@ -28,150 +30,27 @@ from lwr_safety.kinematics import (
     TASK_SIZE,
     TaskKinematics,
     calc_task_kinematics,
-    end_effector_frame,
     task_error,
     task_kinematics_from_frame,
 )
+from lwr_safety.kinematics import end_effector_frame as flange_frame
 from lwr_safety.modes import Mode
 from lwr_safety.plant import effort_limits as plant_effort_limits
 from lwr_safety.scenario import ControllerConfig
 
-_EIGEN_FLOOR = 1e-14
-"""Relative floor of the damped eigenvalues, used even when the damping is 0."""
-
 _MODE_OF_CODE = {float(m): m for m in Mode}
 """The Mode of each exact float code of the ``mode`` input."""
 
-_IDENTITIES = {}
-
-
-def _identity(n: int) -> np.ndarray:
-    """A shared read-only n x n identity (saves an allocation per call)."""
-    eye = _IDENTITIES.get(n)
-    if eye is None:
-        eye = np.eye(n)
-        eye.flags.writeable = False
-        _IDENTITIES[n] = eye
-    return eye
-
 
 def _all_finite(value: np.ndarray) -> bool:
-    """Whether every entry is finite (a sum first: one reduction when true)."""
+    """Whether every entry is finite (one reduction when they are)."""
     return math.isfinite(value.sum()) or bool(np.isfinite(value).all())
 
 
 @dc.dataclass
-class TaskDynamics:
-    """The task-space terms of eq. (18) for one task Jacobian J (m x n).
-
-    Attributes:
-        Lambda: the task-space inertia (J M^-1 J^T)^-1, m x m (damped near
-            singularities, see :func:`dynamically_consistent_terms`).
-        H_M: the dynamically consistent inverse of J^T, Lambda J M^-1, m x n.
-        null_projector: I - J^T H_M, n x n: the null-space filter of tau_0.
-        damped: whether the damping changed any eigenvalue (J M^-1 J^T nearly
-            singular): then dynamic consistency holds only approximately.
-    """
-
-    Lambda: np.ndarray
-    H_M: np.ndarray
-    null_projector: np.ndarray
-    damped: bool
-
-
-def dynamically_consistent_terms(
-    J: np.ndarray,
-    M_cholesky: np.ndarray,
-    singularity_damping: float,
-    M_cholesky_inverse: np.ndarray | None = None,
-) -> TaskDynamics:
-    """Lambda, H_M and I - J^T H_M (eq. 18), with a damped inverse.
-
-    The computation avoids forming J M^-1 J^T, whose condition number is
-    large even far from singularities (the rows mix metres and radians, and
-    the wrist's inertia is tiny), so that J M^-1 (I - J^T H_M) = 0 holds to
-    rounding. With M = L L^T and B = L^-1 J^T (n x m), the columns of B are
-    scaled to unit norm, B_s = B D (Jacobi scaling: it makes the test below
-    independent of units), and B_s = U S V^T (thin SVD). Then::
-
-        Lambda = D V S^-2 V^T D,  H_M = D V S^-1 U^T L^-1,
-        I - J^T H_M = L (I - U U^T) L^-1.
-
-    Damping: each squared singular value s_i^2 of B_s (an eigenvalue of the
-    scaled J M^-1 J^T, whose largest is between 1 and m) is replaced by
-    max(s_i^2, delta s_1^2), delta = ``singularity_damping`` (floored at
-    1e-14). Far from singularities (all s_i^2 >= delta s_1^2) nothing
-    changes and the projection is exactly dynamically consistent; near a
-    kinematic singularity Lambda stays bounded (by D^2 / (delta s_1^2)),
-    the task is tracked only approximately in the nearly lost direction,
-    and the null-space filter leaks a little into the task. Lambda is a
-    continuous function of the state and is never NaN.
-
-    Args:
-        J: the task Jacobian, m x n, m <= n.
-        M_cholesky: L, the lower Cholesky factor of M(q), n x n.
-        singularity_damping: delta >= 0, dimensionless.
-        M_cholesky_inverse: L^-1, if the caller has it (saves its
-            computation); None to compute it here.
-
-    Returns:
-        The :class:`TaskDynamics`.
-    """
-    L = M_cholesky
-    L_inv = np.linalg.inv(L) if M_cholesky_inverse is None else M_cholesky_inverse
-    svd = _DampedSvd(J, L, L_inv, singularity_damping)
-    return TaskDynamics(
-        Lambda=svd.Lambda,
-        H_M=(svd.DV * (svd.s / svd.s2_damped)) @ svd.Linv_T_U.T,
-        null_projector=svd.null_projector,
-        damped=svd.damped,
-    )
-
-
-class _DampedSvd:
-    """The damped, Jacobi-scaled thin SVD of :func:`dynamically_consistent_terms`.
-
-    B_s = L^-1 J^T D = U S V^T, the squared singular values floored at
-    max(delta, 1e-14) s_1^2, and what both that function and the controller
-    (which needs no H_M) use.
-
-    Attributes:
-        s: the singular values, m values, descending.
-        s2_damped: max(s_i^2, floor), m values.
-        damped: whether the floor changed any s_i^2.
-        DV: D V, m x m.
-        Linv_T_U: L^-T U, n x m.
-        Lambda: D V diag(1 / s2_damped) V^T D, symmetrized, m x m.
-        null_projector: I - J^T H_M = I - L U diag(s^2 / s2_damped) U^T L^-1.
-    """
-
-    def __init__(self, J, L, L_inv, singularity_damping: float):
-        # The m-vectors are worked out on Python floats (fewer numpy calls).
-        B = L_inv @ J.T
-        norms = [math.sqrt(x) for x in (B * B).sum(axis=0).tolist()]
-        # A task row that is exactly lost (e.g. the stretched arm's radial
-        # direction) keeps scale 1: its singular value is then 0 and is damped.
-        lost = 1e-12 * max(norms)
-        d = np.array([1.0 / x if x > lost else 1.0 for x in norms])
-        U, self.s, Vt = np.linalg.svd(B * d, full_matrices=False)
-        s = self.s.tolist()  # Descending.
-        floor = max(float(singularity_damping), _EIGEN_FLOOR) * (s[0] * s[0])
-        s2_damped = [max(x * x, floor) for x in s]
-        self.s2_damped = np.array(s2_damped)
-        self.damped = s[-1] * s[-1] < floor
-        self.DV = d[:, None] * Vt.T
-        Lambda = (self.DV / self.s2_damped) @ self.DV.T
-        self.Lambda = 0.5 * (Lambda + Lambda.T)
-        self.Linv_T_U = L_inv.T @ U  # (L^-T U)^T = U^T L^-1.
-        L_U = L @ U
-        # s^2 / s2_damped is exactly 1 unless damped.
-        if self.damped:
-            L_U = L_U * np.array([x * x / y for x, y in zip(s, s2_damped, strict=True)])
-        self.null_projector = _identity(L.shape[0]) - L_U @ self.Linv_T_U.T
-
-
-@dc.dataclass
 class _Dynamics:
+    """M = L L^T's factors and M^-1 C qdot at one state."""
+
     L: np.ndarray
     L_inv: np.ndarray
     Minv_Cv: np.ndarray
@@ -195,49 +74,30 @@ class _TaskTerms:
     bias: np.ndarray
 
 
-class _StateTerms:
-    """Per-context scratch: everything the controller computes from the state.
+@dc.dataclass
+class _KernelTerms:
+    """The compiled kernel's terms at one state, for the first ``rows`` task rows.
 
-    The value of the controller's one state-dependent cache entry: the
-    internal plant context, the state it holds (as a list) and, each
-    filled when first asked for, the kinematics, g, the other dynamics and
-    the task terms of the full and of the position-only task. The cache
-    entry's calculation leaves it as is when the state input has not
-    changed value (a Simulator invalidates the state at every step start,
-    after the publish events have evaluated the controller at that very
-    state).
+    Attributes:
+        state: the state input they were computed at, as a list.
+        q: the positions, n values.
+        v: the velocities, n values.
+        out: the flat output of ``ArmModel.controller_terms``.
     """
 
-    def __init__(self, plant: MultibodyPlant):
-        self.plant = plant
-        self.plant_context = plant.CreateDefaultContext()
-        self.state = None
-        self.q = None
-        self.v = None
-        # The compiled backend's guess of the task rows a new state needs:
-        # those of the last mode (6, 3, or 0 for the joint-space laws).
-        self.rows_hint = TASK_SIZE
-        self.compiled = {}  # The kernel's terms at the state, by task rows.
-        self.kinematics = None
-        self.gravity = None
-        self.dynamics = None
-        self.full_task = None
-        self.relaxed_task = None
-
-    def __deepcopy__(self, memo):
-        # Every cache entry value gets its own plant context.
-        other = copy.copy(self)
-        other.plant_context = self.plant_context.Clone()
-        other.compiled = dict(self.compiled)
-        return other
+    state: list
+    q: np.ndarray
+    v: np.ndarray
+    out: np.ndarray
 
 
 class TaskSpaceController(LeafSystem):
     """The paper's task-space controller and reaction laws, by supervisor mode.
 
     With x the task coordinates of :mod:`lwr_safety.kinematics` (position of
-    ``lwr_link_7``'s origin, then its roll-pitch-yaw angles), e = x_d - x
-    (angles wrapped), edot = xdot_d - J qdot, and (eq. 21)::
+    the task frame E's origin, then its roll-pitch-yaw angles; E is the LWR's
+    flange ``lwr_link_7`` unless ``end_effector_frame`` says otherwise),
+    e = x_d - x (angles wrapped), edot = xdot_d - J qdot, and (eq. 21)::
 
         F = Lambda (xddot_d + K_P e + K_D edot - Jdot qdot + J M^-1 C qdot),
 
@@ -252,7 +112,7 @@ class TaskSpaceController(LeafSystem):
     - REFLEX (9), the baseline: tau = g + K_R r.
 
     Lambda = (J M^-1 J^T)^-1 and H_M = Lambda J M^-1 (18) come from
-    :func:`dynamically_consistent_terms` (damped near singularities,
+    :mod:`lwr_safety.damped_svd` (damped near singularities,
     ``config.singularity_damping``). Friction is not modelled (f = 0). The
     ``actuation`` output is clipped at the effort limits when
     ``config.saturate``; ``actuation_unsaturated`` is the torque before
@@ -264,23 +124,23 @@ class TaskSpaceController(LeafSystem):
     :func:`lwr_safety.diagram.build_diagram`, which holds ``actuation`` and
     ``actuation_unsaturated`` with Drake ZeroOrderHolds.
 
-    Every heavy term is computed once per state, in one cache entry that
-    depends on the ``state`` input only and holds the internal plant
-    context and, each when first needed, the kinematics (x, J, Jdot qdot),
-    g, the other dynamics (the Cholesky factor of M, M^-1 C qdot; not for the
-    joint-space laws) and the task terms (full and position-only, each only
-    when a mode needs it: Lambda, I - J^T H_M, J M^-1 C qdot - Jdot qdot);
-    when the state input is re-evaluated to the same value (a Simulator's
-    next step starts where its publish events evaluated the loop) nothing is
-    recomputed. With the ``"compiled"`` backend (the default when the
-    kernel was built) one call per state into
-    :class:`lwr_safety.dynamics.ArmDynamics` computes all of these, the
-    roll-pitch-yaw rates, the damped SVD and the task terms included (the
-    mode's task; Drake's RollPitchYaw routines take over within about 1.1
-    degrees of the roll-pitch-yaw singularity); with ``"drake"`` they come
-    from Drake's queries through pydrake and numpy. Both give the same
-    torques to rounding. The outputs ``x``, ``task_error`` and ``task_error_rate``
-    use the kinematics only. Inputs are read only when
+    The terms are cache entries, as in Drake's InverseDynamics: the robot
+    model's context with the measured state set depends on the ``state``
+    input, and the kinematics (x, J, Jdot qdot, xdot), g, the dynamics (the
+    Cholesky factor of M, M^-1 C qdot), each task's terms (full and
+    position-only: Lambda, I - J^T H_M, J M^-1 C qdot - Jdot qdot) and each
+    mode's torque depend on it, or on each other, through prerequisite
+    tickets; each is computed when first evaluated at a state, and only the
+    current mode's torque is. Two backends compute them, with the same
+    torques to rounding. With ``"compiled"`` (the default when the kernel was
+    built) one call per state and task into
+    :class:`lwr_safety.dynamics.ArmDynamics` computes the kinematics, g and
+    the task terms from the state input (the damped SVD included), and the
+    compiled law the torque; within about 1.1 degrees of the roll-pitch-yaw
+    singularity Drake's RollPitchYaw routines and the numpy law take over.
+    With ``"drake"`` the terms come from Drake's queries on the model's
+    context through pydrake and numpy. The outputs ``x``, ``task_error`` and
+    ``task_error_rate`` use the kinematics only. Inputs are read only when
     the mode needs them (``residual`` is not read in NOMINAL; the desired
     task is not read in ABORTED or REFLEX); a non-finite value read raises a
     RuntimeError naming the port.
@@ -317,26 +177,45 @@ class TaskSpaceController(LeafSystem):
         config: ControllerConfig,
         effort_limits=None,
         backend: str | None = None,
+        end_effector_frame: Frame | None = None,
     ):
         """Builds the controller.
 
         Args:
-            plant: the finalized arm-only plant (e.g. from
+            plant: the finalized robot-only plant (e.g. from
                 :func:`lwr_safety.plant.make_arm_plant`); only read.
-            config: the scenario's controller gains and options.
+            config: the controller's gains and options.
             effort_limits: actuator torque limits (Nm), n values; None for the
                 limits of the plant's actuators.
             backend: ``"compiled"``, ``"drake"``, or None: compiled when the
                 kernel was built and the plant is supported, drake otherwise
                 (a RuntimeWarning says when the kernel is missing); see
                 :attr:`backend`.
+            end_effector_frame: the task frame E, a frame of ``plant``; None
+                for the LWR's flange (the body frame of ``lwr_link_7``).
+
+        Raises:
+            ValueError: a plant with nq != nv, a frame of another plant, a
+                gain or effort limit of the wrong size or value.
         """
         super().__init__()
         self._plant = plant
-        self._frame_E = end_effector_frame(plant)
         n = plant.num_velocities()
         if plant.num_positions() != n:
             raise ValueError("TaskSpaceController needs a plant with nq == nv")
+        if end_effector_frame is None:
+            end_effector_frame = flange_frame(plant)
+        elif not isinstance(end_effector_frame, Frame):
+            raise TypeError(
+                "TaskSpaceController: end_effector_frame must be a Frame of the "
+                f"plant, not {type(end_effector_frame).__name__}"
+            )
+        elif end_effector_frame.GetParentPlant() is not plant:
+            raise ValueError(
+                f"TaskSpaceController: end_effector_frame "
+                f"'{end_effector_frame.name()}' is not a frame of the plant given"
+            )
+        self._frame_E = end_effector_frame
         self._n = n
         self._config = config
 
@@ -401,52 +280,118 @@ class TaskSpaceController(LeafSystem):
             self._xdot_desired_port,
             self._xddot_desired_port,
         )
+        self._declare_cache_entries()
+        self._declare_output_ports()
 
-        def ticket(port):
-            return self.input_port_ticket(port.get_index())
+    def _ticket(self, port):
+        return self.input_port_ticket(port.get_index())
 
-        self._terms_cache = self.DeclareCacheEntry(
-            "plant context, kinematics, dynamics and task terms at the input state",
+    def _declare_entry(self, description, calc, prerequisites):
+        """A cache entry whose value is ``calc(context)``."""
+        return self.DeclareCacheEntry(
+            description,
             ValueProducer(
-                allocate=lambda: AbstractValue.Make(_StateTerms(plant)),
-                calc=self._calc_state_terms,
+                allocate=lambda: AbstractValue.Make(None),
+                calc=lambda context, value: value.set_value(calc(context)),
             ),
-            {ticket(self._state_port)},
+            prerequisites,
         )
-        terms_ticket = self._terms_cache.ticket()
-        self._torque_cache = self.DeclareCacheEntry(
-            "the torque, then the torque clipped at the effort limits",
+
+    def _declare_cache_entries(self):
+        plant = self._plant
+        state = {self._ticket(self._state_port)}
+        self._plant_context_entry = self.DeclareCacheEntry(
+            "the robot model's context at the measured state",
             ValueProducer(
-                allocate=lambda: AbstractValue.Make(np.zeros(2 * n)),
-                calc=lambda context, value: value.set_value(self._calc_torque(context)),
+                allocate=lambda: AbstractValue.Make(plant.CreateDefaultContext()),
+                calc=self._calc_plant_context,
             ),
-            {terms_ticket}
-            | {
-                ticket(p)
-                for p in (*self._desired_ports, self._residual_port, self._mode_port)
-            },
+            state,
         )
+        if self._model is not None:
+            # The kernel's terms without a task, with the position task and
+            # with the full task.
+            self._kernel_entries = {
+                rows: self.DeclareCacheEntry(
+                    f"the compiled terms with {rows} task rows",
+                    ValueProducer(
+                        allocate=lambda: AbstractValue.Make(None),
+                        calc=functools.partial(self._calc_kernel_terms, rows=rows),
+                    ),
+                    state,
+                )
+                for rows in (TASK_SIZE, 3, 0)
+            }
+            terms = {entry.ticket() for entry in self._kernel_entries.values()}
+            dynamics = state
+        else:
+            terms = dynamics = {self._plant_context_entry.ticket()}
+        self._kinematics_entry = self._declare_entry(
+            "x, J, Jdot qdot and xdot", self._calc_kinematics, terms
+        )
+        self._gravity_entry = self._declare_entry("g(q)", self._calc_gravity, terms)
+        self._dynamics_entry = self._declare_entry(
+            "M's Cholesky factor, its inverse and M^-1 C qdot",
+            self._calc_dynamics,
+            dynamics,
+        )
+        task = {self._kinematics_entry.ticket(), self._dynamics_entry.ticket()}
+        self._task_entries = {
+            relaxed: self._declare_entry(
+                f"the {'position' if relaxed else 'full'} task's terms",
+                functools.partial(self._calc_task_terms, relaxed=relaxed),
+                task,
+            )
+            for relaxed in (False, True)
+        }
+        derived = state | terms | task | {self._gravity_entry.ticket()}
+        derived |= {entry.ticket() for entry in self._task_entries.values()}
+        desired = {self._ticket(port) for port in self._desired_ports}
+        residual = {self._ticket(self._residual_port)}
+        inputs = {
+            Mode.NOMINAL: desired,
+            Mode.REACTING: desired | residual,
+            Mode.RELAXED: desired | residual,
+            Mode.ABORTED: residual,
+            Mode.REFLEX: residual,
+        }
+        self._torque_entries = {
+            mode: self._declare_entry(
+                f"the {mode.name} torque, then it clipped at the effort limits",
+                functools.partial(self._calc_torque, mode=mode),
+                derived | inputs[mode],
+            )
+            for mode in Mode
+        }
+
+    def _declare_output_ports(self):
+        n = self._n
+        torque = {self._ticket(self._mode_port)}
+        torque |= {entry.ticket() for entry in self._torque_entries.values()}
+        kinematics = self._kinematics_entry.ticket()
         self._actuation_port = self.DeclareVectorOutputPort(
             "actuation",
             BasicVector(n),
-            self._calc_actuation,
-            {self._torque_cache.ticket()},
+            lambda context, output: output.SetFromVector(
+                self._eval_torque(context, self._config.saturate)
+            ),
+            torque,
         )
         self._actuation_unsaturated_port = self.DeclareVectorOutputPort(
             "actuation_unsaturated",
             BasicVector(n),
             lambda context, output: output.SetFromVector(
-                self._torque_cache.Eval(context)[:n]
+                self._eval_torque(context, False)
             ),
-            {self._torque_cache.ticket()},
+            torque,
         )
         self._x_port = self.DeclareVectorOutputPort(
             "x",
             BasicVector(TASK_SIZE),
             lambda context, output: output.SetFromVector(
-                self._kinematics(self._terms_cache.Eval(context)).x
+                self._kinematics_entry.Eval(context).x
             ),
-            {terms_ticket},
+            {kinematics},
         )
         self._task_error_port = self.DeclareVectorOutputPort(
             "task_error",
@@ -454,19 +399,19 @@ class TaskSpaceController(LeafSystem):
             lambda context, output: output.SetFromVector(
                 task_error(
                     self._read(context, self._x_desired_port),
-                    self._kinematics(self._terms_cache.Eval(context)).x,
+                    self._kinematics_entry.Eval(context).x,
                 )
             ),
-            {terms_ticket, ticket(self._x_desired_port)},
+            {kinematics, self._ticket(self._x_desired_port)},
         )
         self._task_error_rate_port = self.DeclareVectorOutputPort(
             "task_error_rate",
             BasicVector(TASK_SIZE),
             lambda context, output: output.SetFromVector(
                 self._read(context, self._xdot_desired_port)
-                - self._kinematics(self._terms_cache.Eval(context)).xdot
+                - self._kinematics_entry.Eval(context).xdot
             ),
-            {terms_ticket, ticket(self._xdot_desired_port)},
+            {kinematics, self._ticket(self._xdot_desired_port)},
         )
 
     # Port accessors.
@@ -524,6 +469,11 @@ class TaskSpaceController(LeafSystem):
         """The torque limits (Nm) applied when ``config.saturate``."""
         return self._effort_limits.copy()
 
+    @property
+    def end_effector_frame(self) -> Frame:
+        """The task frame E."""
+        return self._frame_E
+
     # Calculations.
     def _read(self, context, port) -> np.ndarray:
         value = port.Eval(context)
@@ -545,216 +495,168 @@ class TaskSpaceController(LeafSystem):
             )
         return mode
 
-    def _calc_state_terms(self, context, value):
+    def _velocities(self, context) -> np.ndarray:
+        return self._state_port.Eval(context)[self._n :]
+
+    def _calc_plant_context(self, context, value):
+        self._plant.SetPositionsAndVelocities(
+            value.get_mutable_value(), self._read(context, self._state_port)
+        )
+
+    def _calc_kernel_terms(self, context, value, rows: int):
+        """The kernel's kinematics, g and, for rows 3 or 6, that task's terms.
+
+        The value is kept when the state input has the value it was computed
+        at (a Simulator invalidates the state at every step start, after its
+        publish events evaluated the loop at that very state).
+        """
         state = self._read(context, self._state_port)
-        terms = value.get_mutable_value()
-        # A list compares faster than an array, with the same value semantics.
         state_list = state.tolist()
-        if state_list == terms.state:
-            return  # The same state as last computed in this context.
+        terms = value.get_value()
+        if terms is not None and terms.state == state_list:
+            return
+        q, v = state[: self._n], state[self._n :]
+        value.set_value(
+            _KernelTerms(
+                state=state_list,
+                q=q,
+                v=v,
+                out=self._controller_terms(q, v, rows, self._damping),
+            )
+        )
+
+    def _kernel_terms_of_mode(self, context) -> tuple[int, _KernelTerms]:
+        """The kernel terms of the current mode's task rows (6 without a mode).
+
+        The kinematics and g are in every one, the same whatever the rows:
+        the mode only chooses the kernel call they share with the torque, so
+        it is no prerequisite of theirs.
+        """
+        rows = TASK_SIZE
+        if self._mode_port.HasValue(context):
+            mode = _MODE_OF_CODE.get(float(self._mode_port.Eval(context)[0]))
+            rows = _TASK_ROWS.get(mode, TASK_SIZE)
+        return rows, self._kernel_entries[rows].Eval(context)
+
+    def _calc_kinematics(self, context) -> TaskKinematics:
         if self._model is None:
-            self._plant.SetPositionsAndVelocities(terms.plant_context, state)
-        terms.state = state_list
-        terms.q = state[: self._n]
-        terms.v = state[self._n :]
-        terms.compiled = {}
-        terms.kinematics = None
-        terms.gravity = None
-        terms.dynamics = None
-        terms.full_task = None
-        terms.relaxed_task = None
-
-    def _kinematics(self, terms: _StateTerms) -> TaskKinematics:
-        """x, J, Jdot qdot, xdot at the state, once per state, when first asked."""
-        kin = terms.kinematics
-        if kin is None:
-            if self._model is not None:
-                rows, out = self._any_compiled_terms(terms)
-                layout = self._layout[rows]
-                n = self._n
-                x, J, Jdot_qdot = out[layout[0]], out[layout[1]], out[layout[2]]
-                if out[layout[8]][0]:
-                    # Near the roll-pitch-yaw singularity the kernel leaves the
-                    # angle rates to Drake's routines: J and Jdot qdot hold
-                    # E's geometric Jacobian and bias acceleration.
-                    kin = task_kinematics_from_frame(
-                        x[:3],
-                        RollPitchYaw(x[3:]),
-                        J.reshape(TASK_SIZE, n),
-                        Jdot_qdot[:3],
-                        Jdot_qdot[3:],
-                        terms.v,
-                    )
-                else:
-                    kin = TaskKinematics(
-                        x=x,
-                        J=J.reshape(TASK_SIZE, n),
-                        Jdot_qdot=Jdot_qdot,
-                        xdot=out[layout[3]],
-                    )
-                terms.kinematics = kin
-                return kin
-            kin = terms.kinematics = calc_task_kinematics(
-                self._plant, terms.plant_context, self._frame_E
+            return calc_task_kinematics(
+                self._plant, self._plant_context_entry.Eval(context), self._frame_E
             )
-        return kin
-
-    def _gravity(self, terms: _StateTerms) -> np.ndarray:
-        """g(q), once per state, when first asked (every law needs it)."""
-        g = terms.gravity
-        if g is None:
-            if self._model is not None:
-                rows, out = self._any_compiled_terms(terms)
-                g = terms.gravity = out[self._layout[rows][4]]
-                return g
-            g = terms.gravity = gravity(self._plant, terms.plant_context)
-        return g
-
-    def _compiled_terms(self, terms: _StateTerms, rows: int) -> np.ndarray:
-        """The kernel's terms for the first ``rows`` task rows, once per state.
-
-        One call computes the kinematics, g and, for rows 3 or 6, that
-        task's Lambda, I - J^T H_M and bias (see ArmModel.controller_terms).
-        """
-        out = terms.compiled.get(rows)
-        if out is None:
-            out = self._controller_terms(terms.q, terms.v, rows, self._damping)
-            terms.compiled[rows] = out
-            terms.rows_hint = rows
-        return out
-
-    def _any_compiled_terms(self, terms: _StateTerms) -> tuple[int, np.ndarray]:
-        """Any terms already computed at the state, else the likeliest ones.
-
-        The kinematic outputs and g are in every one; a new state gets the
-        rows of the last law computed in this context.
-        """
-        for rows, out in terms.compiled.items():
-            return rows, out
-        rows = terms.rows_hint
-        return rows, self._compiled_terms(terms, rows)
-
-    def _dynamics(self, terms: _StateTerms) -> _Dynamics:
-        """M's Cholesky factor L, L^-1 and M^-1 C qdot, once per state.
-
-        Computed when a task torque first needs them (the joint-space laws
-        and the kinematic outputs do not).
-        """
-        dyn = terms.dynamics
-        if dyn is None:
-            if self._model is not None:
-                # Only near the roll-pitch-yaw singularity (see _kinematics).
-                model_terms = self._model.calc(terms.q, terms.v)
-                M, Cv = model_terms["M"], model_terms["Cv"]
-            else:
-                plant, plant_context = self._plant, terms.plant_context
-                M = mass_matrix(plant, plant_context)
-                Cv = coriolis_times_v(plant, plant_context)
-            L = np.linalg.cholesky(M)
-            L_inv = np.linalg.inv(L)
-            dyn = terms.dynamics = _Dynamics(
-                L=L,
-                L_inv=L_inv,
-                Minv_Cv=L_inv.T @ (L_inv @ Cv),
+        rows, terms = self._kernel_terms_of_mode(context)
+        layout, out, n = self._layout[rows], terms.out, self._n
+        x, J, Jdot_qdot = out[layout[0]], out[layout[1]], out[layout[2]]
+        if out[layout[8]][0]:
+            # Near the roll-pitch-yaw singularity the kernel leaves the angle
+            # rates to Drake's routines: J and Jdot qdot hold E's geometric
+            # Jacobian and bias acceleration.
+            return task_kinematics_from_frame(
+                x[:3],
+                RollPitchYaw(x[3:]),
+                J.reshape(TASK_SIZE, n),
+                Jdot_qdot[:3],
+                Jdot_qdot[3:],
+                terms.v,
             )
-        return dyn
+        return TaskKinematics(
+            x=x, J=J.reshape(TASK_SIZE, n), Jdot_qdot=Jdot_qdot, xdot=out[layout[3]]
+        )
 
-    def _task_terms(self, context, terms: _StateTerms, mode: Mode) -> _TaskTerms:
-        """The mode's (full or position-only) task terms, once per state."""
-        relaxed = mode == Mode.RELAXED
-        task = terms.relaxed_task if relaxed else terms.full_task
-        if task is None:
-            kin, dyn = self._kinematics(terms), self._dynamics(terms)
-            if not relaxed and not _all_finite(kin.J):
-                pitch_d = self._read(context, self._x_desired_port)[4]
-                if abs(pitch_d) < 1.0:
-                    # The reference is regular: the arm was pulled there.
-                    advice = (
-                        f"the desired pitch is {pitch_d:.3g} rad, so the arm "
-                        "was driven away from the reference (a line out of "
-                        "reach, a stretched pose, a hard impact); check "
-                        "trajectory.length, trajectory.start and robot.q0"
-                    )
-                else:
-                    advice = (
-                        f"the desired pitch is {pitch_d:.3g} rad; choose an "
-                        "orientation with |pitch| < 1 rad"
-                    )
-                raise RuntimeError(
-                    "TaskSpaceController: the arm's orientation is at the "
-                    f"roll-pitch-yaw singularity (pitch = {kin.x[4]:.4f} rad) at "
-                    f"t = {context.get_time():.4g} s in mode {mode.name}, where "
-                    f"the full task is undefined; {advice}"
-                )
-            rows = POSITION_TASK if relaxed else slice(0, TASK_SIZE)
-            J = kin.J[rows]
-            svd = _DampedSvd(J, dyn.L, dyn.L_inv, self._damping)
-            task = _TaskTerms(
-                J=J,
-                Lambda=svd.Lambda,
-                null_projector=svd.null_projector,
-                bias=J @ dyn.Minv_Cv - kin.Jdot_qdot[rows],
-            )
-            if relaxed:
-                terms.relaxed_task = task
-            else:
-                terms.full_task = task
-        return task
+    def _calc_gravity(self, context) -> np.ndarray:
+        if self._model is None:
+            return gravity(self._plant, self._plant_context_entry.Eval(context))
+        rows, terms = self._kernel_terms_of_mode(context)
+        return terms.out[self._layout[rows][4]]
 
-    def _calc_torque(self, context) -> np.ndarray:
-        """[tau; tau clipped at the effort limits] (2n), by the mode's law."""
-        mode = self._read_mode(context)
-        terms = self._terms_cache.Eval(context)
+    def _calc_dynamics(self, context) -> _Dynamics:
+        """M's Cholesky factor L, L^-1 and M^-1 C qdot.
+
+        With the compiled backend, only the numpy law needs them (near the
+        roll-pitch-yaw singularity).
+        """
         if self._model is not None:
-            tau = self._compiled_torque(context, mode, terms)
+            state = self._read(context, self._state_port)
+            model_terms = self._model.calc(state[: self._n], state[self._n :])
+            M, Cv = model_terms["M"], model_terms["Cv"]
+        else:
+            plant, plant_context = self._plant, self._plant_context_entry.Eval(context)
+            M = mass_matrix(plant, plant_context)
+            Cv = coriolis_times_v(plant, plant_context)
+        L = np.linalg.cholesky(M)
+        L_inv = np.linalg.inv(L)
+        return _Dynamics(L=L, L_inv=L_inv, Minv_Cv=L_inv.T @ (L_inv @ Cv))
+
+    def _calc_task_terms(self, context, relaxed: bool) -> _TaskTerms:
+        """The full or position-only task's terms."""
+        kin = self._kinematics_entry.Eval(context)
+        dyn = self._dynamics_entry.Eval(context)
+        rows = POSITION_TASK if relaxed else slice(0, TASK_SIZE)
+        J = kin.J[rows]
+        svd = DampedSvd(J, dyn.L, dyn.L_inv, self._damping)
+        return _TaskTerms(
+            J=J,
+            Lambda=svd.Lambda,
+            null_projector=svd.null_projector,
+            bias=J @ dyn.Minv_Cv - kin.Jdot_qdot[rows],
+        )
+
+    def _eval_torque(self, context, saturated: bool) -> np.ndarray:
+        tau = self._torque_entries[self._read_mode(context)].Eval(context)
+        return tau[self._n :] if saturated else tau[: self._n]
+
+    def _calc_torque(self, context, mode: Mode) -> np.ndarray:
+        """[tau; tau clipped at the effort limits] (2n), by the mode's law."""
+        if self._model is not None:
+            tau = self._compiled_torque(context, mode)
             if tau is not None:
                 return tau
-        return self._numpy_torque(context, mode, terms)
+        return self._numpy_torque(context, mode)
 
-    def _compiled_torque(self, context, mode: Mode, terms: _StateTerms):
+    def _compiled_torque(self, context, mode: Mode):
         """The compiled law, or None (a task mode near the rpy singularity).
 
         Near the roll-pitch-yaw singularity the task modes use the numpy law
         on Drake's angle rates.
         """
         rows = _TASK_ROWS[mode]
+        terms = self._kernel_entries[rows].Eval(context)
         if rows:
-            out = self._compiled_terms(terms, rows)
-            if out[-2]:
-                return None  # Near the singularity: Drake's angle rates.
+            if terms.out[-2]:
+                return None
             x_d, xdot_d, xddot_d = (port.Eval(context) for port in self._desired_ports)
         else:
-            # A joint-space law needs only g: any terms at the state, else
-            # those without a task.
-            rows, out = next(iter(terms.compiled.items()), (0, None))
-            if out is None:
-                out = self._compiled_terms(terms, 0)
             x_d = xdot_d = xddot_d = _ZEROS_6
         r = self._zeros_n if mode == Mode.NOMINAL else self._residual_port.Eval(context)
-        tau = self._torque_law(out, rows, int(mode), x_d, xdot_d, xddot_d, r, terms.v)
+        tau = self._torque_law(
+            terms.out, rows, int(mode), x_d, xdot_d, xddot_d, r, terms.v
+        )
         if not math.isfinite(tau.sum()):
             # Name the non-finite input, if one is (only those read count).
             ports = [] if mode == Mode.NOMINAL else [self._residual_port]
-            if _TASK_ROWS[mode]:
+            if rows:
                 ports += self._desired_ports
             for port in ports:
                 self._read(context, port)
             self._raise_non_finite(context, mode, tau[: self._n])
         return tau
 
-    def _numpy_torque(self, context, mode: Mode, terms: _StateTerms) -> np.ndarray:
+    def _numpy_torque(self, context, mode: Mode) -> np.ndarray:
+        v = self._velocities(context)
         if mode == Mode.ABORTED:
             r = self._read(context, self._residual_port)
-            tau = self._K_R * r - self._K_V * terms.v + self._gravity(terms)
+            tau = self._K_R * r - self._K_V * v + self._gravity_entry.Eval(context)
         elif mode == Mode.REFLEX:
             r = self._read(context, self._residual_port)
-            tau = self._gravity(terms) + self._K_R * r
+            tau = self._gravity_entry.Eval(context) + self._K_R * r
         else:
-            tau_0 = -self._K_V0 * terms.v
+            tau_0 = -self._K_V0 * v
             if mode != Mode.NOMINAL:
                 tau_0 = tau_0 + self._K_R0 * self._read(context, self._residual_port)
-            task = self._task_terms(context, terms, mode)
-            kin = terms.kinematics
+            relaxed = mode == Mode.RELAXED
+            kin = self._kinematics_entry.Eval(context)
+            if not relaxed and not _all_finite(kin.J):
+                self._raise_orientation_singularity(context, mode, kin)
+            task = self._task_entries[relaxed].Eval(context)
             x_d, xdot_d, xddot_d = (
                 self._read(context, port) for port in self._desired_ports
             )
@@ -764,25 +666,45 @@ class TaskSpaceController(LeafSystem):
                 + self._K_P * task_error(x_d, kin.x)
                 + self._K_D * (xdot_d - kin.xdot)
             )
-            rows = POSITION_TASK if mode == Mode.RELAXED else slice(0, TASK_SIZE)
+            rows = POSITION_TASK if relaxed else slice(0, TASK_SIZE)
             F = task.Lambda @ (accel[rows] + task.bias)
-            tau = task.J.T @ F + self._gravity(terms) + task.null_projector @ tau_0
+            tau = (
+                task.J.T @ F
+                + self._gravity_entry.Eval(context)
+                + task.null_projector @ tau_0
+            )
         if not _all_finite(tau):
             self._raise_non_finite(context, mode, tau)
-        # np.clip's values, with less call overhead.
         clipped = np.minimum(np.maximum(tau, self._lower_limits), self._effort_limits)
         return np.concatenate((tau, clipped))
+
+    def _raise_orientation_singularity(self, context, mode, kin) -> None:
+        pitch_d = self._read(context, self._x_desired_port)[4]
+        if abs(pitch_d) < 1.0:
+            # The reference is regular: the arm was pulled there.
+            advice = (
+                f"the desired pitch is {pitch_d:.3g} rad, so the arm "
+                "was driven away from the reference (a line out of "
+                "reach, a stretched pose, a hard impact); check "
+                "trajectory.length, trajectory.start and robot.q0"
+            )
+        else:
+            advice = (
+                f"the desired pitch is {pitch_d:.3g} rad; choose an "
+                "orientation with |pitch| < 1 rad"
+            )
+        raise RuntimeError(
+            "TaskSpaceController: the arm's orientation is at the "
+            f"roll-pitch-yaw singularity (pitch = {kin.x[4]:.4f} rad) at "
+            f"t = {context.get_time():.4g} s in mode {mode.name}, where "
+            f"the full task is undefined; {advice}"
+        )
 
     def _raise_non_finite(self, context, mode: Mode, tau) -> None:
         raise RuntimeError(
             f"TaskSpaceController: non-finite torque {tau} in mode {mode.name} "
             f"at t = {context.get_time():.4g} s"
         )
-
-    def _calc_actuation(self, context, output):
-        tau = self._torque_cache.Eval(context)
-        n = self._n
-        output.SetFromVector(tau[n:] if self._config.saturate else tau[:n])
 
 
 _TASK_ROWS = {
