@@ -83,8 +83,8 @@ def force_element_forces(
     Args:
         plant: the finalized plant.
         context: its context, state set.
-        forces: optional scratch MultibodyForces of ``plant`` (overwritten),
-            to save an allocation.
+        forces: optional MultibodyForces of ``plant`` to fill (overwritten);
+            None for a new one.
     """
     if forces is None:
         forces = MultibodyForces(plant)

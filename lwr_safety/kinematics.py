@@ -1,12 +1,14 @@
-"""Task kinematics of the LWR: x = f(q), the analytical Jacobian and Jdot qdot.
+"""Task kinematics: x = f(q), the analytical Jacobian and Jdot qdot.
 
 The task coordinates are the paper's eq. (11), m = 6::
 
     x = (p_WE_W, rpy_WE)
 
 - ``p_WE_W`` (m): the position of the end-effector frame E in the world
-  frame W. E is the frame of the link ``lwr_link_7`` (the flange; its origin
-  lies on the axis of joint 7, 0.078 m past the wrist). No tool offset.
+  frame W. For the LWR, E is the frame of the link ``lwr_link_7`` (the
+  flange; its origin lies on the axis of joint 7, 0.078 m past the wrist;
+  no tool offset), :func:`end_effector_frame`; every function takes another
+  frame of another arm as ``frame_E``.
 - ``rpy_WE`` (rad): the orientation of E in W as Drake's roll-pitch-yaw
   angles (:class:`pydrake.math.RollPitchYaw`): R_WE = R_z(yaw) R_y(pitch)
   R_x(roll), i.e. extrinsic rotations about the world x, y, z axes in that
@@ -133,9 +135,8 @@ def _rpy_rates(pitch, yaw, w, alpha):
     """N(rpy) and rpyddot = N alpha + Ndot w, Drake's formulas in closed form.
 
     The same as RollPitchYaw.CalcRpyDtFromAngularVelocityInParent (column by
-    column) and CalcRpyDDtFromRpyDtAndAngularAccelInParent, without their
-    Python call overhead; w and alpha are E's angular velocity and
-    acceleration in W, as sequences of 3 floats.
+    column) and CalcRpyDDtFromRpyDtAndAngularAccelInParent; w and alpha are
+    E's angular velocity and acceleration in W, as sequences of 3 floats.
 
     Returns:
         N as a 3 x 3 array, rpyddot as a list of 3 floats.
@@ -229,20 +230,37 @@ def task_kinematics_from_frame(
     return TaskKinematics(x=x, J=J, Jdot_qdot=Jdot_qdot, xdot=J @ qdot)
 
 
-def task_pose(plant: MultibodyPlant, context: Context) -> np.ndarray:
-    """The task coordinates x = f(q): p_WE_W (m), then roll, pitch, yaw (rad)."""
-    X_WE = end_effector_frame(plant).CalcPoseInWorld(context)
+def task_pose(
+    plant: MultibodyPlant, context: Context, frame_E: Frame | None = None
+) -> np.ndarray:
+    """The task coordinates x = f(q): p_WE_W (m), then roll, pitch, yaw (rad).
+
+    ``frame_E``: the task frame; None for :func:`end_effector_frame`.
+    """
+    if frame_E is None:
+        frame_E = end_effector_frame(plant)
+    X_WE = frame_E.CalcPoseInWorld(context)
     return np.concatenate([X_WE.translation(), RollPitchYaw(X_WE.rotation()).vector()])
 
 
-def analytical_jacobian(plant: MultibodyPlant, context: Context) -> np.ndarray:
-    """J(q), 6 x n: xdot = J qdot (eq. 11), angle rows N(rpy) Jw."""
-    return calc_task_kinematics(plant, context).J
+def analytical_jacobian(
+    plant: MultibodyPlant, context: Context, frame_E: Frame | None = None
+) -> np.ndarray:
+    """J(q), 6 x n: xdot = J qdot (eq. 11), angle rows N(rpy) Jw.
+
+    ``frame_E``: the task frame; None for :func:`end_effector_frame`.
+    """
+    return calc_task_kinematics(plant, context, frame_E).J
 
 
-def jdot_qdot(plant: MultibodyPlant, context: Context) -> np.ndarray:
-    """Jdot(q, qdot) qdot, 6 values: xddot - J qddot (eq. 11)."""
-    return calc_task_kinematics(plant, context).Jdot_qdot
+def jdot_qdot(
+    plant: MultibodyPlant, context: Context, frame_E: Frame | None = None
+) -> np.ndarray:
+    """Jdot(q, qdot) qdot, 6 values: xddot - J qddot (eq. 11).
+
+    ``frame_E``: the task frame; None for :func:`end_effector_frame`.
+    """
+    return calc_task_kinematics(plant, context, frame_E).Jdot_qdot
 
 
 def solve_task_pose(
@@ -252,6 +270,7 @@ def solve_task_pose(
     *,
     tolerance: float = 1e-10,
     max_iterations: int = 200,
+    frame_E: Frame | None = None,
 ) -> np.ndarray:
     """Joint positions q with f(q) = x_target, near q_guess (a helper for setup).
 
@@ -265,6 +284,7 @@ def solve_task_pose(
         q_guess: the starting joint positions, n values.
         tolerance: largest task error accepted (m and rad).
         max_iterations: iteration cap.
+        frame_E: the task frame; None for :func:`end_effector_frame`.
 
     Raises:
         RuntimeError: no convergence (unreachable target).
@@ -273,7 +293,7 @@ def solve_task_pose(
     q = np.array(q_guess, dtype=float)
     for _ in range(max_iterations):
         plant.SetPositions(context, q)
-        kin = calc_task_kinematics(plant, context)
+        kin = calc_task_kinematics(plant, context, frame_E)
         e = task_error(x_target, kin.x)
         if np.max(np.abs(e)) < tolerance:
             return q

@@ -74,7 +74,17 @@ class ActuatorModel(LeafSystem):
         self.DeclarePeriodicDiscreteUpdateEvent(
             period_sec=period, offset_sec=0.0, update=self._update
         )
-        self.DeclareVectorOutputPort("applied", BasicVector(n), self._calc_applied)
+        self._applied = self.DeclareVectorOutputPort(
+            "applied", BasicVector(n), self._calc_applied
+        )
+
+    def get_commanded_input_port(self):
+        """The ``commanded`` input port (n; Nm)."""
+        return self._commanded
+
+    def get_applied_output_port(self):
+        """The ``applied`` output port (n; Nm)."""
+        return self._applied
 
     @property
     def delay(self) -> bool:

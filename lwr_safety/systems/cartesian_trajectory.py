@@ -86,9 +86,8 @@ class CartesianTrajectory(Diagram):
 
     s(t) is piecewise cubic (the jerk is piecewise constant), so x_d(t) is
     exactly a ``PiecewisePolynomial`` of cubic pieces: the outputs come from
-    Drake's
-    ``TrajectorySource`` (and a ``Demultiplexer``), in C++, with no Python
-    call per evaluation. :meth:`desired` evaluates the closed form.
+    Drake's ``TrajectorySource`` (and a ``Demultiplexer``), in C++, with no
+    Python call per evaluation. :meth:`desired` evaluates the closed form.
 
     .. pydrake_system::
 

@@ -23,6 +23,14 @@ AMBIGUOUS_COLOR = Rgba(0.85, 0.0, 0.85, 0.9)
 class ContactEstimateVisualizer(LeafSystem):
     """Draws a ContactEstimator's estimate in a Meshcat.
 
+    .. pydrake_system::
+
+        name: ContactEstimateVisualizer
+        input_ports:
+        - contact_point
+        - contact_force
+        - ambiguous
+
     Input ports:
         contact_point: (3) p_WC (m).
         contact_force: (3) F_W (N), the force on the arm.
@@ -73,6 +81,18 @@ class ContactEstimateVisualizer(LeafSystem):
         self._ambiguous_port = self.DeclareVectorInputPort("ambiguous", 1)
         self.DeclarePeriodicPublishEvent(publish_period, 0.0, self._publish)
         self.DeclareForcedPublishEvent(self._publish)
+
+    def get_contact_point_input_port(self):
+        """The ``contact_point`` input port (p_WC, 3; m)."""
+        return self._point_port
+
+    def get_contact_force_input_port(self):
+        """The ``contact_force`` input port (F_W, 3; N)."""
+        return self._force_port
+
+    def get_ambiguous_input_port(self):
+        """The ``ambiguous`` input port (1)."""
+        return self._ambiguous_port
 
     def _publish(self, context) -> EventStatus:
         t = context.get_time()

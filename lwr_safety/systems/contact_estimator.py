@@ -400,6 +400,20 @@ class ContactEstimator(LeafSystem):
 
     See the module's docstring for the method.
 
+    .. pydrake_system::
+
+        name: ContactEstimator
+        input_ports:
+        - state
+        - residual
+        output_ports:
+        - contact_link
+        - contact_point
+        - contact_force
+        - residual_fit
+        - ambiguous
+        - confidence
+
     Input ports:
         state: the arm's state (q, qdot), 2n.
         residual: the momentum residual r (n), Nm.
@@ -586,13 +600,46 @@ class ContactEstimator(LeafSystem):
         self._state_port = self.DeclareVectorInputPort("state", 2 * n)
         self._residual_port = self.DeclareVectorInputPort("residual", n)
         self._output_groups = []
+        self._output_ports = {}
         for name, size in _OUTPUTS:
             initial = np.full(1, -1.0) if name == "contact_link" else np.zeros(size)
             group = self.DeclareDiscreteState(initial)
             self._output_groups.append(group)
-            self.DeclareStateOutputPort(name, group)
+            self._output_ports[name] = self.DeclareStateOutputPort(name, group)
         self._memory = self.DeclareDiscreteState(np.zeros(_PREVIOUS + n))
         self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
+
+    def get_state_input_port(self):
+        """The ``state`` input port (q, qd; 2n)."""
+        return self._state_port
+
+    def get_residual_input_port(self):
+        """The ``residual`` input port (r, n; Nm)."""
+        return self._residual_port
+
+    def get_contact_link_output_port(self):
+        """The ``contact_link`` output port (1)."""
+        return self._output_ports["contact_link"]
+
+    def get_contact_point_output_port(self):
+        """The ``contact_point`` output port (3)."""
+        return self._output_ports["contact_point"]
+
+    def get_contact_force_output_port(self):
+        """The ``contact_force`` output port (3)."""
+        return self._output_ports["contact_force"]
+
+    def get_residual_fit_output_port(self):
+        """The ``residual_fit`` output port (1)."""
+        return self._output_ports["residual_fit"]
+
+    def get_ambiguous_output_port(self):
+        """The ``ambiguous`` output port (1)."""
+        return self._output_ports["ambiguous"]
+
+    def get_confidence_output_port(self):
+        """The ``confidence`` output port (1)."""
+        return self._output_ports["confidence"]
 
     @property
     def backend(self) -> str:

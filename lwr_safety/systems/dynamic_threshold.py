@@ -116,7 +116,7 @@ class DynamicThreshold(LeafSystem):
         self.DeclarePeriodicDiscreteUpdateEvent(
             period_sec=period, offset_sec=0.0, update=self._update
         )
-        self.DeclareVectorOutputPort(
+        self._threshold = self.DeclareVectorOutputPort(
             "threshold",
             BasicVector(n),
             lambda context, out: out.SetFromVector(
@@ -124,6 +124,18 @@ class DynamicThreshold(LeafSystem):
             ),
             prerequisites_of_calc={self.xd_ticket()},
         )
+
+    def get_state_input_port(self):
+        """The ``state`` input port (q, qd; 2n)."""
+        return self._state
+
+    def get_actuation_input_port(self):
+        """The ``actuation`` input port (tau, n; Nm)."""
+        return self._actuation
+
+    def get_threshold_output_port(self):
+        """The ``threshold`` output port (n; Nm)."""
+        return self._threshold
 
     def _update(self, context, discrete_state) -> None:
         n = self._n

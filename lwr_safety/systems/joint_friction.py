@@ -71,9 +71,17 @@ class JointFriction(LeafSystem):
         self.coulomb = coulomb
         self.velocity = float(velocity)
         self._state = self.DeclareVectorInputPort("state", 2 * n)
-        self.DeclareVectorOutputPort(
+        self._generalized_force = self.DeclareVectorOutputPort(
             "generalized_force", BasicVector(n), self._calc_force
         )
+
+    def get_state_input_port(self):
+        """The ``state`` input port (q, qd; 2n)."""
+        return self._state
+
+    def get_generalized_force_output_port(self):
+        """The ``generalized_force`` output port (n; Nm)."""
+        return self._generalized_force
 
     def torque(self, v) -> np.ndarray:
         """The friction's generalized force at joint velocities v (Nm)."""

@@ -128,9 +128,17 @@ class JointSensing(LeafSystem):
         self.DeclarePeriodicDiscreteUpdateEvent(
             period_sec=period, offset_sec=0.0, update=self._update
         )
-        self.DeclareVectorOutputPort(
+        self._measured_state_port = self.DeclareVectorOutputPort(
             "measured_state", BasicVector(2 * n), self._calc_output
         )
+
+    def get_state_input_port(self):
+        """The ``state`` input port (q, qd; 2n)."""
+        return self._state_port
+
+    def get_measured_state_output_port(self):
+        """The ``measured_state`` output port (2n)."""
+        return self._measured_state_port
 
     @property
     def period(self) -> float:

@@ -43,7 +43,7 @@ _MODE_OF_CODE = {float(m): m for m in Mode}
 
 
 def _all_finite(value: np.ndarray) -> bool:
-    """Whether every entry is finite (one reduction when they are)."""
+    """Whether every entry of ``value`` is finite."""
     return math.isfinite(value.sum()) or bool(np.isfinite(value).all())
 
 
