@@ -22,14 +22,15 @@ class _ObserverTerms:
     """The observer's dynamic terms at one state.
 
     Attributes:
-        state: the state input they were computed at, as a list.
+        state: the state input they were computed at, as a list (compiled
+            backend; None before the first computation).
         p: the momentum M(q) qd (Nm s), n values.
         beta: C^T(q, qd) qd - g(q) - f(q, qd) (Nm), n values.
     """
 
-    state: list
-    p: np.ndarray
-    beta: np.ndarray
+    state: list | None = None
+    p: np.ndarray | None = None
+    beta: np.ndarray | None = None
 
 
 class MomentumObserver(LeafSystem):
@@ -208,7 +209,7 @@ class MomentumObserver(LeafSystem):
         self._terms_entry = self.DeclareCacheEntry(
             "p = M qd and C^T qd - g - f",
             ValueProducer(
-                allocate=lambda: AbstractValue.Make(None),
+                allocate=lambda: AbstractValue.Make(_ObserverTerms()),
                 calc=self._calc_terms,
             ),
             {state_ticket}
@@ -258,26 +259,25 @@ class MomentumObserver(LeafSystem):
     def _calc_terms(self, context, value):
         n = self._n
         x = self._state_port.Eval(context)
+        terms = value.get_mutable_value()
         if self._observer_terms is not None:
             state = x.tolist()
-            terms = value.get_value()
-            if terms is not None and terms.state == state:
+            if terms.state == state:
                 return  # Computed at this state already.
+            terms.state = state
             # p = M v and C^T v - g - f, one compiled call.
             out = self._observer_terms(x[:n], x[n:])
-            p, beta = out[:n], out[n:]
+            terms.p, terms.beta = out[:n], out[n:]
         else:
-            state = None
             plant = self._plant
             plant_context = self._plant_context_entry.Eval(context)
             v = x[n:]
-            p = plant.CalcMassMatrix(plant_context) @ v
+            terms.p = plant.CalcMassMatrix(plant_context) @ v
             # -g - f: every force element (gravity, damping, ...), Drake's sign.
             forces = dynamics.force_element_forces(plant, plant_context)
-            beta = self._coriolis_transpose(plant_context, v) + forces
+            terms.beta = self._coriolis_transpose(plant_context, v) + forces
         if self._friction is not None:
-            beta = beta + self._friction(x[n:])
-        value.set_value(_ObserverTerms(state=state, p=p, beta=beta))
+            terms.beta = terms.beta + self._friction(x[n:])
 
     def _eval_terms(self, context) -> _ObserverTerms:
         return self._terms_entry.Eval(context)

@@ -7,7 +7,6 @@ on the arm-only plant (the controller does not know the obstacle).
 from __future__ import annotations
 
 import dataclasses as dc
-import functools
 import math
 
 import numpy as np
@@ -79,16 +78,17 @@ class _KernelTerms:
     """The compiled kernel's terms at one state, for the first ``rows`` task rows.
 
     Attributes:
-        state: the state input they were computed at, as a list.
+        state: the state input they were computed at, as a list (None
+            before the first computation).
         q: the positions, n values.
         v: the velocities, n values.
         out: the flat output of ``ArmModel.controller_terms``.
     """
 
-    state: list
-    q: np.ndarray
-    v: np.ndarray
-    out: np.ndarray
+    state: list | None = None
+    q: np.ndarray | None = None
+    v: np.ndarray | None = None
+    out: np.ndarray | None = None
 
 
 class TaskSpaceController(LeafSystem):
@@ -286,13 +286,13 @@ class TaskSpaceController(LeafSystem):
     def _ticket(self, port):
         return self.input_port_ticket(port.get_index())
 
-    def _declare_entry(self, description, calc, prerequisites):
-        """A cache entry whose value is ``calc(context)``."""
+    def _declare_entry(self, description, prerequisites, calc, *args):
+        """A cache entry whose value is ``calc(context, *args)``."""
         return self.DeclareCacheEntry(
             description,
             ValueProducer(
                 allocate=lambda: AbstractValue.Make(None),
-                calc=lambda context, value: value.set_value(calc(context)),
+                calc=lambda context, value: value.set_value(calc(context, *args)),
             ),
             prerequisites,
         )
@@ -309,14 +309,16 @@ class TaskSpaceController(LeafSystem):
             state,
         )
         if self._model is not None:
-            # The kernel's terms without a task, with the position task and
-            # with the full task.
+            # The kernel's terms with the full task, with the position task
+            # and without a task, each from the state input.
             self._kernel_entries = {
                 rows: self.DeclareCacheEntry(
                     f"the compiled terms with {rows} task rows",
                     ValueProducer(
-                        allocate=lambda: AbstractValue.Make(None),
-                        calc=functools.partial(self._calc_kernel_terms, rows=rows),
+                        allocate=lambda: AbstractValue.Make(_KernelTerms()),
+                        calc=lambda context, value, rows=rows: self._calc_kernel_terms(
+                            context, value, rows
+                        ),
                     ),
                     state,
                 )
@@ -327,39 +329,47 @@ class TaskSpaceController(LeafSystem):
         else:
             terms = dynamics = {self._plant_context_entry.ticket()}
         self._kinematics_entry = self._declare_entry(
-            "x, J, Jdot qdot and xdot", self._calc_kinematics, terms
+            "x, J, Jdot qdot and xdot", terms, self._calc_kinematics
         )
-        self._gravity_entry = self._declare_entry("g(q)", self._calc_gravity, terms)
+        self._gravity_entry = self._declare_entry("g(q)", terms, self._calc_gravity)
         self._dynamics_entry = self._declare_entry(
             "M's Cholesky factor, its inverse and M^-1 C qdot",
-            self._calc_dynamics,
             dynamics,
+            self._calc_dynamics,
         )
         task = {self._kinematics_entry.ticket(), self._dynamics_entry.ticket()}
         self._task_entries = {
             relaxed: self._declare_entry(
                 f"the {'position' if relaxed else 'full'} task's terms",
-                functools.partial(self._calc_task_terms, relaxed=relaxed),
                 task,
+                self._calc_task_terms,
+                relaxed,
             )
             for relaxed in (False, True)
         }
-        derived = state | terms | task | {self._gravity_entry.ticket()}
-        derived |= {entry.ticket() for entry in self._task_entries.values()}
+        # What each mode's torque reads: g (every law), the task's terms (the
+        # task laws; they depend on the kinematics), the kernel's terms of
+        # the mode's rows (compiled), and the inputs of the law.
         desired = {self._ticket(port) for port in self._desired_ports}
         residual = {self._ticket(self._residual_port)}
-        inputs = {
-            Mode.NOMINAL: desired,
-            Mode.REACTING: desired | residual,
-            Mode.RELAXED: desired | residual,
-            Mode.ABORTED: residual,
-            Mode.REFLEX: residual,
+        gravity = {self._gravity_entry.ticket()}
+        full, position = (self._task_entries[r].ticket() for r in (False, True))
+        reads = {
+            Mode.NOMINAL: gravity | {full} | desired,
+            Mode.REACTING: gravity | {full} | desired | residual,
+            Mode.RELAXED: gravity | {position} | desired | residual,
+            Mode.ABORTED: gravity | residual,
+            Mode.REFLEX: gravity | residual,
         }
+        if self._model is not None:
+            for mode in Mode:
+                reads[mode].add(self._kernel_entries[_TASK_ROWS[mode]].ticket())
         self._torque_entries = {
             mode: self._declare_entry(
                 f"the {mode.name} torque, then it clipped at the effort limits",
-                functools.partial(self._calc_torque, mode=mode),
-                derived | inputs[mode],
+                state | reads[mode],
+                self._calc_torque,
+                mode,
             )
             for mode in Mode
         }
@@ -512,18 +522,12 @@ class TaskSpaceController(LeafSystem):
         """
         state = self._read(context, self._state_port)
         state_list = state.tolist()
-        terms = value.get_value()
-        if terms is not None and terms.state == state_list:
+        terms = value.get_mutable_value()
+        if terms.state == state_list:
             return
-        q, v = state[: self._n], state[self._n :]
-        value.set_value(
-            _KernelTerms(
-                state=state_list,
-                q=q,
-                v=v,
-                out=self._controller_terms(q, v, rows, self._damping),
-            )
-        )
+        terms.state = state_list
+        terms.q, terms.v = state[: self._n], state[self._n :]
+        terms.out = self._controller_terms(terms.q, terms.v, rows, self._damping)
 
     def _kernel_terms_of_mode(self, context) -> tuple[int, _KernelTerms]:
         """The kernel terms of the current mode's task rows (6 without a mode).
