@@ -304,3 +304,45 @@ def test_detects_and_reacts(pushed_run):
 
     moved = p_WQ(out["state"][-1]) - p_WQ(out["state"][first])
     assert moved @ F_W / np.linalg.norm(F_W) > 0.01  # m
+
+
+@pytest.mark.parametrize("mode", list(Mode))
+def test_both_backends_give_the_same_torque_and_residual(mode):
+    # The compiled model of the arm's tree against Drake's own queries.
+    plant, tool = _arm_model()
+    rng = np.random.default_rng(int(mode))
+    q, v = Q0 + rng.uniform(-0.2, 0.2, N), rng.uniform(-1, 1, N)
+    context = _with_positions(plant, plant.CreateDefaultContext(), q)
+    x_d = task_pose(plant, context, tool) + rng.uniform(-0.02, 0.02, 6)
+    inputs = {
+        "state": np.r_[q, v],
+        "x_desired": x_d,
+        "xdot_desired": rng.uniform(-0.1, 0.1, 6),
+        "xddot_desired": rng.uniform(-0.1, 0.1, 6),
+        "residual": rng.uniform(-1, 1, N),
+        "mode": [float(mode)],
+    }
+    z = rng.uniform(-1, 1, N)
+    results = []
+    for backend in ("compiled", "drake"):
+        controller = TaskSpaceController(
+            plant, ControllerConfig(), backend=backend, end_effector_frame=tool
+        )
+        observer = MomentumObserver(plant, K_I, backend=backend)
+        c, o = controller.CreateDefaultContext(), observer.CreateDefaultContext()
+        for name, value in inputs.items():
+            controller.GetInputPort(name).FixValue(c, value)
+        observer.get_state_input_port().FixValue(o, inputs["state"])
+        observer.get_actuation_input_port().FixValue(o, inputs["residual"])
+        o.SetContinuousState(z)
+        results.append(
+            np.concatenate(
+                [
+                    controller.get_actuation_unsaturated_output_port().Eval(c),
+                    controller.get_x_output_port().Eval(c),
+                    observer.get_residual_output_port().Eval(o),
+                    observer.EvalTimeDerivatives(o).CopyToVector(),
+                ]
+            )
+        )
+    np.testing.assert_allclose(results[0], results[1], rtol=1e-9, atol=1e-9)

@@ -113,7 +113,7 @@ def test_output_and_derivatives_with_fixed_inputs():
         np.testing.assert_allclose(zdot, tau + CTv - g - f + r, rtol=1e-10, atol=1e-10)
 
 
-def test_two_contexts_do_not_share_scratch():
+def test_two_contexts_keep_their_own_terms():
     plant = make_arm_plant()
     observer = MomentumObserver(plant, K_I)
     contexts = [observer.CreateDefaultContext() for _ in range(2)]

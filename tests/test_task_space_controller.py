@@ -621,3 +621,60 @@ def test_every_port_has_its_getter():
             name = get(i).get_name()
             port = getattr(controller, f"get_{name}_{kind}_port")()
             assert (port.get_name(), port.get_index()) == (name, i)
+
+
+@pytest.mark.parametrize("backend", ["compiled", "drake"])
+def test_end_effector_frame_is_the_task_frame(backend):
+    # The pose of another frame, from the plant's own kinematics.
+    plant = make_arm_plant()
+    frame = plant.GetBodyByName("lwr_link_5").body_frame()
+    controller = TaskSpaceController(
+        plant, ControllerConfig(), backend=backend, end_effector_frame=frame
+    )
+    assert controller.end_effector_frame is frame
+    context = controller.CreateDefaultContext()
+    q = Q0 + 0.1
+    _fix(controller, context, q, np.zeros(N), Mode.NOMINAL)
+    plant_context = plant.CreateDefaultContext()
+    plant.SetPositions(plant_context, q)
+    X_WE = frame.CalcPoseInWorld(plant_context)
+    np.testing.assert_allclose(
+        controller.get_x_output_port().Eval(context)[:3],
+        X_WE.translation(),
+        atol=1e-14,
+    )
+
+
+def test_end_effector_frame_of_another_plant_is_refused():
+    plant, other = make_arm_plant(), make_arm_plant()
+    frame = other.GetBodyByName("lwr_link_7").body_frame()
+    with pytest.raises(ValueError, match="end_effector_frame 'lwr_link_7'"):
+        TaskSpaceController(plant, ControllerConfig(), end_effector_frame=frame)
+    with pytest.raises(TypeError, match="end_effector_frame must be a Frame"):
+        TaskSpaceController(plant, ControllerConfig(), end_effector_frame="tool")
+
+
+def test_two_contexts_keep_their_own_terms():
+    # Interleaved evaluations and a clone: each context's cache entries.
+    plant, controller, _ = _controller(backend="drake")
+    contexts = [controller.CreateDefaultContext() for _ in range(2)]
+    states = [Q0, Q0 + 0.2]
+    expected = []
+    plant_context = plant.CreateDefaultContext()
+    for context, q in zip(contexts, states, strict=True):
+        _fix(controller, context, q, np.zeros(N), Mode.ABORTED)
+        plant.SetPositions(plant_context, q)
+        expected.append(-plant.CalcGravityGeneralizedForces(plant_context))
+    for _ in range(2):
+        for context, g in zip(contexts, expected, strict=True):
+            np.testing.assert_allclose(
+                controller.get_actuation_unsaturated_output_port().Eval(context),
+                g,
+                rtol=1e-12,
+            )
+    clone = contexts[0].Clone()
+    np.testing.assert_allclose(
+        controller.get_actuation_unsaturated_output_port().Eval(clone),
+        expected[0],
+        rtol=1e-12,
+    )
