@@ -230,10 +230,10 @@ def test_the_watchdog_stops_a_stalled_run_and_keeps_its_partial_result(monkeypat
     10 us steps: one logging period (1 ms) takes seconds of wall time."""
     original = TaskSpaceController._calc_torque
 
-    def slow(self, context):
+    def slow(self, context, *args):
         if context.get_time() > 2e-3:
             time.sleep(0.02)
-        return original(self, context)
+        return original(self, context, *args)
 
     monkeypatch.setattr(TaskSpaceController, "_calc_torque", slow)
     s = scenario(
