@@ -81,12 +81,12 @@ def failing_controller(monkeypatch):
     """The controller raises, as at a singularity, from t = 0.0123456 s."""
     original = TaskSpaceController._calc_torque
 
-    def calc(self, context):
+    def calc(self, context, *args):
         if context.get_time() > 0.0123456:
             raise RuntimeError(
                 f"TaskSpaceController: boom at t = {context.get_time()}\nmore"
             )
-        return original(self, context)
+        return original(self, context, *args)
 
     monkeypatch.setattr(TaskSpaceController, "_calc_torque", calc)
 
