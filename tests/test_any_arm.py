@@ -30,11 +30,19 @@ from pydrake.systems.primitives import LogVectorOutput
 
 from lwr_safety.kinematics import task_error, task_pose
 from lwr_safety.modes import Mode
-from lwr_safety.scenario import ControllerConfig, SupervisorConfig, TrajectoryConfig
-from lwr_safety.systems.cartesian_trajectory import CartesianTrajectory
-from lwr_safety.systems.collision_supervisor import CollisionSupervisor
+from lwr_safety.systems.cartesian_trajectory import (
+    CartesianTrajectory,
+    TrajectoryConfig,
+)
+from lwr_safety.systems.collision_supervisor import (
+    CollisionSupervisor,
+    SupervisorConfig,
+)
 from lwr_safety.systems.momentum_observer import MomentumObserver
-from lwr_safety.systems.task_space_controller import TaskSpaceController
+from lwr_safety.systems.task_space_controller import (
+    ControllerConfig,
+    TaskSpaceController,
+)
 
 N = 7
 AXES = [(0, 0, 1), (1, 0, 0), (0, 1, 0), (1, 0, 0), (0, 0, 1), (0, 1, 0), (1, 0, 0)]

@@ -11,16 +11,21 @@ import yaml
 from pydrake.geometry import Meshcat
 
 from lwr_safety.plant import make_arm_plant
-from lwr_safety.scenario import ControllerConfig, TrajectoryConfig
 from lwr_safety.systems.actuator_model import ActuatorModel
-from lwr_safety.systems.cartesian_trajectory import CartesianTrajectory
+from lwr_safety.systems.cartesian_trajectory import (
+    CartesianTrajectory,
+    TrajectoryConfig,
+)
 from lwr_safety.systems.contact_estimate_visualizer import ContactEstimateVisualizer
 from lwr_safety.systems.contact_estimator import ContactEstimator
 from lwr_safety.systems.dynamic_threshold import DynamicThreshold
 from lwr_safety.systems.joint_friction import JointFriction
 from lwr_safety.systems.joint_sensing import JointSensing
 from lwr_safety.systems.momentum_observer import MomentumObserver
-from lwr_safety.systems.task_space_controller import TaskSpaceController
+from lwr_safety.systems.task_space_controller import (
+    ControllerConfig,
+    TaskSpaceController,
+)
 
 N = 7
 

@@ -2,28 +2,104 @@
 
 import dataclasses as dc
 import math
+from typing import NamedTuple
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import (
+    BasicVector,
+    EventStatus,
+    LeafSystem,
+    ValueProducer,
+)
 
+from lwr_safety.config_fields import PER_JOINT, field, field_error
+from lwr_safety.detection import collision_index, residual_max
 from lwr_safety.modes import Mode, Transition
-from lwr_safety.scenario import SupervisorConfig
-from lwr_safety.systems.momentum_observer import collision_index, residual_max
+
+STRATEGIES = ("redundancy", "reflex")
+"""The reaction strategies (:attr:`SupervisorConfig.strategy`)."""
+
+THRESHOLDS = ("dynamic", "fixed")
+"""The detection thresholds (:attr:`SupervisorConfig.threshold`)."""
 
 
-@dc.dataclass(frozen=True)
-class _State:
-    mode: Mode = Mode.NOMINAL
+@dc.dataclass
+class SupervisorConfig:
+    """The collision supervisor, eqs. (23), (25), (26)."""
+
+    # Reaction strategy: "redundancy" (the paper's method: reflex in the null
+    # space, relaxation, abort) or "reflex" (the baseline of eq. (9): on the
+    # first detection abandon the task for tau = g + K_R r).
+    strategy: str = field("redundancy", choices=STRATEGIES)
+    # Update period of the discrete supervisor (s).
+    period: float = field(1.0e-3, positive=True)
+    # Detection thresholds r_low (Nm), 7 values, eq. (23). The paper: 1 % of
+    # the maximum torques.
+    r_low: list[float] = field(
+        [2.0, 2.0, 1.0, 1.0, 1.0, 0.4, 0.4], length=PER_JOINT, positive=True
+    )
+    # Relaxation threshold r_relax (Nm), eq. (25); null = never relax.
+    r_relax: float | None = field(None, positive=True)
+    # Abort threshold r_abort (Nm), eq. (26); null = never abort.
+    r_abort: float | None = field(None, positive=True)
+    # Hold time (s): the supervisor returns from REACTING or RELAXED to a
+    # lower level only after the residual has stayed below that level's
+    # threshold for this long. 0 = return at once.
+    hold_time: float = field(0.0, nonnegative=True)
+    # Detection threshold: "fixed" (r_low, the paper's) or "dynamic" (r_low
+    # plus a bound on the residual's model error that grows with the motion:
+    # r_thr,i = r_low,i + F[k_v,i |qd_i| + k_a,i |qdd_i| + k_tau,i |tau_i|],
+    # F the observer's filter K_I / (s + K_I); see DynamicThreshold).
+    threshold: str = field("fixed", choices=THRESHOLDS)
+    # Dynamic threshold: gain on the measured joint speed |qd_i| (Nm s/rad),
+    # 7 values.
+    threshold_velocity_gain: list[float] = field(
+        [0.0] * 7, length=PER_JOINT, nonnegative=True
+    )
+    # Dynamic threshold: gain on the measured joint acceleration |qdd_i|
+    # (kg m^2), 7 values: inertia errors, above all the reflected inertias'.
+    threshold_acceleration_gain: list[float] = field(
+        [0.0] * 7, length=PER_JOINT, nonnegative=True
+    )
+    # Dynamic threshold: gain on the commanded torque |tau_i|
+    # (dimensionless), 7 values: the residual's share of tau that model
+    # error leaves, e.g. 0.1 for +-10 % masses and inertias.
+    threshold_torque_gain: list[float] = field(
+        [0.0] * 7, length=PER_JOINT, nonnegative=True
+    )
+    # Whether the controller reacts. False = detect only: the supervisor
+    # records its modes (transitions, CD) but its mode output stays NOMINAL,
+    # so that the motion, and the residual, are those of the free task (what
+    # a detection campaign measures).
+    react: bool = True
+
+    def check(self, name: str = "") -> None:
+        """Refuses thresholds out of order: r_low < r_relax < r_abort."""
+        top = max(self.r_low)
+        if self.r_relax is not None and self.r_relax <= top:
+            raise field_error(
+                name,
+                "r_relax",
+                f"must exceed every r_low (max {top} Nm), got {self.r_relax}",
+            )
+        if self.r_abort is not None:
+            floor = self.r_relax if self.r_relax is not None else top
+            which = "r_relax" if self.r_relax is not None else "every r_low"
+            if self.r_abort <= floor:
+                raise field_error(
+                    name,
+                    "r_abort",
+                    f"must exceed {which} ({floor} Nm), got {self.r_abort}",
+                )
+
+
+class _State(NamedTuple):
+    """What the hysteresis needs of the supervisor's discrete state."""
+
+    mode: Mode
     # Last update time at which the current mode's own condition held (s).
-    last_high: float = 0.0
-    transitions: tuple = ()
-
-    def __deepcopy__(self, memo):
-        # Immutable all the way down: a copy may share it. (Drake copies the
-        # abstract state at every update; a deep copy of the growing record
-        # of transitions was most of the update's cost.)
-        return self
+    last_high: float
 
 
 class CollisionSupervisor(LeafSystem):
@@ -45,24 +121,51 @@ class CollisionSupervisor(LeafSystem):
     the contact. With strategy "reflex" (the baseline of eq. (9)) the first
     detection switches to REFLEX, latched.
 
-    Every change is recorded as a :class:`Transition` in the system's state
-    (so each context has its own record); read it with :meth:`transitions`.
+    .. pydrake_system::
 
-    With ``config.threshold == "dynamic"`` the thresholds r_low,i of eq. (23)
-    are read, at each update, from a second input ``threshold`` (n, Nm,
-    e.g. a :class:`~lwr_safety.systems.dynamic_threshold.DynamicThreshold`)
-    instead of ``config.r_low``. With ``config.react`` false the supervisor
-    only detects: it records its modes as above, but its ``mode`` output
-    stays NOMINAL.
+        name: CollisionSupervisor
+        input_ports:
+        - residual
+        - threshold (optional)
+        output_ports:
+        - mode
+        - collision_index
+        - residual_max
 
-    Input ports:
-        residual: r (Nm), n.
-        threshold: r_thr (Nm), n; only with ``config.threshold == "dynamic"``.
+    Input ports: ``residual`` (r, n, Nm); ``threshold`` (r_thr, n, Nm), only
+    with ``config.threshold == "dynamic"``: the thresholds r_low,i of eq.
+    (23) are then read from it at each update (e.g. from a
+    :class:`~lwr_safety.systems.dynamic_threshold.DynamicThreshold`) instead
+    of ``config.r_low``.
 
-    Output ports:
-        mode: the Mode code as a 1-vector.
-        collision_index: CD of eq. (23), 1-vector (dimensionless).
-        residual_max: r_CD of eq. (25), 1-vector (Nm).
+    Output ports: ``mode`` (1: the :class:`Mode` integer code as a float;
+    NOMINAL whatever the state with ``config.react`` false, which makes the
+    supervisor detect only), ``collision_index`` (1: CD of eq. (23),
+    dimensionless), ``residual_max`` (1: r_CD of eq. (25), Nm). The last two
+    are direct feedthrough of the inputs.
+
+    State: the discrete vector [mode code, last_high, count]: last_high the
+    last update time (s) at which the current mode's own condition held,
+    above NOMINAL (the hold time counts from it); count the number of
+    transitions so far. It changes in a periodic unrestricted update: Drake
+    handles the unrestricted updates at t_k before the discrete ones, so a
+    discrete block updated at t_k (e.g. the ZeroOrderHold of a sampled
+    controller's torque) reads the mode chosen at t_k.
+
+    Timing: Drake's Simulator handles the publish events at t_k (a
+    VectorLogSink's, say) at the end of the step that reaches t_k, and the
+    update events at t_k at the start of the next step. A logger therefore
+    logs at t_k the mode of the last update strictly before t_k (the initial
+    mode at t = 0): a mode change at t_k shows in a log of period
+    ``config.period`` at t_k + ``config.period``.
+
+    Record: each change of mode is stored, as a :class:`Transition`, in a
+    record kept in the context (a cache entry with storage of its own, as
+    Drake's VectorLogSink keeps its log), so that each context has its own
+    and a cloned context a copy; read it with :meth:`transitions`. The
+    state's count says how many of its entries are the context's history:
+    a context reset to its default state has none, and an update after a
+    reset overwrites the entries beyond the count.
     """
 
     def __init__(self, config: SupervisorConfig, num_joints: int | None = None):
@@ -89,19 +192,33 @@ class CollisionSupervisor(LeafSystem):
         if getattr(config, "threshold", "fixed") == "dynamic":
             self._threshold_port = self.DeclareVectorInputPort("threshold", n)
         self._react = getattr(config, "react", True)
-        self._state_index = self.DeclareAbstractState(AbstractValue.Make(_State()))
+        self._state_index = self.DeclareDiscreteState(
+            [float(Mode.NOMINAL), 0.0, 0.0]  # [mode code, last_high, count]
+        )
         self.DeclarePeriodicUnrestrictedUpdateEvent(
             period_sec=config.period, offset_sec=0.0, update=self._update
         )
-        state_ticket = {self.abstract_state_ticket(self._state_index)}
+        # Storage only: written by the update, never computed (no calc, no
+        # prerequisites, so never invalidated).
+        self._record_entry = self.DeclareCacheEntry(
+            description="transitions",
+            value_producer=ValueProducer(
+                allocate=AbstractValue.Make([]).Clone,
+                calc=lambda context, value: None,
+            ),
+            prerequisites_of_calc={self.nothing_ticket()},
+        )
         self._mode_port = self.DeclareVectorOutputPort(
-            "mode", 1, self._calc_mode, prerequisites_of_calc=state_ticket
+            "mode",
+            1,
+            self._calc_mode,
+            prerequisites_of_calc={self.discrete_state_ticket(self._state_index)},
         )
         # The inputs: the residual, and the dynamic thresholds if any.
         inputs = {self.input_port_ticket(self._residual_port.get_index())}
         if self._threshold_port is not None:
             inputs.add(self.input_port_ticket(self._threshold_port.get_index()))
-        self.DeclareVectorOutputPort(
+        self._collision_index_port = self.DeclareVectorOutputPort(
             "collision_index",
             1,
             lambda context, out: out.SetAtIndex(
@@ -109,7 +226,7 @@ class CollisionSupervisor(LeafSystem):
             ),
             prerequisites_of_calc=inputs,
         )
-        self.DeclareVectorOutputPort(
+        self._residual_max_port = self.DeclareVectorOutputPort(
             "residual_max",
             1,
             lambda context, out: out.SetAtIndex(
@@ -123,22 +240,60 @@ class CollisionSupervisor(LeafSystem):
         """The supervisor's configuration."""
         return self._config
 
-    def _residual(self, context) -> np.ndarray:
-        return self._residual_port.Eval(context)
+    def get_residual_input_port(self):
+        """The ``residual`` input port (n, Nm)."""
+        return self._residual_port
 
-    def _calc_mode(self, context, output: BasicVector) -> None:
-        state = context.get_abstract_state(self._state_index).get_value()
-        output.SetAtIndex(0, float(state.mode) if self._react else 0.0)
+    def get_threshold_input_port(self):
+        """The ``threshold`` input port (n, Nm), with dynamic thresholds only.
+
+        Raises:
+            RuntimeError: the supervisor has fixed thresholds (no such port).
+        """
+        if self._threshold_port is None:
+            raise RuntimeError(
+                "CollisionSupervisor has no threshold input port: it exists "
+                "only with config.threshold == 'dynamic' (this one is "
+                f"{getattr(self._config, 'threshold', 'fixed')!r})"
+            )
+        return self._threshold_port
+
+    def get_mode_output_port(self):
+        """The ``mode`` output port (1: the Mode code as a float)."""
+        return self._mode_port
+
+    def get_collision_index_output_port(self):
+        """The ``collision_index`` output port (1: CD of eq. (23))."""
+        return self._collision_index_port
+
+    def get_residual_max_output_port(self):
+        """The ``residual_max`` output port (1: r_CD of eq. (25), Nm)."""
+        return self._residual_max_port
 
     def mode(self, context) -> Mode:
         """The current mode held in ``context``."""
-        return context.get_abstract_state(self._state_index).get_value().mode
+        return self._state(context)[0].mode
 
     def transitions(self, context) -> list[Transition]:
         """Every transition so far in ``context``, oldest first."""
-        return list(
-            context.get_abstract_state(self._state_index).get_value().transitions
-        )
+        return self._record(context)[: self._state(context)[1]]
+
+    def _residual(self, context) -> np.ndarray:
+        return self._residual_port.Eval(context)
+
+    def _state(self, context) -> tuple[_State, int]:
+        """The state held in ``context``, and the count of transitions."""
+        mode, last_high, count = context.get_discrete_state_vector().value().tolist()
+        return _State(Mode(int(mode)), last_high), int(count)
+
+    def _record(self, context) -> list[Transition]:
+        # The storage of ``context`` itself (no copy).
+        value = self._record_entry.get_mutable_cache_entry_value(context)
+        return value.GetMutableValueOrThrow()
+
+    def _calc_mode(self, context, output: BasicVector) -> None:
+        mode = context.get_discrete_state_vector().GetAtIndex(0)
+        output.SetAtIndex(0, mode if self._react else 0.0)
 
     def _thresholds(self, context) -> list[float]:
         """r_low (fixed), or the ``threshold`` input's values (dynamic)."""
@@ -149,8 +304,8 @@ class CollisionSupervisor(LeafSystem):
     def _indices(self, r: np.ndarray, r_low=None) -> tuple[float, int, float, int]:
         """CD and its joint (eq. 23), r_CD and its joint (eq. 25).
 
-        collision_index and residual_max on Python floats (fixed thresholds
-        were checked once): a few microseconds per update.
+        As :func:`collision_index` and :func:`residual_max` give them; with
+        the fixed thresholds (checked once) on Python floats.
         """
         r_low = self._r_low_list if r_low is None else r_low
         magnitudes = [abs(x) for x in r.tolist()]
@@ -177,10 +332,18 @@ class CollisionSupervisor(LeafSystem):
             return Mode.REACTING, cd_joint, "CD > 1"
         return Mode.NOMINAL, cd_joint, "CD <= 1"
 
-    def _next(self, state: _State, t: float, r: np.ndarray, r_low=None) -> _State:
+    def _next(
+        self, state: _State, t: float, r: np.ndarray, r_low=None
+    ) -> tuple[_State, Transition | None] | None:
+        """The state after an update at ``t``, and the transition if any.
+
+        None when the update leaves the state as it is.
+        """
         if state.mode in (Mode.ABORTED, Mode.REFLEX):
-            return state  # latched
+            return None  # latched
         level, joint, cause = self._level(r, r_low)
+        if level == state.mode == Mode.NOMINAL:
+            return None  # last_high matters only above NOMINAL
         if level >= state.mode:
             new_mode, last_high = level, t
         elif t - state.last_high >= self._config.hold_time:
@@ -190,24 +353,32 @@ class CollisionSupervisor(LeafSystem):
                 Mode.NOMINAL: "CD <= 1",
             }[level]
         else:
-            return state
-        transitions = state.transitions
+            return None
+        transition = None
         if new_mode != state.mode:
-            transitions = transitions + (
-                Transition(t, state.mode, new_mode, joint, float(r[joint]), cause),
+            transition = Transition(
+                t, state.mode, new_mode, joint, float(r[joint]), cause
             )
-        return _State(new_mode, last_high, transitions)
+        return _State(new_mode, last_high), transition
 
-    def _update(self, context, discrete_state) -> None:
-        state = context.get_abstract_state(self._state_index).get_value()
+    def _update(self, context, state) -> EventStatus | None:
+        current, count = self._state(context)
         r = self._residual(context)
         if self._threshold_port is None:
-            new_state = self._next(state, context.get_time(), r)
+            step = self._next(current, context.get_time(), r)
         else:
-            new_state = self._next(
-                state, context.get_time(), r, self._thresholds(context)
-            )
-        if new_state is not state:
-            discrete_state.get_mutable_abstract_state(self._state_index).set_value(
-                new_state
-            )
+            step = self._next(current, context.get_time(), r, self._thresholds(context))
+        if step is None:
+            # The Simulator then keeps the state as it is (nothing to copy
+            # back, nothing downstream invalidated).
+            return EventStatus.DidNothing()
+        new_state, transition = step
+        if transition is not None:
+            record = self._record(context)
+            del record[count:]  # what a reset context no longer holds
+            record.append(transition)
+            count += 1
+        state.get_mutable_discrete_state(self._state_index).SetFromVector(
+            [float(new_state.mode), new_state.last_high, float(count)]
+        )
+        return None  # succeeded

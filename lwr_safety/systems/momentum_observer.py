@@ -5,8 +5,6 @@
 signals the supervisor computes from its output.
 """
 
-from __future__ import annotations
-
 import dataclasses as dc
 
 import numpy as np
@@ -15,6 +13,30 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 from lwr_safety import dynamics
+from lwr_safety.config_fields import PER_JOINT, field
+from lwr_safety.detection import (
+    collision_detection_index,
+    collision_index,
+    residual_max,
+)
+
+
+@dc.dataclass
+class ObserverConfig:
+    """The momentum residual observer, eq. (7)."""
+
+    # Observer gain K_I (1/s), 7 values. The paper: 100.
+    K_I: list[float] = field([100.0] * 7, length=PER_JOINT, positive=True)
+    # Sampling period of the observer (s): 0 = the continuous-state observer
+    # (the paper's); > 0 = the discrete-time residual updated at this period,
+    # e.g. 1e-3 for the real LWR's 1 kHz (see MomentumObserver). It must
+    # then equal controller.period, as the observer integrates the torque
+    # held over each period.
+    period: float = field(0.0, nonnegative=True)
+    # Whether f of eq. (7) includes the joint friction model (viscous and
+    # Coulomb, Jubien et al.'s values times model_error.friction_scale):
+    # the observer then cancels the friction it knows of.
+    friction: bool = False
 
 
 @dc.dataclass
@@ -336,40 +358,6 @@ class MomentumObserver(LeafSystem):
             context.SetContinuousState(p0)
         else:
             context.SetDiscreteState(0, p0)
-
-
-def collision_index(r, r_low) -> tuple[float, int]:
-    """CD = max_i |r_i| / r_low,i of eq. (23), and the joint i (0-based) attaining it.
-
-    A collision is detected when CD > 1, i.e. when any |r_i| exceeds its
-    threshold r_low,i. Ties go to the lowest joint index.
-
-    Args:
-        r: the residual (Nm), n values.
-        r_low: the detection thresholds (Nm), a positive scalar or n values.
-    """
-    r = np.asarray(r, dtype=float)
-    r_low = np.broadcast_to(np.asarray(r_low, dtype=float), r.shape)
-    if np.any(r_low <= 0):
-        raise ValueError(f"r_low must be positive, got {r_low.tolist()}")
-    ratios = np.abs(r) / r_low
-    i = int(np.argmax(ratios))
-    return float(ratios[i]), i
-
-
-def collision_detection_index(r, r_low) -> float:
-    """CD = max_i |r_i| / r_low,i of eq. (23) (dimensionless); see collision_index."""
-    return collision_index(r, r_low)[0]
-
-
-def residual_max(r) -> tuple[float, int]:
-    """r_CD = max_i |r_i| of eq. (25) (Nm), and the joint i (0-based) attaining it.
-
-    Ties go to the lowest joint index.
-    """
-    a = np.abs(np.asarray(r, dtype=float))
-    i = int(np.argmax(a))
-    return float(a[i]), i
 
 
 __all__ = [
