@@ -1,8 +1,9 @@
-"""The momentum residual observer of eq. (7) and the detection signals.
+"""The momentum residual observer of eq. (7): :class:`MomentumObserver`.
 
-:class:`MomentumObserver` is the LeafSystem; :func:`collision_detection_index`
-(eq. (23)) and :func:`residual_max` (eq. (25)) are the scalar detection
-signals the supervisor computes from its output.
+The scalar detection signals that the supervisor computes from its output,
+:func:`collision_detection_index` (eq. (23)) and :func:`residual_max`
+(eq. (25)), are those of :mod:`lwr_safety.detection`, importable from here
+too.
 """
 
 import dataclasses as dc
