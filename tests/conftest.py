@@ -30,6 +30,28 @@ def _backend_line() -> str:
     )
 
 
+LAYERS = ("unit", "integration", "paper")
+"""The test layers: one system or function alone; systems wired together
+(diagrams, the command line, studies, notebooks); the paper's claims on
+full runs. Each test module declares its layer in ``pytestmark``;
+``pytest -m unit`` runs one layer, ``-m "not slow"`` leaves out the slow
+tests."""
+
+
+def pytest_collection_modifyitems(config, items):
+    """Refuses a test in no layer, or in more than one."""
+    wrong = []
+    for item in items:
+        layers = sorted({m.name for m in item.iter_markers() if m.name in LAYERS})
+        if len(layers) != 1:
+            wrong.append(f"{item.nodeid} ({', '.join(layers) or 'none'})")
+    if wrong:
+        raise pytest.UsageError(
+            f"every test is in exactly one layer ({', '.join(LAYERS)}), set by "
+            "its module's pytestmark: " + "; ".join(wrong[:5])
+        )
+
+
 def pytest_report_header(config):
     """The backend line at the top of the report (hidden by -q)."""
     return _backend_line()

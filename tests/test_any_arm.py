@@ -44,6 +44,8 @@ from lwr_safety.systems.task_space_controller import (
     TaskSpaceController,
 )
 
+pytestmark = pytest.mark.integration
+
 N = 7
 AXES = [(0, 0, 1), (1, 0, 0), (0, 1, 0), (1, 0, 0), (0, 0, 1), (0, 1, 0), (1, 0, 0)]
 LENGTHS = [0.12, 0.38, 0.08, 0.34, 0.06, 0.15, 0.04]

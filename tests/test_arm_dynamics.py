@@ -17,6 +17,8 @@ from lwr_safety import dynamics
 from lwr_safety.plant import make_arm_plant
 from lwr_safety.scenario import RobotConfig
 
+pytestmark = pytest.mark.unit
+
 LWR_REFLECTED_INERTIA = [3.18, 3.28, 2.01, 1.92, 0.776, 0.391, 0.399]
 
 

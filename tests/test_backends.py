@@ -23,6 +23,8 @@ from lwr_safety.scenario import ControllerConfig, RobotConfig
 from lwr_safety.simulation import _logs, set_initial_state
 from lwr_safety.systems import MomentumObserver, TaskSpaceController
 
+pytestmark = pytest.mark.integration
+
 REFLECTED_INERTIA = [3.18, 3.28, 2.01, 1.92, 0.776, 0.391, 0.399]
 REFLECTED = f"robot.reflected_inertia={REFLECTED_INERTIA}"
 PAPER_SCENARIOS = ("no_relaxation", "orientation_relaxation", "task_abort")

@@ -9,6 +9,8 @@ import pytest
 from lwr_safety.campaigns import isolation, scenes
 from lwr_safety.simulation import simulate
 
+pytestmark = pytest.mark.integration
+
 
 @pytest.mark.slow
 def test_a_random_scene_is_first_touched_by_the_chosen_link():

@@ -12,6 +12,8 @@ from lwr_safety.systems.cartesian_trajectory import (
     trapezoidal_acceleration_profile,
 )
 
+pytestmark = pytest.mark.unit
+
 X_START = np.array([-0.5, -0.445, 0.33, np.pi - 0.01, -0.04, 0.2])
 
 

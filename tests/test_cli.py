@@ -15,6 +15,8 @@ from lwr_safety.modes import Mode, Transition
 from lwr_safety.results import SimulationResult
 from lwr_safety.scenario import scenario_dir
 
+pytestmark = pytest.mark.integration
+
 SHORT = "simulator.duration=0.03"
 
 

@@ -22,6 +22,8 @@ from lwr_safety.systems.collision_supervisor import (
     residual_max,
 )
 
+pytestmark = pytest.mark.unit
+
 R_LOW = [2, 2, 1, 1, 1, 0.4, 0.4]
 
 

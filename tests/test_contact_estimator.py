@@ -17,6 +17,8 @@ from pydrake.systems.framework import DiagramBuilder
 from lwr_safety.plant import LINK_NAMES, add_arm, make_arm_plant
 from lwr_safety.systems import ContactEstimator
 
+pytestmark = pytest.mark.unit
+
 Q = np.array([0.3, 0.7, -0.4, -1.3, 0.6, 0.9, -0.2])
 
 

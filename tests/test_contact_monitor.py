@@ -33,6 +33,8 @@ from pydrake.systems.framework import DiagramBuilder
 
 from lwr_safety.systems.contact_monitor import ContactMonitor, body_contact_forces
 
+pytestmark = pytest.mark.unit
+
 K_SPHERE = 1.0e4  # N/m, the obstacle's point stiffness
 K_LINK = 1.0e8  # N/m, the links'
 K = K_SPHERE * K_LINK / (K_SPHERE + K_LINK)  # in series, as Drake combines them

@@ -25,6 +25,8 @@ from lwr_safety.damped_svd import (
     jacobi_scaling,
 )
 
+pytestmark = pytest.mark.unit
+
 N = 7
 SQRT_HALF = np.sqrt(0.5)
 V = np.array([[SQRT_HALF, 0.0, SQRT_HALF], [SQRT_HALF, 0.0, -SQRT_HALF], [0, 1, 0]])

@@ -13,6 +13,8 @@ from lwr_safety import (
 from lwr_safety.modes import Mode
 from lwr_safety.plant import make_arm_plant
 
+pytestmark = pytest.mark.integration
+
 LOG_KEYS = {
     "time",
     "q",

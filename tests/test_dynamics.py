@@ -20,6 +20,8 @@ from pydrake.multibody.tree import RevoluteSpring, SpatialInertia
 from lwr_safety import dynamics
 from lwr_safety.plant import arm_model_path, make_arm_plant
 
+pytestmark = pytest.mark.unit
+
 
 def _plant(path):
     """The LWR as the project builds it, or another model file's plant."""

@@ -34,6 +34,8 @@ from lwr_safety.output import OutputExistsError
 from lwr_safety.scenario import scenario_to_yaml
 from lwr_safety.study import ROW_KEYS, row_from_result
 
+pytestmark = pytest.mark.integration
+
 UNTIMED = [k for k in ROW_KEYS if k != "wall_time"]
 
 

@@ -20,6 +20,8 @@ from lwr_safety.kinematics import (
 from lwr_safety.plant import END_EFFECTOR_LINK, arm_model_path, make_arm_plant
 from lwr_safety.scenario import RobotConfig
 
+pytestmark = pytest.mark.unit
+
 Q0 = np.array(RobotConfig().q0)
 
 

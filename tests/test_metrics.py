@@ -18,6 +18,8 @@ from lwr_safety.metrics import (
 )
 from lwr_safety.modes import Mode, Transition
 
+pytestmark = pytest.mark.unit
+
 DT = 1e-3
 
 

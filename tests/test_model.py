@@ -29,6 +29,8 @@ from lwr_safety.plant import (
 )
 from lwr_safety.scenario import PAPER_EFFORT_LIMITS, REFLECTED_INERTIA, RobotConfig
 
+pytestmark = pytest.mark.unit
+
 JOINT_NAMES = [f"lwr_joint_{i}" for i in range(1, 8)]
 GRAVITY = 9.81  # m/s^2, Drake's and Pinocchio's default.
 NUM_STATES = 50

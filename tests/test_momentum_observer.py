@@ -29,6 +29,8 @@ from lwr_safety.systems.momentum_observer import (
     residual_max,
 )
 
+pytestmark = pytest.mark.unit
+
 TEST_ROBOT_DAMPING = np.array([0.5, 2.0, 0.3])  # From the URDF.
 Q0 = np.array([0.0, 0.6, 0.0, -1.6, 0.0, 0.9, 0.0])
 K_I = 100.0

@@ -37,6 +37,8 @@ from lwr_safety.calibration import (
 from lwr_safety.plant import arm_model_path
 from lwr_safety.scenario import ObstacleConfig
 
+pytestmark = pytest.mark.unit
+
 LINK = "lwr_link_4"
 # Depths (m) whose forces span 10-60 N for both models.
 DEPTHS = np.array([0.8, 1.0, 1.5, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0]) * 1e-3

@@ -20,6 +20,8 @@ from lwr_safety.output import (
 from lwr_safety.results import SimulationResult
 from lwr_safety.scenario import Scenario
 
+pytestmark = pytest.mark.unit
+
 
 @pytest.mark.parametrize(
     "name, expected",

@@ -11,7 +11,7 @@ import pytest
 from lwr_safety import load_scenario
 from lwr_safety.modes import Mode
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.paper, pytest.mark.slow]
 
 
 def _filtered(time, tau_K, K_I):

@@ -9,6 +9,8 @@ from matplotlib.patches import Rectangle
 from lwr_safety import apply_overrides, load_scenario, paper, plotting
 from lwr_safety.metrics import orientation_error, position_error
 
+pytestmark = pytest.mark.integration
+
 R_ABORT = 100.0  # drawn on the plots, never reached in this run
 
 

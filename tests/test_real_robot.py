@@ -41,6 +41,8 @@ from lwr_safety.systems import (
     MomentumObserver,
 )
 
+pytestmark = pytest.mark.integration
+
 T = 1e-3
 N = 7
 SAMPLED = ["controller.period=1e-3", "observer.period=1e-3"]

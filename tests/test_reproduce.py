@@ -15,6 +15,8 @@ from lwr_safety.metrics import Impact, Metrics
 from lwr_safety.results import SimulationResult
 from lwr_safety.scenario import Scenario
 
+pytestmark = pytest.mark.integration
+
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 

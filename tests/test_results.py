@@ -16,6 +16,8 @@ from lwr_safety.plant import arm_model_path
 from lwr_safety.results import ResultFileError, SimulationResult
 from lwr_safety.scenario import Scenario
 
+pytestmark = pytest.mark.unit
+
 TRANSITIONS = [
     Transition(0.001, Mode.NOMINAL, Mode.REACTING, 3, -2.5, "CD > 1"),
     Transition(0.0125, Mode.REACTING, Mode.ABORTED, 0, 4.25, "r_CD > r_abort"),

@@ -22,6 +22,8 @@ from lwr_safety.plant import arm_model_path, make_arm_plant
 from lwr_safety.scenario import ScenarioError
 from lwr_safety.systems.momentum_observer import MomentumObserver
 
+pytestmark = pytest.mark.integration
+
 PERIOD = 1e-3
 SAMPLED = [f"controller.period={PERIOD}", f"observer.period={PERIOD}"]
 

@@ -15,6 +15,8 @@ from lwr_safety.scenario import (
     scenario_to_yaml,
 )
 
+pytestmark = pytest.mark.unit
+
 PAPER_SCENARIOS = ["no_relaxation", "orientation_relaxation", "task_abort"]
 
 

@@ -11,6 +11,8 @@ from lwr_safety import load_scenario
 from lwr_safety import scene_search as ss
 from lwr_safety.plant import add_scene_plant, make_arm_plant
 
+pytestmark = pytest.mark.integration
+
 
 def test_segment_distance_is_the_distance_to_the_closest_point():
     a, b = np.array([0.0, 0.0, 0.0]), np.array([1.0, 0.0, 0.0])

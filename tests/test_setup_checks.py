@@ -21,6 +21,8 @@ from lwr_safety.scenario import ScenarioError
 from lwr_safety.simulation import SimulationFailedError, set_initial_state
 from lwr_safety.systems.task_space_controller import TaskSpaceController
 
+pytestmark = pytest.mark.integration
+
 
 def scenario(*overrides):
     return apply_overrides(load_scenario("no_relaxation"), list(overrides))

@@ -11,6 +11,8 @@ from lwr_safety.scenario import ScenarioError
 from lwr_safety.simulation import SimulationFailedError
 from lwr_safety.systems.task_space_controller import TaskSpaceController
 
+pytestmark = pytest.mark.integration
+
 SHORT = "simulator.duration=0.03"
 
 

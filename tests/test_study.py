@@ -33,6 +33,8 @@ from lwr_safety.study import (
     write_table,
 )
 
+pytestmark = pytest.mark.integration
+
 SHORT = "simulator.duration=0.45"
 UNTIMED = [k for k in ROW_KEYS if k != "wall_time"]
 

@@ -27,6 +27,8 @@ from lwr_safety.systems.task_space_controller import (
     TaskSpaceController,
 )
 
+pytestmark = pytest.mark.unit
+
 N = 7
 
 

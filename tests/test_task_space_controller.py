@@ -37,6 +37,8 @@ from lwr_safety.systems.task_space_controller import (
     dynamically_consistent_terms,
 )
 
+pytestmark = pytest.mark.unit
+
 Q0 = np.array(RobotConfig().q0)
 N = 7
 DESIRED = ("x_desired", "xdot_desired", "xddot_desired")
