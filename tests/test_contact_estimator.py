@@ -69,12 +69,6 @@ def _contact(
     return Jv.T @ F_W, X_WB.multiply(p_B), F_W
 
 
-def _angle_deg(a, b):
-    return np.degrees(
-        np.arccos(np.clip(a @ b / np.linalg.norm(a) / np.linalg.norm(b), -1, 1))
-    )
-
-
 @pytest.mark.parametrize(
     "k, theta, z",
     [(4, 0.4, 0.3), (4, 2.5, -0.5), (5, -1.0, 0.2), (4, -2.0, -0.2), (5, 2.0, -0.4)],
@@ -212,32 +206,6 @@ def test_bad_parameters_are_refused_by_name(setup):
         ContactEstimator(arm, friction=-0.1)
     with pytest.raises(ValueError, match="search_every"):
         ContactEstimator(arm, search_every=0)
-
-
-def test_at_the_paper_runs_peaks_the_estimate_matches_the_plant(paper_results):
-    """Every impact of the three paper tests, at its peak force."""
-    checked = 0
-    for result in paper_results.values():
-        logs = result.logs
-        for impact in result.metrics["impacts"]:
-            if impact["peak_force"] < 10.0:
-                continue
-            i = int(np.argmin(np.abs(logs["time"] - impact["peak_time"])))
-            j = i + 1  # the estimate from the inputs at t_i, logged at t_i+1
-            true_link = int(np.argmax(logs["contact_force_links"][i]))
-            F_true = logs["contact_force_vector"][i]
-            F_est = logs["contact_force_estimate"][j]
-            assert logs["contact_link_estimate"][j] == true_link
-            assert (
-                np.linalg.norm(
-                    logs["contact_point_estimate"][j] - logs["contact_point"][i]
-                )
-                < 0.03
-            )
-            assert abs(np.linalg.norm(F_est) / np.linalg.norm(F_true) - 1) < 0.10
-            assert _angle_deg(F_est, F_true) < 10.0
-            checked += 1
-    assert checked >= 3
 
 
 class _RecordingMeshcat:

@@ -186,6 +186,7 @@ def test_a_failed_run_is_run_again_by_a_rerun(dask_client, tmp_path):
     assert rerun["wall_time"].iloc[1] != first["wall_time"].iloc[1]
 
 
+@pytest.mark.slow
 def test_a_worker_killed_mid_run_has_its_run_done_again(dask_client, tmp_path):
     tasks = [{"x": x, "sleep": 3.0, "folder": str(tmp_path)} for x in range(4)]
     result = {}

@@ -190,3 +190,42 @@ def comparison(paper_results):
 def test_the_paper_number_is_within_its_band(comparison, claim):
     row = comparison[claim]
     assert row["met"] is True, (row["ours_text"], row["paper_text"], row["verdict"])
+
+
+def test_at_every_peak_the_contact_estimate_matches_the_plant(paper_results):
+    """Every impact of the three paper tests, at its peak force."""
+    checked = 0
+    for result in paper_results.values():
+        logs = result.logs
+        for impact in result.metrics["impacts"]:
+            if impact["peak_force"] < 10.0:
+                continue
+            i = int(np.argmin(np.abs(logs["time"] - impact["peak_time"])))
+            j = i + 1  # the estimate from the inputs at t_i, logged at t_i+1
+            true_link = int(np.argmax(logs["contact_force_links"][i]))
+            F_true = logs["contact_force_vector"][i]
+            F_est = logs["contact_force_estimate"][j]
+            assert logs["contact_link_estimate"][j] == true_link
+            assert (
+                np.linalg.norm(
+                    logs["contact_point_estimate"][j] - logs["contact_point"][i]
+                )
+                < 0.03
+            )
+            assert abs(np.linalg.norm(F_est) / np.linalg.norm(F_true) - 1) < 0.10
+            assert (
+                np.degrees(
+                    np.arccos(
+                        np.clip(
+                            F_est
+                            @ F_true
+                            / (np.linalg.norm(F_est) * np.linalg.norm(F_true)),
+                            -1,
+                            1,
+                        )
+                    )
+                )
+                < 10.0
+            )
+            checked += 1
+    assert checked >= 3

@@ -350,6 +350,7 @@ def test_cli_bad_jobs_is_a_usage_error(jobs, tmp_path):
     )
 
 
+@pytest.mark.slow
 def test_cli_sweep_writes_table_and_figure(tmp_path):
     out = tmp_path / "sweep"
     proc = run_cli(
@@ -385,6 +386,7 @@ def test_cli_sweep_writes_table_and_figure(tmp_path):
     assert pq.read_table(out / "sweep.parquet").to_pylist() == stored
 
 
+@pytest.mark.slow
 def test_cli_compare_writes_one_row_per_strategy(tmp_path, dask_scheduler):
     proc = run_cli(
         "compare",
