@@ -6,7 +6,7 @@ from pathlib import Path
 from pybind11.setup_helpers import Pybind11Extension
 from setuptools import setup
 
-SOURCE = "lwr_safety/_dynamics_kernels.cpp"
+SOURCE = "src/lwr_safety/_dynamics_kernels.cpp"
 # The kernel knows the hash of the source it was built from, so that a test
 # can tell a stale build (an editable install does not rebuild on an edit).
 SOURCE_SHA256 = hashlib.sha256((Path(__file__).parent / SOURCE).read_bytes())

@@ -114,7 +114,7 @@ def test_compiled_kernel_is_built_from_the_checkout_source():
     # the build records the hash of the source it compiled.
     from lwr_safety import _dynamics_kernels
 
-    source = Path(__file__).parents[1] / "lwr_safety" / "_dynamics_kernels.cpp"
+    source = Path(__file__).parents[1] / "src" / "lwr_safety" / "_dynamics_kernels.cpp"
     expected = hashlib.sha256(source.read_bytes()).hexdigest()
     assert _dynamics_kernels.source_sha256 == expected, (
         "the compiled kernel is stale: rebuild it (pip install -e . or pip install .)"

@@ -139,15 +139,17 @@ def models_dir() -> Path:
     """The folder holding ``lwr.urdf`` and ``package.xml``.
 
     In an installed package the models sit in ``lwr_safety/models``; in a
-    source checkout they sit in the top-level ``models/`` beside the package.
+    source checkout (``src/lwr_safety``, an editable install) they sit in
+    the checkout's top-level ``models/``.
     """
     here = Path(__file__).resolve().parent
-    for candidate in (here / "models", here.parent / "models"):
+    candidates = (here / "models", here.parents[1] / "models")
+    for candidate in candidates:
         if (candidate / "lwr.urdf").is_file():
             return candidate
     raise FileNotFoundError(
-        f"lwr.urdf not found in {here / 'models'} or {here.parent / 'models'}: "
-        "the package was installed without its models"
+        f"lwr.urdf not found in {' or '.join(map(str, candidates))}: the package "
+        "was installed without its models"
     )
 
 
