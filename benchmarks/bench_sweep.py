@@ -7,6 +7,7 @@ baseline: plain ``simulate`` calls), then through
 
 - a local cluster (``LocalCluster``, one single-threaded worker process each),
 - an external cluster: a ``dask scheduler`` and ``dask worker`` processes
+  (with :func:`lwr_safety.engine.worker_environment`)
   started here on 127.0.0.1, reached by its address as ``--scheduler`` does,
 
 with 1 and 2 workers, the configurations alternating over ``--repeats``.
@@ -36,7 +37,12 @@ import time
 from pathlib import Path
 
 from lwr_safety import apply_overrides, load_scenario, simulate
-from lwr_safety.engine import local_client, run_records, usable_cores
+from lwr_safety.engine import (
+    local_client,
+    run_records,
+    usable_cores,
+    worker_environment,
+)
 from lwr_safety.study import ROW_KEYS, row_from_result, run_scenario
 
 UNTIMED = [k for k in ROW_KEYS if k != "wall_time"]
@@ -76,6 +82,7 @@ class ExternalCluster:
                     [bin_dir / "dask", "worker", self.address, "--nthreads", "1"]
                     + ["--host", "127.0.0.1", "--no-dashboard"]
                     + ["--local-directory", folder],
+                    env=os.environ | worker_environment(),
                     stdout=subprocess.DEVNULL,
                     stderr=(folder / f"worker{i}.log").open("w"),
                 )

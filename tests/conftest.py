@@ -118,12 +118,16 @@ def dask_scheduler(tmp_path_factory):
     """The address of a real ``dask scheduler`` with two ``dask worker``s.
 
     All three are processes of their own on 127.0.0.1, started from this
-    interpreter's environment, the workers with one thread each, a nanny
+    interpreter's environment and :func:`lwr_safety.engine.worker_environment`,
+    the workers with one thread each, a nanny
     (which restarts a killed worker) and this folder on their PYTHONPATH (for
     ``study_tasks``). Their logs are in the fixture's temporary folder.
     """
+    from lwr_safety.engine import worker_environment
+
     folder = tmp_path_factory.mktemp("dask")
-    env = dict(os.environ)
+    # The worker settings the engine recommends for a cluster's workers.
+    env = dict(os.environ) | worker_environment()
     env.pop("LWR_SAFETY_SCHEDULER", None)
     env["PYTHONPATH"] = os.pathsep.join(
         p for p in (str(TESTS_DIR), env.get("PYTHONPATH")) if p

@@ -371,3 +371,35 @@ def test_a_runs_warnings_are_shown_once_by_the_driver(dask_client):
     texts = [str(w.message) for w in caught if w.category is RunWarning]
     assert len(texts) == 1
     assert texts[0].endswith("UserWarning: the same set-up remark")
+
+
+def _worker_settings():
+    import dask
+
+    from lwr_safety.engine import WORKER_CONFIG
+
+    return {key: dask.config.get(key) for key in WORKER_CONFIG}
+
+
+def test_workers_run_without_the_threads_that_take_the_gil(dask_client):
+    """The variables of worker_environment reach a ``dask worker``'s config,
+    and a local cluster's workers start with WORKER_CONFIG: no profiler,
+    slow ticks and monitors."""
+    import dask
+
+    from lwr_safety.engine import WORKER_CONFIG, local_client
+
+    expected = dict(WORKER_CONFIG)
+    assert expected["distributed.worker.profile.enabled"] is False
+    for settings in dask_client.run(_worker_settings).values():
+        assert settings == expected
+    # The defaults of this process differ: the settings came from the variables.
+    assert dask.config.get("distributed.worker.profile.enabled") is True
+    client = local_client(1)
+    try:
+        (settings,) = client.run(_worker_settings).values()
+        assert settings == expected
+    finally:
+        cluster = client.cluster
+        client.close()
+        cluster.close()

@@ -86,6 +86,40 @@ MANIFEST = "study.json"
 """The file that marks a study's folder and lists its tables."""
 
 
+WORKER_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.worker.memory.monitor-interval": "1s",
+}
+"""Dask settings of a local cluster's workers, for runs that are Python callbacks.
+
+A simulation calls into Python (the LeafSystems) tens of thousands of times
+per second, taking the GIL each time. By default a worker's statistical
+profiler (every 10 ms), event-loop tick (20 ms) and monitors (100-500 ms)
+wake threads that take the GIL too, and the run waits for it hundreds of
+times: a run took about twice as long in a worker as in a plain process.
+These settings leave those threads idle during a run (the dashboard then
+shows no profile). Give a cluster's ``dask worker`` processes the same
+through the environment::
+
+    DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False
+    DASK_DISTRIBUTED__ADMIN__TICK__INTERVAL=1s
+    DASK_DISTRIBUTED__ADMIN__SYSTEM_MONITOR__INTERVAL=2s
+    DASK_DISTRIBUTED__WORKER__MEMORY__MONITOR_INTERVAL=1s
+
+(:func:`worker_environment` gives them as a dict).
+"""
+
+
+def worker_environment() -> dict[str, str]:
+    """:data:`WORKER_CONFIG` as the environment variables Dask reads at start."""
+    return {
+        "DASK_" + key.upper().replace(".", "__").replace("-", "_"): str(value)
+        for key, value in WORKER_CONFIG.items()
+    }
+
+
 class SchedulerError(ConnectionError):
     """The scheduler's address is malformed, or nothing answers there."""
 
@@ -343,7 +377,8 @@ def local_client(workers: int | None = None):
     """A ``distributed.Client`` of a new local cluster, as studies use it.
 
     One single-threaded worker process per usable core (or ``workers``),
-    which ignore Ctrl-C (this process handles it), the dashboard on port 8787
+    with the settings of :data:`WORKER_CONFIG`, which ignore Ctrl-C (this
+    process handles it), the dashboard on port 8787
     or, if that is taken, another (``client.dashboard_link``). For a notebook
     or a script that runs several studies on one cluster::
 
@@ -353,10 +388,12 @@ def local_client(workers: int | None = None):
     Close it with ``client.close(); client.cluster.close()`` (or let the
     interpreter end).
     """
+    import dask
     from distributed import Client, LocalCluster
 
     workers = _check_workers(workers)
-    with warnings.catch_warnings(), _sigint_ignored():
+    # The workers take the settings the cluster is started with.
+    with warnings.catch_warnings(), _sigint_ignored(), dask.config.set(WORKER_CONFIG):
         # A busy 8787 moves the dashboard to another port, which is printed.
         warnings.filterwarnings("ignore", message="Port .* is already in use")
         cluster = LocalCluster(
@@ -1064,6 +1101,7 @@ __all__ = [
     "ENGINE_COLUMNS",
     "RESULT_COLUMN",
     "SCHEDULER_ENV",
+    "WORKER_CONFIG",
     "RunWarning",
     "SchedulerError",
     "check_progress",
@@ -1075,5 +1113,6 @@ __all__ = [
     "run_tasks",
     "task_key",
     "usable_cores",
+    "worker_environment",
     "write_csv",
 ]
