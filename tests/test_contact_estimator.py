@@ -295,3 +295,20 @@ def test_the_outputs_return_to_no_contact_when_the_residual_drops(setup):
     for name in ("contact_point", "contact_force", "residual_fit", "confidence"):
         assert not np.any(system.GetOutputPort(name).Eval(context))
     assert system.GetOutputPort("ambiguous").Eval(context)[0] == 0
+
+
+def test_the_links_are_the_bodies_the_joints_move_in_velocity_order():
+    """On the LWR's arm plant, and on a scene plant with a payload welded to
+    the flange (a joint with no degree of freedom, skipped)."""
+    from pydrake.systems.framework import DiagramBuilder
+
+    from lwr_safety.plant import add_scene_plant, make_arm_plant
+    from lwr_safety.scenario import Scenario, apply_overrides
+    from lwr_safety.systems.contact_estimator import moving_links
+
+    names = [f"lwr_link_{i}" for i in range(1, 8)]
+    assert [b.name() for b in moving_links(make_arm_plant())] == names
+    scene = apply_overrides(Scenario(), ["model_error.payload_mass=1.0"])
+    plant, _, _ = add_scene_plant(DiagramBuilder(), scene)
+    assert plant.num_bodies() > len(names) + 2  # world, base, links, payload
+    assert [b.name() for b in moving_links(plant)] == names

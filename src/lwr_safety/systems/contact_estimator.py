@@ -65,12 +65,11 @@ import math
 import numpy as np
 from pydrake.geometry import Capsule, Cylinder, Sphere
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.multibody.tree import JacobianWrtVariable
+from pydrake.multibody.tree import JacobianWrtVariable, JointIndex
 from pydrake.systems.framework import LeafSystem
 
 from lwr_safety import dynamics
 from lwr_safety.config_fields import PER_JOINT, field
-from lwr_safety.plant import LINK_NAMES
 
 
 @dc.dataclass
@@ -167,20 +166,43 @@ class ContactEstimate:
     confidence: float = 0.0
 
 
+def moving_links(plant: MultibodyPlant) -> list:
+    """The body each one-dof joint moves, in the order of the joints' velocities.
+
+    For a serial arm, link k (1-based) is the body that joint k moves: the
+    LWR's ``lwr_link_1`` to ``lwr_link_7``. Joints with no degree of freedom
+    (welds, such as a scene's fixed obstacle) are skipped.
+
+    Raises:
+        ValueError: a joint with more than one degree of freedom.
+    """
+    joints = [plant.get_joint(JointIndex(i)) for i in range(plant.num_joints())]
+    moving = [joint for joint in joints if joint.num_velocities() > 0]
+    multi = [joint.name() for joint in moving if joint.num_velocities() != 1]
+    if multi:
+        raise ValueError(
+            f"ContactEstimator: joints {multi} have more than one degree of "
+            "freedom; only one-dof joints are supported"
+        )
+    moving.sort(key=lambda joint: joint.velocity_start())
+    return [joint.child_body() for joint in moving]
+
+
 def collision_shapes(scene_plant: MultibodyPlant, inspector) -> list[LinkShape]:
     """The arm links' collision shapes, from a plant registered with a SceneGraph.
 
     Args:
-        scene_plant: a finalized plant holding the arm (links named as in
-            :data:`lwr_safety.plant.LINK_NAMES`).
+        scene_plant: a finalized plant holding the arm (its links are the
+            bodies its one-dof joints move, :func:`moving_links`) and any
+            fixed obstacles.
         inspector: its SceneGraph's model inspector.
 
     Raises:
         TypeError: a link has a shape other than a capsule, sphere or cylinder.
     """
     shapes = []
-    for link, name in enumerate(LINK_NAMES, start=1):
-        body = scene_plant.GetBodyByName(name)
+    for link, body in enumerate(moving_links(scene_plant), start=1):
+        name = body.name()
         for geometry in scene_plant.GetCollisionGeometriesForBody(body):
             shape = inspector.GetShape(geometry)
             X_BG = inspector.GetPoseInFrame(geometry).GetAsMatrix4()
@@ -474,10 +496,12 @@ class ContactEstimator(LeafSystem):
         """Builds the estimator.
 
         Args:
-            arm_plant: the arm-only plant (finalized), links named as in
-                :data:`lwr_safety.plant.LINK_NAMES`.
-            shapes: the links' collision shapes; None reads those of the
-                arm's model file (:func:`arm_collision_shapes`).
+            arm_plant: the arm-only plant (finalized), any serial arm of
+                one-dof joints; its links are the bodies the joints move
+                (:func:`moving_links`).
+            shapes: the links' collision shapes (:func:`collision_shapes` of
+                a scene plant holding the arm); None reads those of the LWR's
+                model file (:func:`arm_collision_shapes`).
             threshold: per-joint thresholds of |r_j| (Nm), n values: the
                 estimator runs when one is exceeded; they also weight the fit.
             period: the update period (s), > 0.
@@ -556,7 +580,7 @@ class ContactEstimator(LeafSystem):
             self._decay = np.exp(-gain * self._period)
         if shapes is None:
             shapes = arm_collision_shapes()
-        self._bodies = [arm_plant.GetBodyByName(name) for name in LINK_NAMES[:n]]
+        self._bodies = moving_links(arm_plant)
         self._weight = 1.0 / threshold
         self._threshold_list = threshold.tolist()
         # Per link: the shapes; per shape: T_BG^T, which maps a Jacobian in B
