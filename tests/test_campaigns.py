@@ -64,3 +64,30 @@ def test_the_summary_counts_and_compares_with_the_targets():
     assert summary["single_link"]["link_correct_fraction"] == 1.0
     assert summary["targets"]["link_correct_fraction"]["met"] is False
     assert summary["targets"]["angle_error_median"]["met"] is True
+
+
+def test_a_real_robot_run_is_the_scene_under_the_detection_conditions():
+    """The scene, sampled and noisy with +-10 % model error, seeded per run,
+    its estimator thresholds at the supervisor's; noise-free runs unchanged."""
+    from lwr_safety.campaigns.detection import MODEL_ERROR, RECOMMENDED
+    from lwr_safety.scenario import load_scenario
+
+    scene = load_scenario("no_relaxation")
+    assert isolation.run_scene(scene, 0, 3, False) is scene
+    noisy = isolation.run_scene(scene, 0, 3, True)
+    assert noisy.controller.period == noisy.observer.period == 1e-3
+    assert noisy.sensing.velocity == "differentiated" and noisy.sensing.torque_delay
+    assert max(noisy.sensing.torque_noise) > 0
+    assert noisy.model_error.inertia == MODEL_ERROR and noisy.model_error.friction
+    assert noisy.supervisor.r_low == RECOMMENDED["r_low"]
+    assert noisy.estimator.threshold == RECOMMENDED["r_low"]
+    assert noisy.obstacle == scene.obstacle and noisy.robot.q0 == scene.robot.q0
+    seeds = {
+        isolation.run_scene(scene, s, r, True).sensing.seed
+        for s, r in [(0, 3), (0, 4), (1, 3)]
+    }
+    assert len(seeds) == 3
+    assert isolation.run_scene(scene, 0, 3, True).sensing.seed == noisy.sensing.seed
+    tasks = isolation.isolation_tasks(12, 0, scene, real_robot=True)
+    assert all(task["real_robot"] for task in tasks)
+    assert all("real_robot" not in task for task in isolation.isolation_tasks(12, 0))

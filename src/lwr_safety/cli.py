@@ -255,6 +255,7 @@ def _cmd_campaign_isolation(args) -> int:
         workers=args.workers,
         progress=not args.quiet,
         force=args.force,
+        real_robot=args.real_robot,
     )
     print(
         f"{summary.get('impacts', 0)} impacts >= {summary['min_force']:g} N "
@@ -323,6 +324,13 @@ def _add_campaign_parsers(sub, common, override_help) -> None:
         default="no_relaxation",
         help="the scenario giving the loop and the sphere's contact "
         "(default no_relaxation)",
+    )
+    p_iso.add_argument(
+        "--real-robot",
+        action="store_true",
+        help="run every scene under the detection campaign's real-robot "
+        "conditions (1 kHz sampling, sensing noise, +-10%% model error, friction), "
+        "seeded per run",
     )
     _add_set_option(p_iso, override_help)
     p_iso.set_defaults(func=_cmd_campaign_isolation)

@@ -24,6 +24,14 @@ simulated plant's contact results:
 The estimate scored is the one computed from the inputs at the peak's sample
 (logged one sample later: loggers publish before the estimator's update).
 
+With ``real_robot`` each run is simulated under the detection campaign's
+real-robot conditions (:func:`lwr_safety.campaigns.detection.
+real_robot_conditions`: the 1 kHz sampled loop, quantized and differentiated
+positions, torque noise and delay, +-10 % model error, unmodelled friction;
+the supervisor detects without reacting), seeded per run, with the
+estimator's thresholds at the recommended r_low (below them the residual is
+noise): :func:`run_scene`.
+
 :func:`run_campaign` runs the tasks on the study engine
 (:func:`lwr_safety.engine.run_tasks`: a local Dask cluster by default), and
 writes into ``out``: ``isolation.csv`` (and ``.parquet``; one row per impact,
@@ -88,13 +96,17 @@ COLUMNS = (
 )
 
 
-def isolation_tasks(runs: int, seed: int, base: Scenario | None = None) -> list[dict]:
+def isolation_tasks(
+    runs: int, seed: int, base: Scenario | None = None, real_robot: bool = False
+) -> list[dict]:
     """The campaign's tasks: one dict per start pose, up to six runs each.
 
     Args:
         runs: the number of runs (>= 1).
         seed: the campaign's seed (>= 0); task t draws from (seed, t).
         base: the scenario the scenes start from; None for ``no_relaxation``.
+        real_robot: whether the runs are under real-robot conditions
+            (:func:`run_scene`).
 
     Raises:
         ValueError: ``runs`` or ``seed`` not a whole number in range.
@@ -110,9 +122,30 @@ def isolation_tasks(runs: int, seed: int, base: Scenario | None = None) -> list[
             "seed": seed,
             "runs": list(range(t * per_task, min(runs, (t + 1) * per_task))),
             "base": base,
+            # Only when set, so that the keys of noise-free tasks stay as they were.
+            **({"real_robot": True} if real_robot else {}),
         }
         for t in range(-(-runs // per_task))
     ]
+
+
+def run_scene(scene: Scenario, seed: int, run: int, real_robot: bool) -> Scenario:
+    """The scenario run ``run`` of a campaign of seed ``seed`` simulates.
+
+    ``scene`` itself, or, with ``real_robot``, ``scene`` under
+    :func:`~lwr_safety.campaigns.detection.real_robot_conditions` (noise and
+    model error seeded by (seed, run)) with the estimator's thresholds at
+    the supervisor's r_low.
+    """
+    if not real_robot:
+        return scene
+    from lwr_safety.campaigns.detection import real_robot_conditions
+
+    noisy = real_robot_conditions(
+        scene, int(np.random.SeedSequence([seed, run]).generate_state(1)[0])
+    )
+    estimator = dc.replace(noisy.estimator, threshold=list(noisy.supervisor.r_low))
+    return dc.replace(noisy, estimator=estimator)
 
 
 def _labels(task: dict) -> dict:
@@ -191,7 +224,12 @@ def impact_rows(task: dict) -> list[dict]:
         scene = placed.get(link)
         if scene is None:
             continue  # no sphere first touched by this link on this pose
-        scene = dc.replace(scene, name=f"isolation_{task['seed']}_{run}")
+        scene = run_scene(
+            dc.replace(scene, name=f"isolation_{task['seed']}_{run}"),
+            task["seed"],
+            run,
+            task.get("real_robot", False),
+        )
         start = wall_clock.perf_counter()
 
         def watch(t: float, start=start) -> None:
@@ -365,6 +403,7 @@ def run_campaign(
     scheduler: str | None = None,
     progress=True,
     force: bool = False,
+    real_robot: bool = False,
 ):
     """Runs the isolation campaign; writes its table, summary and figures.
 
@@ -382,13 +421,14 @@ def run_campaign(
         progress: True for a progress bar on stderr; see
             :func:`lwr_safety.engine.run_tasks`.
         force: start afresh, replacing a campaign already in ``out``.
+        real_robot: the runs under real-robot conditions (:func:`run_scene`).
 
     Returns:
         (frame, summary): the table (a pandas DataFrame) and :func:`summarize`.
     """
     from lwr_safety.engine import run_tasks
 
-    tasks = isolation_tasks(runs, seed, base)
+    tasks = isolation_tasks(runs, seed, base, real_robot)
     frame = run_tasks(
         impact_rows,
         tasks,
@@ -406,6 +446,7 @@ def run_campaign(
     out = Path(out)
     summary = summarize(frame, min_force)
     summary["seed"] = seed
+    summary["real_robot"] = bool(real_robot)
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     for stem, plot in (("confusion", plot_confusion), ("histograms", plot_histograms)):
         fig = plot(frame, min_force)
@@ -424,6 +465,7 @@ __all__ = [
     "plot_confusion",
     "plot_histograms",
     "run_campaign",
+    "run_scene",
     "score_impacts",
     "summarize",
 ]
