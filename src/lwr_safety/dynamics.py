@@ -140,6 +140,34 @@ _SWAP = np.r_[3:6, 0:3]
 _MOTION_CROSS_SWAPPED = _MOTION_CROSS[_SWAP]
 
 
+def one_dof_joints(plant: MultibodyPlant, who: str) -> list:
+    """The plant's joints with degrees of freedom, in the order of the velocities.
+
+    Args:
+        plant: a finalized plant.
+        who: the caller's name, for the messages.
+
+    Raises:
+        ValueError: a joint with degrees of freedom that is neither revolute
+            nor prismatic, or velocities that are not one per such joint.
+    """
+    joints = []
+    for j in range(plant.num_joints()):
+        joint = plant.get_joint(JointIndex(j))
+        if joint.num_velocities() == 0:
+            continue
+        if not isinstance(joint, RevoluteJoint | PrismaticJoint):
+            raise ValueError(
+                f"{who} supports revolute and prismatic joints only; joint "
+                f"'{joint.name()}' is a {joint.type_name()} joint"
+            )
+        joints.append(joint)
+    joints.sort(key=lambda jt: jt.velocity_start())
+    if [jt.velocity_start() for jt in joints] != list(range(plant.num_velocities())):
+        raise ValueError("the plant's velocities are not one per 1-dof joint")
+    return joints
+
+
 class CoriolisTransposeTimesV:
     r"""Exact C^T(q, qd) qd = dT/dq for a tree of 1-dof joints, in one pass.
 
@@ -231,22 +259,7 @@ class CoriolisTransposeTimesV:
         for j in range(plant.num_joints()):
             joint = plant.get_joint(JointIndex(j))
             inboard[int(joint.child_body().index())] = joint
-        # Joints with dofs, in velocity order.
-        joints = []
-        for j in range(plant.num_joints()):
-            joint = plant.get_joint(JointIndex(j))
-            if joint.num_velocities() == 0:
-                continue
-            if not isinstance(joint, RevoluteJoint | PrismaticJoint):
-                raise ValueError(
-                    f"CoriolisTransposeTimesV supports revolute and prismatic "
-                    f"joints only; joint '{joint.name()}' is a "
-                    f"{joint.type_name()} joint"
-                )
-            joints.append(joint)
-        joints.sort(key=lambda jt: jt.velocity_start())
-        if [jt.velocity_start() for jt in joints] != list(range(nv)):
-            raise ValueError("the plant's velocities are not one per 1-dof joint")
+        joints = one_dof_joints(plant, "CoriolisTransposeTimesV")
 
         def ancestors(body):
             row = np.zeros(nv)

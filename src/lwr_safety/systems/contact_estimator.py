@@ -65,7 +65,7 @@ import math
 import numpy as np
 from pydrake.geometry import Capsule, Cylinder, Sphere
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.multibody.tree import JacobianWrtVariable, JointIndex
+from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.framework import LeafSystem
 
 from lwr_safety import dynamics
@@ -171,21 +171,16 @@ def moving_links(plant: MultibodyPlant) -> list:
 
     For a serial arm, link k (1-based) is the body that joint k moves: the
     LWR's ``lwr_link_1`` to ``lwr_link_7``. Joints with no degree of freedom
-    (welds, such as a scene's fixed obstacle) are skipped.
+    (welds, such as a payload's) are skipped.
 
     Raises:
-        ValueError: a joint with more than one degree of freedom.
+        ValueError: a joint with degrees of freedom that is neither revolute
+            nor prismatic.
     """
-    joints = [plant.get_joint(JointIndex(i)) for i in range(plant.num_joints())]
-    moving = [joint for joint in joints if joint.num_velocities() > 0]
-    multi = [joint.name() for joint in moving if joint.num_velocities() != 1]
-    if multi:
-        raise ValueError(
-            f"ContactEstimator: joints {multi} have more than one degree of "
-            "freedom; only one-dof joints are supported"
-        )
-    moving.sort(key=lambda joint: joint.velocity_start())
-    return [joint.child_body() for joint in moving]
+    return [
+        joint.child_body()
+        for joint in dynamics.one_dof_joints(plant, "ContactEstimator")
+    ]
 
 
 def collision_shapes(scene_plant: MultibodyPlant, inspector) -> list[LinkShape]:
