@@ -225,29 +225,20 @@ def yaml_kind_error(
         tp, optional = _unwrap(hints[key])
         if dc.is_dataclass(tp):
             error = yaml_kind_error(tp, value, path, joints=joints)
-        elif typing.get_origin(tp) is list:
-            ok = isinstance(value, list) and all(_is_number_text(v) for v in value)
-            error = (
-                None
-                if ok
-                else _type_error(
-                    path, tp, optional, value, fields[key].metadata, joints
-                )
-            )
         else:
-            ok = {
-                bool: lambda v: isinstance(v, bool),
-                int: lambda v: isinstance(v, int) and not isinstance(v, bool),
-                float: _is_number_text,
-                str: lambda v: isinstance(v, str),
-            }.get(tp, lambda v: True)(value)
-            error = (
-                None
-                if ok
-                else _type_error(
-                    path, tp, optional, value, fields[key].metadata, joints
+            # The Python types' rule, with YAML 1.1's number texts as numbers.
+            try:
+                _typed(
+                    _number_texts(value, tp),
+                    tp,
+                    optional,
+                    path,
+                    fields[key].metadata,
+                    joints,
                 )
-            )
+                error = None
+            except ConfigError as e:
+                error = e
         if error is not None:
             return error
     return None
@@ -320,6 +311,17 @@ def _type_error(path, tp, optional, value, metadata, joints) -> ConfigError:
         example = ", ".join([text] * max(lengths))
         message += f"; for the same value on every element write [{example}]"
     return _error(path, message)
+
+
+def _number_texts(value, tp):
+    """``value`` with the number texts a float or vector field takes as floats."""
+    if tp is float and isinstance(value, str) and _is_number_text(value):
+        return float(value)
+    if typing.get_origin(tp) is list and isinstance(value, list):
+        return [
+            float(v) if isinstance(v, str) and _is_number_text(v) else v for v in value
+        ]
+    return value
 
 
 def _typed(value, tp, optional, path, metadata, joints):
