@@ -306,6 +306,37 @@ def simulate(
 
         meshcat = Meshcat()
     diagram, parts = build_diagram(scenario, meshcat=meshcat)
+    try:
+        return _run(diagram, parts, scenario, progress, meshcat, html_path)
+    finally:
+        release_python_systems(diagram)
+
+
+def release_python_systems(diagram: Diagram) -> None:
+    """Drops what the diagram's Python-defined systems reference.
+
+    pydrake never frees a LeafSystem defined in Python once it is in a
+    Diagram (nor the objects it references: plants, contexts, arrays), so a
+    process that builds diagrams in a loop grows by about 5 MB per run of
+    ours. Emptying the systems' attributes lets everything they reference
+    be freed; the systems themselves stay, as empty shells, so the diagram
+    must not be used afterwards. :func:`simulate` calls this on the diagram
+    it built once the result is taken.
+
+    Args:
+        diagram: a Diagram that will not be simulated or queried again.
+    """
+    systems = [diagram]
+    while systems:
+        system = systems.pop()
+        if isinstance(system, Diagram):
+            systems.extend(system.GetSystems())
+        if not type(system).__module__.startswith("pydrake"):
+            vars(system).clear()
+
+
+def _run(diagram, parts, scenario, progress, meshcat, html_path) -> SimulationResult:
+    """The body of :func:`simulate`, on its built diagram."""
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
     set_initial_state(diagram, parts, context, scenario)
