@@ -174,7 +174,9 @@ def test_a_failing_run_is_a_row_and_the_others_go_on(dask_client, tmp_path):
     assert rows[1]["error"].startswith("ScenarioError: ")
     assert "trajectory.length" in rows[1]["error"] and "reach" in rows[1]["error"]
     assert rows[1]["value"] == 3.0 and rows[1]["field"] == "trajectory.length"
-    assert all(rows[1][k] is None for k in UNTIMED[3:])
+    labels = ("scenario", "field", "value", "sensing_seed", "model_error_seed")
+    assert all(rows[1][k] is None for k in UNTIMED if k not in labels)
+    assert rows[1]["sensing_seed"] == 0 and rows[1]["model_error_seed"] == 0
     assert study.failed_rows(rows) == [rows[1]]
     text = format_table(rows)  # a failed run's metrics are "-"
     assert text.splitlines()[2].split()[:3] == ["3", "-", "-"]
@@ -443,3 +445,16 @@ def test_study_functions_refuse_bad_arguments(call, error, words):
         call()
     for word in words:
         assert word in str(info.value), str(info.value)
+
+
+def test_rows_hold_the_seeds_of_their_runs(dask_client):
+    # Two model-error draws of the same scene: the rows name the seed that
+    # drew each, and the draws differ (the residual's peak with them).
+    base = apply_overrides(
+        load_scenario("no_relaxation"),
+        [SHORT, "model_error.inertia=0.1", "sensing.seed=4"],
+    )
+    rows = sweep(base, "model_error.seed", [3, 8], client=dask_client)
+    assert [r["model_error_seed"] for r in rows] == [3, 8]
+    assert [r["sensing_seed"] for r in rows] == [4, 4]
+    assert rows[0]["peak_residual_max"] != rows[1]["peak_residual_max"]

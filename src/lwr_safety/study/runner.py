@@ -46,10 +46,13 @@ def run_scenario(task: dict) -> dict:
 def _labels(task: dict) -> dict:
     """The columns of a run known before it runs (a failed run's row too)."""
     value = task["value"]
+    scenario = task["scenario"]
     return {
-        "scenario": task["scenario"].name,
+        "scenario": scenario.name,
         "field": task["field"],
         "value": value,
+        "sensing_seed": scenario.sensing.seed,
+        "model_error_seed": scenario.model_error.seed,
         "overrides": f"{task['field']}={yaml_text(value)}",
     }
 

@@ -32,6 +32,8 @@ ROW_KEYS = (
     "scenario",
     "field",
     "value",
+    "sensing_seed",
+    "model_error_seed",
     *_METRIC_KEYS,
     "first_impact_detection_delay",
     "peak_residual_max",
@@ -53,8 +55,10 @@ worker (building the diagram included).
 The rows of :func:`sweep` and :func:`compare_strategies` hold, after these,
 ``overrides`` (the run's ``FIELD=VALUE``) and the columns of
 :data:`lwr_safety.engine.ENGINE_COLUMNS` (``key``, ``error``, ``worker``);
-a run that failed has its ``error`` and None for every metric. The runs are
-deterministic (there is no random input), so a row has no seed."""
+a run that failed has its ``error`` and None for every metric.
+``sensing_seed`` and ``model_error_seed`` are the run's scenario's
+``sensing.seed`` and ``model_error.seed``, the only random inputs of a run:
+the same scenario and seeds give the same row."""
 
 ROW_UNITS = units_of(ROW_KEYS)
 """The unit of each numeric row key (the others are counts, names or flags),
@@ -74,6 +78,8 @@ def row_from_result(result, field: str, value) -> dict:
         "scenario": result.scenario.name,
         "field": field,
         "value": _parse_value(value),
+        "sensing_seed": result.scenario.sensing.seed,
+        "model_error_seed": result.scenario.model_error.seed,
     }
     # The metrics in their JSON form: plain lists and mode names, for the table.
     plain = metrics.as_dict()
