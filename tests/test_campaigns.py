@@ -91,3 +91,64 @@ def test_a_real_robot_run_is_the_scene_under_the_detection_conditions():
     tasks = isolation.isolation_tasks(12, 0, scene, real_robot=True)
     assert all(task["real_robot"] for task in tasks)
     assert all("real_robot" not in task for task in isolation.isolation_tasks(12, 0))
+
+
+def test_real_robot_conditions_apply_only_the_groups_named():
+    """Each group alone changes only its own settings, with the same draws as
+    when all are applied; noise needs samples, so it brings the sampled loop."""
+    from lwr_safety.campaigns.detection import (
+        CONDITIONS,
+        condition_names,
+        real_robot_conditions,
+    )
+    from lwr_safety.scenario import ScenarioError, load_scenario
+
+    scene = load_scenario("no_relaxation")
+    full = real_robot_conditions(scene, 5)
+    assert real_robot_conditions(scene, 5, conditions="all") == full
+    assert condition_names("torque") == ("sampling", "torque")
+    assert condition_names(["friction", "model"]) == ("model", "friction")
+    model = real_robot_conditions(scene, 5, conditions=["model"])
+    assert model.controller.period == model.observer.period == 0.0
+    assert model.sensing.velocity == scene.sensing.velocity
+    assert max(model.sensing.torque_noise) == 0 and not model.sensing.torque_delay
+    assert not model.model_error.friction and not model.observer.friction
+    assert model.model_error.inertia == full.model_error.inertia > 0
+    assert model.model_error.reflected_inertia == full.model_error.reflected_inertia
+    assert model.model_error.seed == full.model_error.seed
+    friction = real_robot_conditions(scene, 5, conditions="friction")
+    assert friction.model_error.friction and friction.observer.friction
+    assert friction.model_error.inertia == 0.0
+    encoders = real_robot_conditions(scene, 5, conditions="encoders")
+    assert encoders.controller.period == encoders.observer.period == 1e-3
+    assert encoders.sensing.encoder_resolution == full.sensing.encoder_resolution
+    assert not encoders.sensing.torque_delay
+    for bad in ("all,model", "noise", ""):
+        with pytest.raises(ScenarioError, match="sampling, encoders"):
+            condition_names(bad)
+    assert set(CONDITIONS) == {"sampling", "encoders", "torque", "model", "friction"}
+    tasks = isolation.isolation_tasks(12, 0, scene, real_robot="torque")
+    assert all(task["real_robot"] == ["sampling", "torque"] for task in tasks)
+    assert isolation.isolation_tasks(6, 0, scene, real_robot="all")[0]["real_robot"]
+    assert isolation.run_scene(scene, 0, 3, "model").model_error.inertia > 0
+
+
+def test_cli_refuses_an_unknown_real_robot_condition(tmp_path):
+    from helpers import run_cli
+
+    done = run_cli(
+        "campaign",
+        "isolation",
+        "--runs",
+        "1",
+        "--real-robot",
+        "noise",
+        "--out",
+        str(tmp_path / "iso"),
+        "--quiet",
+    )
+    assert done.returncode == 2
+    assert "noise" in done.stderr
+    assert "sampling, encoders, torque, model, friction" in done.stderr
+    assert "Traceback" not in done.stderr
+    assert not (tmp_path / "iso").exists()

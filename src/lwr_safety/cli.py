@@ -255,7 +255,7 @@ def _cmd_campaign_isolation(args) -> int:
         workers=args.workers,
         progress=not args.quiet,
         force=args.force,
-        real_robot=args.real_robot,
+        real_robot=False if args.real_robot is None else args.real_robot,
     )
     print(
         f"{summary.get('impacts', 0)} impacts >= {summary['min_force']:g} N "
@@ -327,10 +327,14 @@ def _add_campaign_parsers(sub, common, override_help) -> None:
     )
     p_iso.add_argument(
         "--real-robot",
-        action="store_true",
+        nargs="?",
+        const="all",
+        default=None,
+        metavar="CONDITIONS",
         help="run every scene under the detection campaign's real-robot "
         "conditions (1 kHz sampling, sensing noise, +-10%% model error, friction), "
-        "seeded per run",
+        "seeded per run; CONDITIONS (default all) may name some of "
+        "sampling,encoders,torque,model,friction (comma-separated)",
     )
     _add_set_option(p_iso, override_help)
     p_iso.set_defaults(func=_cmd_campaign_isolation)

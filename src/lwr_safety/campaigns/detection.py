@@ -190,6 +190,44 @@ UNITS = {
 dimensionless CD maxima ``ratio_*``)."""
 
 
+CONDITIONS = ("sampling", "encoders", "torque", "model", "friction")
+"""The groups of :func:`real_robot_conditions`, each of which can be applied
+alone: ``sampling`` (the 1 kHz sampled controller and observer),
+``encoders`` (quantized positions, differentiated velocities), ``torque``
+(torque noise and a one-sample delay), ``model`` (the errors of the masses,
+inertias and reflected inertias, and the payload) and ``friction`` (joint
+friction in the plant, modelled by the observer with an error). ``encoders``
+and ``torque`` act on samples, so they bring ``sampling`` with them."""
+
+
+def condition_names(conditions) -> tuple[str, ...]:
+    """The groups of :data:`CONDITIONS` named by ``conditions``, in that order.
+
+    Args:
+        conditions: "all", or names of :data:`CONDITIONS` (a comma-separated
+            text or an iterable of texts).
+
+    Raises:
+        ScenarioError: an unknown or missing name, naming the allowed ones.
+    """
+    if isinstance(conditions, str):
+        names = [c.strip() for c in conditions.split(",") if c.strip()]
+    else:
+        names = [str(c) for c in conditions]
+    if names == ["all"]:
+        return CONDITIONS
+    unknown = [c for c in names if c not in CONDITIONS]
+    if unknown or not names:
+        raise ScenarioError(
+            f"real-robot conditions: {', '.join(unknown) or 'none given'}: "
+            f"expected 'all' or names among {', '.join(CONDITIONS)}"
+        )
+    chosen = set(names)
+    if chosen & {"encoders", "torque"}:
+        chosen.add("sampling")
+    return tuple(c for c in CONDITIONS if c in chosen)
+
+
 def real_robot_conditions(
     scenario: Scenario,
     seed: int,
@@ -198,6 +236,7 @@ def real_robot_conditions(
     torque_noise_fraction: float = TORQUE_NOISE_FRACTION,
     payload_mass: float = 0.0,
     thresholds: dict | None = None,
+    conditions=CONDITIONS,
 ) -> Scenario:
     """``scenario`` under the campaign's real-robot conditions, seeded.
 
@@ -221,6 +260,11 @@ def real_robot_conditions(
         payload_mass: the largest payload (kg, >= 0); 0 for none.
         thresholds: the supervisor's thresholds (a dict like
             :data:`RECOMMENDED`); None for :data:`RECOMMENDED`.
+        conditions: which of the conditions to apply ("all" or names of
+            :data:`CONDITIONS`, see :func:`condition_names`); the others
+            keep the scenario's own settings. The thresholds and the
+            supervisor's detection without reaction always apply. The draws
+            of each group do not depend on which others are applied.
 
     Raises:
         ScenarioError: a bad value, naming it.
@@ -236,29 +280,42 @@ def real_robot_conditions(
             raise ScenarioError(
                 f"real_robot_conditions: {name} must be a number >= 0, got {value!r}"
             )
+    chosen = condition_names(conditions)
     rng = np.random.default_rng([int(seed), 1])
     thresholds = RECOMMENDED if thresholds is None else thresholds
-    sensing = dc.replace(
-        scenario.sensing,
-        seed=int(seed),
-        encoder_resolution=ENCODER_RESOLUTION_MOTOR_SIDE,
-        velocity="differentiated",
-        velocity_cutoff=VELOCITY_CUTOFF,
-        torque_noise=[torque_noise_fraction * lim for lim in PAPER_EFFORT_LIMITS],
-        torque_delay=True,
-    )
+    sensing = dc.replace(scenario.sensing, seed=int(seed))
+    if "encoders" in chosen:
+        sensing = dc.replace(
+            sensing,
+            encoder_resolution=ENCODER_RESOLUTION_MOTOR_SIDE,
+            velocity="differentiated",
+            velocity_cutoff=VELOCITY_CUTOFF,
+        )
+    if "torque" in chosen:
+        sensing = dc.replace(
+            sensing,
+            torque_noise=[torque_noise_fraction * lim for lim in PAPER_EFFORT_LIMITS],
+            torque_delay=True,
+        )
     payload = float(rng.uniform(0.0, payload_mass)) if payload_mass > 0 else 0.0
     com = rng.uniform(-0.05, 0.05, 3).tolist()
-    errors = dc.replace(
-        scenario.model_error,
-        seed=int(seed),
-        payload_mass=payload,
-        payload_com=com if payload > 0 else [0.0, 0.0, 0.0],
-        inertia=model_error,
-        reflected_inertia=model_error,
-        friction=True,
-        friction_error=model_error,
-    )
+    errors = dc.replace(scenario.model_error, seed=int(seed))
+    if "model" in chosen:
+        errors = dc.replace(
+            errors,
+            payload_mass=payload,
+            payload_com=com if payload > 0 else [0.0, 0.0, 0.0],
+            inertia=model_error,
+            reflected_inertia=model_error,
+        )
+    if "friction" in chosen:
+        errors = dc.replace(errors, friction=True, friction_error=model_error)
+    observer, controller = scenario.observer, scenario.controller
+    if "sampling" in chosen:
+        observer = dc.replace(observer, period=1e-3)
+        controller = dc.replace(controller, period=1e-3)
+    if "friction" in chosen:
+        observer = dc.replace(observer, friction=True)
     supervisor = dc.replace(
         scenario.supervisor,
         threshold=thresholds["threshold"],
@@ -276,8 +333,8 @@ def real_robot_conditions(
             sensing=sensing,
             model_error=errors,
             supervisor=supervisor,
-            observer=dc.replace(scenario.observer, period=1e-3, friction=True),
-            controller=dc.replace(scenario.controller, period=1e-3),
+            observer=observer,
+            controller=controller,
         )
     )
 

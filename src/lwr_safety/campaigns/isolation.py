@@ -28,9 +28,11 @@ With ``real_robot`` each run is simulated under the detection campaign's
 real-robot conditions (:func:`lwr_safety.campaigns.detection.
 real_robot_conditions`: the 1 kHz sampled loop, quantized and differentiated
 positions, torque noise and delay, +-10 % model error, unmodelled friction;
-the supervisor detects without reacting), seeded per run, with the
-estimator's thresholds at the recommended r_low (below them the residual is
-noise): :func:`run_scene`.
+the supervisor detects without reacting), all of them or only the groups
+named (:data:`~lwr_safety.campaigns.detection.CONDITIONS`), so that their
+effects can be told apart, seeded per run, with the estimator's thresholds
+at the recommended r_low (below them the residual is noise):
+:func:`run_scene`. The scenes are drawn on the base scenario, noise-free.
 
 :func:`run_campaign` runs the tasks on the study engine
 (:func:`lwr_safety.engine.run_tasks`: a local Dask cluster by default), and
@@ -96,8 +98,18 @@ COLUMNS = (
 )
 
 
+def _real_robot(real_robot):
+    """``real_robot`` as stored in a task: False, True (all) or the groups."""
+    if isinstance(real_robot, bool):
+        return real_robot
+    from lwr_safety.campaigns.detection import CONDITIONS, condition_names
+
+    chosen = condition_names(real_robot)
+    return True if chosen == CONDITIONS else list(chosen)
+
+
 def isolation_tasks(
-    runs: int, seed: int, base: Scenario | None = None, real_robot: bool = False
+    runs: int, seed: int, base: Scenario | None = None, real_robot=False
 ) -> list[dict]:
     """The campaign's tasks: one dict per start pose, up to six runs each.
 
@@ -106,15 +118,18 @@ def isolation_tasks(
         seed: the campaign's seed (>= 0); task t draws from (seed, t).
         base: the scenario the scenes start from; None for ``no_relaxation``.
         real_robot: whether the runs are under real-robot conditions
-            (:func:`run_scene`).
+            (:func:`run_scene`): False, True (all of them), or "all" or
+            names of :data:`~lwr_safety.campaigns.detection.CONDITIONS`.
 
     Raises:
         ValueError: ``runs`` or ``seed`` not a whole number in range.
+        ScenarioError: an unknown condition.
     """
     for name, value, low in (("runs", runs, 1), ("seed", seed, 0)):
         if isinstance(value, bool) or not isinstance(value, int) or value < low:
             raise ValueError(f"{name} must be a whole number >= {low}, got {value!r}")
     base = load_scenario("no_relaxation") if base is None else base
+    real_robot = _real_robot(real_robot)
     per_task = len(SPHERE_LINKS)
     return [
         {
@@ -123,26 +138,29 @@ def isolation_tasks(
             "runs": list(range(t * per_task, min(runs, (t + 1) * per_task))),
             "base": base,
             # Only when set, so that the keys of noise-free tasks stay as they were.
-            **({"real_robot": True} if real_robot else {}),
+            **({"real_robot": real_robot} if real_robot else {}),
         }
         for t in range(-(-runs // per_task))
     ]
 
 
-def run_scene(scene: Scenario, seed: int, run: int, real_robot: bool) -> Scenario:
+def run_scene(scene: Scenario, seed: int, run: int, real_robot) -> Scenario:
     """The scenario run ``run`` of a campaign of seed ``seed`` simulates.
 
     ``scene`` itself, or, with ``real_robot``, ``scene`` under
     :func:`~lwr_safety.campaigns.detection.real_robot_conditions` (noise and
-    model error seeded by (seed, run)) with the estimator's thresholds at
-    the supervisor's r_low.
+    model error seeded by (seed, run); all the conditions for True, else
+    those named) with the estimator's thresholds at the supervisor's r_low.
     """
+    real_robot = _real_robot(real_robot)
     if not real_robot:
         return scene
-    from lwr_safety.campaigns.detection import real_robot_conditions
+    from lwr_safety.campaigns.detection import CONDITIONS, real_robot_conditions
 
     noisy = real_robot_conditions(
-        scene, int(np.random.SeedSequence([seed, run]).generate_state(1)[0])
+        scene,
+        int(np.random.SeedSequence([seed, run]).generate_state(1)[0]),
+        conditions=CONDITIONS if real_robot is True else real_robot,
     )
     estimator = dc.replace(noisy.estimator, threshold=list(noisy.supervisor.r_low))
     return dc.replace(noisy, estimator=estimator)
@@ -421,7 +439,9 @@ def run_campaign(
         progress: True for a progress bar on stderr; see
             :func:`lwr_safety.engine.run_tasks`.
         force: start afresh, replacing a campaign already in ``out``.
-        real_robot: the runs under real-robot conditions (:func:`run_scene`).
+        real_robot: the runs under real-robot conditions (:func:`run_scene`):
+            False, True (all), or "all" or names of
+            :data:`~lwr_safety.campaigns.detection.CONDITIONS`.
 
     Returns:
         (frame, summary): the table (a pandas DataFrame) and :func:`summarize`.
@@ -446,7 +466,10 @@ def run_campaign(
     out = Path(out)
     summary = summarize(frame, min_force)
     summary["seed"] = seed
-    summary["real_robot"] = bool(real_robot)
+    real_robot = _real_robot(real_robot)
+    summary["real_robot"] = (
+        bool(real_robot) if isinstance(real_robot, bool) else list(real_robot)
+    )
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     for stem, plot in (("confusion", plot_confusion), ("histograms", plot_histograms)):
         fig = plot(frame, min_force)
