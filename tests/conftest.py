@@ -38,13 +38,28 @@ full runs. Each test module declares its layer in ``pytestmark``;
 tests."""
 
 
+SHARED_FIXTURES = {"dask_scheduler": "dask", "reproduce_dir": "paper_runs"}
+"""The session fixtures that are costly to make (a Dask cluster; the
+paper's three full runs), with the pytest-xdist group of the tests that use
+them. Under xdist each worker has its own session, and so its own session
+fixtures: the tests that use one run on one worker (``--dist loadgroup``),
+which makes it once."""
+
+
 def pytest_collection_modifyitems(config, items):
-    """Refuses a test in no layer, or in more than one."""
+    """Refuses a test in no layer, or in more than one; groups the tests
+    that use a costly session fixture (:data:`SHARED_FIXTURES`)."""
     wrong = []
     for item in items:
         layers = sorted({m.name for m in item.iter_markers() if m.name in LAYERS})
         if len(layers) != 1:
             wrong.append(f"{item.nodeid} ({', '.join(layers) or 'none'})")
+        # The first costly fixture the test uses names its group (none uses
+        # two: two groups would make both fixtures again in a third).
+        names = getattr(item, "fixturenames", ())
+        group = next((g for f, g in SHARED_FIXTURES.items() if f in names), None)
+        if group is not None:
+            item.add_marker(pytest.mark.xdist_group(group))
     if wrong:
         raise pytest.UsageError(
             f"every test is in exactly one layer ({', '.join(LAYERS)}), set by "

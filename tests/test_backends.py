@@ -200,11 +200,15 @@ def _metrics_close(a, b, rtol, path="metrics"):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", PAPER_SCENARIOS)
-def test_paper_scenarios_same_metrics_on_both_backends(name):
-    results = {
-        b: simulate(apply_overrides(load_scenario(name), [f"simulator.backend={b}"]))
-        for b in BACKENDS
-    }
+def test_paper_scenarios_same_metrics_on_both_backends(name, paper_results):
+    # The compiled run is the session's run of the shipped scenario, whose
+    # default backend ("auto") must then be the compiled one.
+    compiled = paper_results[name]
+    assert compiled.scenario == load_scenario(name)
+    _, parts = build_diagram(compiled.scenario)
+    assert parts.observer.backend == parts.controller.backend == "compiled"
+    drake = apply_overrides(load_scenario(name), ["simulator.backend=drake"])
+    results = {"compiled": compiled, "drake": simulate(drake)}
     _metrics_close(
         results["compiled"].metrics.as_dict(),
         results["drake"].metrics.as_dict(),

@@ -516,7 +516,9 @@ def test_propose_r_low_is_the_largest_free_residual_times_the_margin():
 
 
 @pytest.mark.slow
-def test_tiny_campaign_writes_the_documented_columns(tmp_path):
+def test_tiny_campaign_writes_the_documented_columns(tmp_path, dask_client):
+    # On the session's cluster (a new local one would cost more than the
+    # two runs); the engine's local cluster is tested with the studies.
     import csv
 
     from lwr_safety.campaigns.detection import (
@@ -526,7 +528,9 @@ def test_tiny_campaign_writes_the_documented_columns(tmp_path):
         summarize,
     )
 
-    summary = detection_campaign(2, 3, tmp_path / "c", progress=False)
+    summary = detection_campaign(
+        2, 3, tmp_path / "c", progress=False, client=dask_client
+    )
     with (tmp_path / "c" / "campaign.csv").open() as f:
         rows = list(csv.DictReader(f))
     # Read back typed, the rows give the same summary.

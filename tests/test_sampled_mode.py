@@ -240,14 +240,17 @@ def test_held_torque_is_the_law_at_the_sampled_state(fine_run):
 
 
 @pytest.fixture(scope="module")
-def paper_runs():
-    """The paper's three tests, continuous and sampled at 1 kHz."""
+def paper_runs(paper_results):
+    """The paper's three tests, continuous (the session's runs of the shipped
+    scenarios) and sampled at 1 kHz."""
     runs = {}
     for name in ("no_relaxation", "orientation_relaxation", "task_abort"):
         scenario = load_scenario(name)
+        continuous = paper_results[name]
+        assert continuous.scenario == scenario
         runs[name] = (
             scenario,
-            simulate(scenario),
+            continuous,
             simulate(apply_overrides(scenario, SAMPLED)),
         )
     return runs
