@@ -210,6 +210,54 @@ def test_short_reproduce_with_the_hydroelastic_sphere_adds_its_columns(
     assert all("second_verdict" in row for row in payload["comparison"])
 
 
+def test_the_second_process_draws_the_figures_drawn_here(short_reproduce, tmp_path):
+    """On two or more cores reproduce draws the figures in a second process
+    from the saved results, while it runs the hydroelastic set: the same
+    files, byte for byte, as this process draws from the results in memory."""
+    import shutil
+
+    from lwr_safety.reproduce import run
+
+    folder, results = short_reproduce
+    here = tmp_path / "here"
+    here.mkdir()
+    written = reproduce.write_figures(results, here)
+    assert len(written) == 5
+    for path in written:
+        assert (folder / path.name).read_bytes() == path.read_bytes(), path.name
+    # The second process itself, whatever the cores here: the saved results
+    # alone, the figures into their folder.
+    other = tmp_path / "other"
+    shutil.copytree(folder / "no_relaxation", other / "no_relaxation")
+    with run._FigureProcess() as drawer:
+        drawer.submit(results, other)
+        drawn = drawer.figures()
+    assert sorted(p.name for p in drawn) == sorted(p.name for p in written)
+    for path in written:
+        assert (other / path.name).read_bytes() == path.read_bytes(), path.name
+
+
+def test_a_failed_figure_process_fails_the_reproduction(tmp_path, monkeypatch):
+    from lwr_safety.reproduce import run
+
+    monkeypatch.setattr(run, "usable_cores", lambda: 2)
+    monkeypatch.setattr(run, "_FIGURE_PROCESS_CODE", "raise SystemExit('no fonts')")
+    out = tmp_path / "out"
+    with pytest.raises(RuntimeError, match="second process: no fonts"):
+        reproduce.reproduce(
+            out,
+            names=["no_relaxation"],
+            overrides=["simulator.duration=0.01"],
+            html=False,
+            progress=False,
+            log=lambda message: None,
+        )
+    assert list(tmp_path.iterdir()) == []  # no output, no temporary folder
+    # On one core the figures are drawn here, with no second process.
+    monkeypatch.setattr(run, "usable_cores", lambda: 1)
+    assert run._figure_process() is None
+
+
 def _metrics(**values) -> Metrics:
     """Metrics with every field present (None unless given)."""
     return Metrics.from_dict({f.name: None for f in dc.fields(Metrics)} | values)

@@ -47,6 +47,19 @@ def write_figures(results: dict, out_dir) -> list[Path]:
     return written
 
 
+def _figures_from_saved(folders: dict, out_dir) -> list[Path]:
+    """:func:`write_figures` of the results saved in ``folders`` (by name).
+
+    What the second process of :func:`lwr_safety.reproduce.reproduce` runs:
+    a result read back from its folder draws the same figure as the one in
+    memory.
+    """
+    from lwr_safety.results import SimulationResult
+
+    results = {name: SimulationResult.load(path) for name, path in folders.items()}
+    return write_figures(results, out_dir)
+
+
 def _per_scenario(results: dict) -> dict:
     return {
         name: {

@@ -1,10 +1,14 @@
 """Running the paper's tests for a reproduction, and the whole reproduction."""
 
+import contextlib
+import json
+import subprocess
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from lwr_safety import simulation
+from lwr_safety.engine import usable_cores
 from lwr_safety.output import (
     atomic_folder,
     check_writable_target,
@@ -29,6 +33,83 @@ HYDROELASTIC_OVERRIDE = "obstacle.contact_model=hydroelastic"
 
 def _log(message: str) -> None:
     print(message, file=sys.stderr, flush=True)
+
+
+_FIGURE_PROCESS_CODE = """\
+import json, sys
+sys.path[:] = json.loads(sys.argv[1])
+import lwr_safety.plotting
+from lwr_safety.reproduce.report import _figures_from_saved
+job = json.loads(sys.stdin.readline())
+written = _figures_from_saved(job["folders"], job["out_dir"])
+print(json.dumps([str(path) for path in written]))
+"""
+"""The second process: this one's import path, then the imports (while the
+first runs go on), then one job on stdin: the saved results to draw."""
+
+
+class _FigureProcess:
+    """A second Python process that draws the figures from the saved results.
+
+    Started before the runs, so that its imports overlap them; once the
+    results are saved, :meth:`submit` hands it their folders and it draws
+    while this process runs the hydroelastic set. A process still running
+    when the ``with`` block is left (an error, Ctrl-C) is killed, before the
+    output's temporary folder is removed.
+    """
+
+    def __init__(self):
+        self._process = subprocess.Popen(
+            [sys.executable, "-c", _FIGURE_PROCESS_CODE, json.dumps(sys.path)],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc_info):
+        if self._process.poll() is None:
+            self._process.kill()
+        self._process.communicate()
+
+    def submit(self, results: dict, folder: Path) -> None:
+        """Hands over the results saved in ``folder`` (by :func:`run_scenarios`)."""
+        job = {
+            "folders": {name: str(folder / safe_name(name)) for name in results},
+            "out_dir": str(folder),
+        }
+        try:
+            self._process.stdin.write(json.dumps(job) + "\n")
+            self._process.stdin.flush()
+        except BrokenPipeError:
+            pass  # it has stopped: figures() says why
+
+    def figures(self) -> list[Path]:
+        """The figures written, once the process has drawn them.
+
+        Raises:
+            RuntimeError: the process failed (its last line of stderr).
+        """
+        out, err = self._process.communicate()
+        if self._process.returncode != 0:
+            lines = err.strip().splitlines()
+            why = lines[-1] if lines else f"exit status {self._process.returncode}"
+            raise RuntimeError(f"drawing the figures in a second process: {why}")
+        sys.stderr.write(err)  # its warnings, if any
+        return [Path(path) for path in json.loads(out)]
+
+
+def _figure_process() -> _FigureProcess | None:
+    """A :class:`_FigureProcess` on a machine of two or more cores, else None."""
+    if usable_cores() < 2:
+        return None
+    try:
+        return _FigureProcess()
+    except (OSError, ValueError):  # no interpreter to start: draw here
+        return None
 
 
 def run_scenarios(
@@ -154,10 +235,19 @@ def reproduce(
         if hydroelastic:
             apply_overrides(load_scenario(name), [*overrides, HYDROELASTIC_OVERRIDE])
     check_writable_target(folder, force=force)
-    with atomic_folder(folder, force=force) as tmp:
+    with contextlib.ExitStack() as stack:
+        tmp = stack.enter_context(atomic_folder(folder, force=force))
+        # With a second set of runs to do and a second core, the figures
+        # are drawn in a second process meanwhile (entered last, it ends
+        # first).
+        drawer = _figure_process() if hydroelastic else None
+        if drawer is not None:
+            stack.enter_context(drawer)
         results = run_scenarios(
             tmp, names, overrides, html=html, progress=progress, log=log
         )
+        if drawer is not None:
+            drawer.submit(results, tmp)
         second = None
         if hydroelastic:
             second = run_scenarios(
@@ -168,7 +258,10 @@ def reproduce(
                 progress=progress,
                 log=log,
             )
-        figures = write_figures(results, tmp)
+        if drawer is not None:
+            figures = drawer.figures()
+        else:
+            figures = write_figures(results, tmp)
         write_metrics_json(results, tmp, second)
         write_comparison(results, tmp, second)
     log(
