@@ -99,7 +99,8 @@ class _FigureProcess:
             why = lines[-1] if lines else f"exit status {self._process.returncode}"
             raise RuntimeError(f"drawing the figures in a second process: {why}")
         sys.stderr.write(err)  # its warnings, if any
-        return [Path(path) for path in json.loads(out)]
+        # The list is its last line (an import may have printed before it).
+        return [Path(path) for path in json.loads(out.splitlines()[-1])]
 
 
 def _figure_process() -> _FigureProcess | None:
