@@ -221,29 +221,36 @@ class MomentumObserver(LeafSystem):
             )
             z_ticket = self.xd_ticket()
         state_ticket = self.input_port_ticket(self._state_port.get_index())
-        self._plant_context_entry = self.DeclareCacheEntry(
-            "the robot model's context at the measured state",
-            ValueProducer(
-                allocate=lambda: AbstractValue.Make(plant.CreateDefaultContext()),
-                calc=self._calc_plant_context,
-            ),
-            {state_ticket},
-        )
-        self._terms_entry = self.DeclareCacheEntry(
-            "p = M qd and C^T qd - g - f",
-            ValueProducer(
-                allocate=lambda: AbstractValue.Make(_ObserverTerms()),
-                calc=self._calc_terms,
-            ),
-            {state_ticket}
-            if self._model is not None
-            else {self._plant_context_entry.ticket()},
-        )
+        if self._model is not None:
+            # Compiled: the terms are a pure function of the state input's
+            # value, kept with the value they were computed at (_terms).
+            self._last_terms = None
+            self._eval_terms = self._terms
+            terms_tickets = {state_ticket}
+        else:
+            self._plant_context_entry = self.DeclareCacheEntry(
+                "the robot model's context at the measured state",
+                ValueProducer(
+                    allocate=lambda: AbstractValue.Make(plant.CreateDefaultContext()),
+                    calc=self._calc_plant_context,
+                ),
+                {state_ticket},
+            )
+            self._terms_entry = self.DeclareCacheEntry(
+                "p = M qd and C^T qd - g - f",
+                ValueProducer(
+                    allocate=lambda: AbstractValue.Make(_ObserverTerms()),
+                    calc=self._calc_terms,
+                ),
+                {self._plant_context_entry.ticket()},
+            )
+            self._eval_terms = self._terms_entry.Eval
+            terms_tickets = {self._terms_entry.ticket()}
         self._residual_port = self.DeclareVectorOutputPort(
             "residual",
             BasicVector(n),
             self._calc_residual,
-            prerequisites_of_calc={self._terms_entry.ticket(), z_ticket},
+            prerequisites_of_calc=terms_tickets | {z_ticket},
         )
         self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
 
@@ -279,31 +286,41 @@ class MomentumObserver(LeafSystem):
             value.get_mutable_value(), self._state_port.Eval(context)
         )
 
+    def _terms(self, context) -> _ObserverTerms:
+        """The compiled terms at the state input's value.
+
+        Computed in one kernel call for a value other than the last one's
+        (a Simulator evaluates a state again at its step start).
+        """
+        x = self._state_port.Eval(context)
+        state = x.tolist()
+        terms = self._last_terms
+        if terms is not None and terms.state == state:
+            return terms
+        n = self._n
+        # p = M v and C^T v - g - f, one compiled call.
+        out = self._observer_terms(x[:n], x[n:])
+        beta = out[n:]
+        if self._friction is not None:
+            beta = beta + self._friction(x[n:])
+        terms = _ObserverTerms(state=state, p=out[:n], beta=beta)
+        self._last_terms = terms
+        return terms
+
     def _calc_terms(self, context, value):
+        """The terms from Drake's queries (drake backend)."""
         n = self._n
         x = self._state_port.Eval(context)
         terms = value.get_mutable_value()
-        if self._observer_terms is not None:
-            state = x.tolist()
-            if terms.state == state:
-                return  # Computed at this state already.
-            terms.state = state
-            # p = M v and C^T v - g - f, one compiled call.
-            out = self._observer_terms(x[:n], x[n:])
-            terms.p, terms.beta = out[:n], out[n:]
-        else:
-            plant = self._plant
-            plant_context = self._plant_context_entry.Eval(context)
-            v = x[n:]
-            terms.p = plant.CalcMassMatrix(plant_context) @ v
-            # -g - f: every force element (gravity, damping, ...), Drake's sign.
-            forces = dynamics.force_element_forces(plant, plant_context)
-            terms.beta = self._coriolis_transpose(plant_context, v) + forces
+        plant = self._plant
+        plant_context = self._plant_context_entry.Eval(context)
+        v = x[n:]
+        terms.p = plant.CalcMassMatrix(plant_context) @ v
+        # -g - f: every force element (gravity, damping, ...), Drake's sign.
+        forces = dynamics.force_element_forces(plant, plant_context)
+        terms.beta = self._coriolis_transpose(plant_context, v) + forces
         if self._friction is not None:
             terms.beta = terms.beta + self._friction(x[n:])
-
-    def _eval_terms(self, context) -> _ObserverTerms:
-        return self._terms_entry.Eval(context)
 
     def _z(self, context) -> np.ndarray:
         if self._period == 0:

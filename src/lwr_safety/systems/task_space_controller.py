@@ -344,22 +344,11 @@ class TaskSpaceController(LeafSystem):
         )
         if self._model is not None:
             # The kernel's terms with the full task, with the position task
-            # and without a task, each from the state input.
-            self._kernel_entries = {
-                rows: self.DeclareCacheEntry(
-                    f"the compiled terms with {rows} task rows",
-                    ValueProducer(
-                        allocate=lambda: AbstractValue.Make(_KernelTerms()),
-                        calc=lambda context, value, rows=rows: self._calc_kernel_terms(
-                            context, value, rows
-                        ),
-                    ),
-                    state,
-                )
-                for rows in (TASK_SIZE, 3, 0)
-            }
-            terms = {entry.ticket() for entry in self._kernel_entries.values()}
-            dynamics = state
+            # and without a task, each a pure function of the state input's
+            # value: kept per row count with the state they were computed at
+            # (see _kernel_terms), not as cache entries.
+            self._kernel_memo = dict.fromkeys((TASK_SIZE, 3, 0))
+            terms = dynamics = state
         else:
             terms = dynamics = {self._plant_context_entry.ticket()}
         self._kinematics_entry = self._declare_entry(
@@ -395,9 +384,6 @@ class TaskSpaceController(LeafSystem):
             Mode.ABORTED: gravity | residual,
             Mode.REFLEX: gravity | residual,
         }
-        if self._model is not None:
-            for mode in Mode:
-                reads[mode].add(self._kernel_entries[_TASK_ROWS[mode]].ticket())
         self._torque_entries = {
             mode: self._declare_entry(
                 f"the {mode.name} torque, then it clipped at the effort limits",
@@ -412,7 +398,14 @@ class TaskSpaceController(LeafSystem):
         n = self._n
         torque = {self._ticket(self._mode_port)}
         torque |= {entry.ticket() for entry in self._torque_entries.values()}
-        kinematics = self._kinematics_entry.ticket()
+        # The task outputs: from the kernel's terms (compiled; they depend on
+        # the state input only), else from the kinematics entry.
+        if self._model is not None:
+            kinematics = self._ticket(self._state_port)
+            x_of, xdot_of = self._kernel_x, self._kernel_xdot
+        else:
+            kinematics = self._kinematics_entry.ticket()
+            x_of = xdot_of = None
         self._actuation_port = self.DeclareVectorOutputPort(
             "actuation",
             BasicVector(n),
@@ -429,22 +422,19 @@ class TaskSpaceController(LeafSystem):
             ),
             torque,
         )
+        x_of = x_of or (lambda context: self._kinematics_entry.Eval(context).x)
+        xdot_of = xdot_of or (lambda context: self._kinematics_entry.Eval(context).xdot)
         self._x_port = self.DeclareVectorOutputPort(
             "x",
             BasicVector(TASK_SIZE),
-            lambda context, output: output.SetFromVector(
-                self._kinematics_entry.Eval(context).x
-            ),
+            lambda context, output: output.SetFromVector(x_of(context)),
             {kinematics},
         )
         self._task_error_port = self.DeclareVectorOutputPort(
             "task_error",
             BasicVector(TASK_SIZE),
             lambda context, output: output.SetFromVector(
-                task_error(
-                    self._read(context, self._x_desired_port),
-                    self._kinematics_entry.Eval(context).x,
-                )
+                task_error(self._read(context, self._x_desired_port), x_of(context))
             ),
             {kinematics, self._ticket(self._x_desired_port)},
         )
@@ -452,8 +442,7 @@ class TaskSpaceController(LeafSystem):
             "task_error_rate",
             BasicVector(TASK_SIZE),
             lambda context, output: output.SetFromVector(
-                self._read(context, self._xdot_desired_port)
-                - self._kinematics_entry.Eval(context).xdot
+                self._read(context, self._xdot_desired_port) - xdot_of(context)
             ),
             {kinematics, self._ticket(self._xdot_desired_port)},
         )
@@ -547,21 +536,29 @@ class TaskSpaceController(LeafSystem):
             value.get_mutable_value(), self._read(context, self._state_port)
         )
 
-    def _calc_kernel_terms(self, context, value, rows: int):
+    def _kernel_terms(self, context, rows: int) -> _KernelTerms:
         """The kernel's kinematics, g and, for rows 3 or 6, that task's terms.
 
-        The value is kept when the state input has the value it was computed
-        at (a Simulator invalidates the state at every step start, after its
-        publish events evaluated the loop at that very state).
+        They are kept, per row count, with the state input's value they were
+        computed at, and computed again only for another value: a pure
+        function of that value, whichever context it comes from (a Simulator
+        also invalidates the state at every step start, after its publish
+        events evaluated the loop at that very state).
         """
-        state = self._read(context, self._state_port)
+        state = self._state_port.Eval(context)
         state_list = state.tolist()
-        terms = value.get_mutable_value()
-        if terms.state == state_list:
-            return
-        terms.state = state_list
-        terms.q, terms.v = state[: self._n], state[self._n :]
-        terms.out = self._controller_terms(terms.q, terms.v, rows, self._damping)
+        terms = self._kernel_memo[rows]
+        if terms is not None and terms.state == state_list:
+            return terms
+        if not _all_finite(state):
+            self._read(context, self._state_port)  # Raises, naming the port.
+        n = self._n
+        q, v = state[:n], state[n:]
+        terms = _KernelTerms(
+            state_list, q, v, self._controller_terms(q, v, rows, self._damping)
+        )
+        self._kernel_memo[rows] = terms
+        return terms
 
     def _kernel_terms_of_mode(self, context) -> tuple[int, _KernelTerms]:
         """The kernel terms of the current mode's task rows (6 without a mode).
@@ -574,7 +571,23 @@ class TaskSpaceController(LeafSystem):
         if self._mode_port.HasValue(context):
             mode = _MODE_OF_CODE.get(float(self._mode_port.Eval(context)[0]))
             rows = _TASK_ROWS.get(mode, TASK_SIZE)
-        return rows, self._kernel_entries[rows].Eval(context)
+        return rows, self._kernel_terms(context, rows)
+
+    def _kernel_x(self, context) -> np.ndarray:
+        """x from the kernel's terms (compiled backend)."""
+        return self._kernel_terms_of_mode(context)[1].out[:TASK_SIZE]
+
+    def _kernel_xdot(self, context) -> np.ndarray:
+        """xdot from the kernel's terms (compiled backend).
+
+        Near the roll-pitch-yaw singularity, from the kinematics entry
+        (Drake's angle rates).
+        """
+        rows, terms = self._kernel_terms_of_mode(context)
+        layout = self._layout[rows]
+        if terms.out[layout[8]][0]:
+            return self._kinematics_entry.Eval(context).xdot
+        return terms.out[layout[3]]
 
     def _calc_kinematics(self, context) -> TaskKinematics:
         if self._model is None:
@@ -657,7 +670,7 @@ class TaskSpaceController(LeafSystem):
         on Drake's angle rates.
         """
         rows = _TASK_ROWS[mode]
-        terms = self._kernel_entries[rows].Eval(context)
+        terms = self._kernel_terms(context, rows)
         if rows:
             if terms.out[-2]:
                 return None
