@@ -187,6 +187,7 @@ class CollisionSupervisor(LeafSystem):
         if np.any(self._r_low <= 0) or config.period <= 0:
             raise ValueError("CollisionSupervisor: r_low and period must be > 0")
         self._r_low_list = self._r_low.tolist()
+        self._last_indices = None
         self._residual_port = self.DeclareVectorInputPort("residual", n)
         self._threshold_port = None
         if getattr(config, "threshold", "fixed") == "dynamic":
@@ -305,16 +306,33 @@ class CollisionSupervisor(LeafSystem):
         """CD and its joint (eq. 23), r_CD and its joint (eq. 25).
 
         As :func:`collision_index` and :func:`residual_max` give them; with
-        the fixed thresholds (checked once) on Python floats.
+        the fixed thresholds (checked once) on Python floats. The last
+        result is kept with the residual it was computed from: the outputs
+        and the update at one sample instant read the same residual.
         """
-        r_low = self._r_low_list if r_low is None else r_low
-        magnitudes = [abs(x) for x in r.tolist()]
-        if not math.isfinite(sum(magnitudes)) or self._threshold_port is not None:
-            return (*collision_index(r, r_low), *residual_max(r))
-        ratios = [x / low for x, low in zip(magnitudes, r_low, strict=True)]
-        cd = max(ratios)
-        r_cd = max(magnitudes)
-        return cd, ratios.index(cd), r_cd, magnitudes.index(r_cd)
+        values = r.tolist()
+        if self._threshold_port is None:
+            r_low = None  # the fixed thresholds
+        elif r_low is None:
+            r_low = self._r_low_list
+        last = self._last_indices
+        if last is not None and last[0] == values and last[1] == r_low:
+            return last[2]
+        if r_low is None:
+            magnitudes = [abs(x) for x in values]
+            if math.isfinite(sum(magnitudes)):
+                ratios = [
+                    x / low for x, low in zip(magnitudes, self._r_low_list, strict=True)
+                ]
+                cd = max(ratios)
+                r_cd = max(magnitudes)
+                result = cd, ratios.index(cd), r_cd, magnitudes.index(r_cd)
+            else:
+                result = (*collision_index(r, self._r_low_list), *residual_max(r))
+        else:
+            result = (*collision_index(r, r_low), *residual_max(r))
+        self._last_indices = (values, r_low, result)
+        return result
 
     def _level(self, r: np.ndarray, r_low=None) -> tuple[Mode, int, str]:
         """The mode that the residual alone asks for, its joint and cause."""
