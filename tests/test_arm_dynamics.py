@@ -139,3 +139,50 @@ def test_kernel_refuses_misshaped_state():
         model.calc(np.zeros(6), np.zeros(7))
     with pytest.raises(ValueError, match=r"v must have shape \(7,\), not \(7, 1\)"):
         model.calc(np.zeros(7), np.zeros((7, 1)))
+
+
+def test_shared_passes_serve_only_their_own_state():
+    # Two models of one plant sharing their passes (the observer's, without a
+    # task frame, and the controller's), called in turns at alternating and
+    # repeated states: every term is the plant's at the state asked for.
+    plant = _lwr_reflected()
+    frame_E = plant.GetBodyByName("lwr_link_7").body_frame()
+    observer, controller = (
+        dynamics.ArmDynamics(plant),
+        dynamics.ArmDynamics(plant, frame_E),
+    )
+    controller.kernel.share_dynamics(observer.kernel)
+    context = plant.CreateDefaultContext()
+    rng = np.random.default_rng(5)
+    states = [(rng.uniform(-2, 2, 7), rng.uniform(-2, 2, 7)) for _ in range(3)]
+    # The second state again with one velocity's sign flipped on a zero.
+    states.append((states[1][0], np.where(np.arange(7) == 2, 0.0, states[1][1])))
+    states.append((states[3][0], np.where(np.arange(7) == 2, -0.0, states[3][1])))
+    sequence = [0, 0, 1, 0, 2, 2, 1, 3, 4, 3]
+    for k, i in enumerate(sequence):
+        q, v = states[i]
+        plant.SetPositions(context, q)
+        plant.SetVelocities(context, v)
+        M = plant.CalcMassMatrix(context)
+        g = plant.CalcGravityGeneralizedForces(context)
+        p_beta = (observer if k % 2 else controller).kernel.observer_terms(q, v)
+        np.testing.assert_allclose(p_beta[:7], M @ v, rtol=1e-12, atol=1e-12)
+        terms = (controller if k % 2 else observer).calc(q, v)
+        np.testing.assert_allclose(terms["M"], M, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(terms["g"], -g, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(
+            terms["Cv"], plant.CalcBiasTerm(context), rtol=1e-12, atol=1e-12
+        )
+    X_WE = controller.calc(*states[2])["X_WE"]
+    plant.SetPositions(context, states[2][0])
+    np.testing.assert_allclose(
+        X_WE, frame_E.CalcPoseInWorld(context).GetAsMatrix34(), atol=1e-14
+    )
+
+
+def test_shared_passes_need_the_same_tree():
+    lwr = dynamics.ArmDynamics(make_arm_plant())
+    with pytest.raises(ValueError, match="trees differ"):
+        lwr.kernel.share_dynamics(dynamics.ArmDynamics(_lwr_reflected()).kernel)
+    with pytest.raises(ValueError, match="trees differ"):
+        lwr.kernel.share_dynamics(dynamics.ArmDynamics(drake_plant(ACROBOT)).kernel)

@@ -17,7 +17,9 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <cstring>
 #include <limits>
+#include <memory>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -467,6 +469,21 @@ class ArmModel {
 
   py::ssize_t num_velocities() const { return n_; }
 
+  // From now on this model and `other` keep the last recursive passes
+  // (M, g, C qd, C^T qd and the bodies' motion) that either ran, and reuse
+  // them at the same (q, qd), bit for bit. The trees must be the same
+  // (their task frames may differ).
+  void ShareDynamics(ArmModel& other) {
+    if (&other == this) return;
+    if (other.n_ != n_ || other.parent_ != parent_ ||
+        other.prismatic_ != prismatic_ || !SameTree(other)) {
+      throw std::invalid_argument(
+          "share_dynamics: the models' trees differ");
+    }
+    if (!other.shared_) other.shared_ = std::make_shared<Passes>();
+    shared_ = other.shared_;
+  }
+
   // Everything at (q, v) in one flat array; see the Python wrapper.
   py::array_t<double> Calc(const Array& q, const Array& v) const {
     CheckShape(q, {n_}, "q");
@@ -615,12 +632,30 @@ class ArmModel {
     Vec6 A_bias{};  // E's bias acceleration in W, angular first.
   };
 
-  void Compute(const double* q, const double* qd, Terms* t,
-               bool kinematics = true) const {
+  // What the recursive passes compute at one (q, qd); see RunPasses.
+  struct Passes {
+    bool valid = false;
+    std::vector<double> q, v;
+    std::vector<Pose> X_WB;
+    std::vector<Vec6> V, A;  // Bias accelerations (qdd = 0, no gravity).
+    std::vector<double> M, g, Cv, CTv;
+  };
+
+  // The recursive passes at (q, qd): the bodies' poses, velocities and
+  // bias accelerations, M, g, C qd and C^T qd.
+  void RunPasses(const double* q, const double* qd, Passes* passes) const {
     const py::ssize_t n = n_;
-    std::vector<Pose> X_PB(n), X_WB(n);
-    std::vector<Vec6> V(n), A(n), Ag(n), F(n), Fg(n), H(n);
+    passes->valid = false;
+    std::vector<Pose> X_PB(n);
+    std::vector<Pose>& X_WB = passes->X_WB;
+    std::vector<Vec6>& V = passes->V;
+    std::vector<Vec6>& A = passes->A;
+    X_WB.assign(n, Pose{});
+    V.assign(n, Vec6{});
+    A.assign(n, Vec6{});
+    std::vector<Vec6> Ag(n), F(n), Fg(n), H(n);
     std::vector<Mat6> Ic(inertia_);
+    Passes* t = passes;
     t->M.assign(n * n, 0.0);
     t->g.assign(n, 0.0);
     t->Cv.assign(n, 0.0);
@@ -695,6 +730,33 @@ class ArmModel {
         t->M[n * j + i] = Mij;
       }
     }
+    passes->q.assign(q, q + n);
+    passes->v.assign(qd, qd + n);
+    passes->valid = true;
+  }
+
+  // Whether the passes were run at exactly (q, qd), bit for bit.
+  bool PassesAt(const Passes& passes, const double* q, const double* qd) const {
+    const std::size_t bytes = sizeof(double) * static_cast<std::size_t>(n_);
+    return passes.valid && std::memcmp(passes.q.data(), q, bytes) == 0 &&
+           std::memcmp(passes.v.data(), qd, bytes) == 0;
+  }
+
+  void Compute(const double* q, const double* qd, Terms* t,
+               bool kinematics = true) const {
+    const py::ssize_t n = n_;
+    // The passes of a model sharing them (share_dynamics) at this very
+    // (q, qd) serve as they are: the same constants give the same values.
+    Passes local;
+    Passes* passes = shared_ ? shared_.get() : &local;
+    if (!PassesAt(*passes, q, qd)) RunPasses(q, qd, passes);
+    t->M = passes->M;
+    t->g = passes->g;
+    t->Cv = passes->Cv;
+    t->CTv = passes->CTv;
+    const std::vector<Pose>& X_WB = passes->X_WB;
+    const std::vector<Vec6>& V = passes->V;
+    const std::vector<Vec6>& A = passes->A;
     if (!kinematics) return;
     // Task frame E: pose, geometric Jacobian about Eo in W, bias acceleration.
     t->J.assign(6 * n, 0.0);
@@ -882,6 +944,18 @@ class ArmModel {
     }
   }
 
+  bool SameTree(const ArmModel& o) const {
+    for (py::ssize_t i = 0; i < n_; ++i) {
+      if (axis_[i] != o.axis_[i] || X_PF_[i].R != o.X_PF_[i].R ||
+          X_PF_[i].p != o.X_PF_[i].p || X_MB_[i].R != o.X_MB_[i].R ||
+          X_MB_[i].p != o.X_MB_[i].p || inertia_[i] != o.inertia_[i]) {
+        return false;
+      }
+    }
+    return reflected_ == o.reflected_ && damping_ == o.damping_ &&
+           gravity_ == o.gravity_;
+  }
+
   py::ssize_t n_{};
   std::vector<int> parent_;
   std::vector<bool> prismatic_;
@@ -893,6 +967,9 @@ class ArmModel {
   Vec3 gravity_{};
   int frame_body_{-1};
   Pose X_BE_;
+  // The passes shared with other models of the same tree (share_dynamics):
+  // the last (q, qd) any of them computed; none by default.
+  std::shared_ptr<Passes> shared_;
 };
 
 // numpy's float remainder a % b (floored, the sign of b), as
@@ -1028,6 +1105,10 @@ PYBIND11_MODULE(_dynamics_kernels, m) {
            "The constants of a tree of 1-dof joints (see "
            "lwr_safety.dynamics.ArmDynamics).")
       .def_property_readonly("num_velocities", &ArmModel::num_velocities)
+      .def("share_dynamics", &ArmModel::ShareDynamics, py::arg("other"),
+           "Keeps the last recursive passes (M, g, C v, C^T v) in common "
+           "with `other`, a model of the same tree, reused at the same (q, "
+           "v) bit for bit.")
       .def("calc", &ArmModel::Calc, py::arg("q"), py::arg("v"),
            "M, g, C v, C^T v, f, X_WE (3 x 4), J (6 x n), A_bias, flat.")
       .def("observer_terms", &ArmModel::ObserverTerms, py::arg("q"),

@@ -619,10 +619,32 @@ def make_system_backend(
             )
             return "drake", None
         try:
-            return "compiled", ArmDynamics(plant, frame_E)
+            return "compiled", _system_model(plant, frame_E)
         except UnsupportedPlantError:
             return "drake", None  # Drake's queries handle any plant.
-    return "compiled", ArmDynamics(plant, frame_E)
+    return "compiled", _system_model(plant, frame_E)
+
+
+_system_kernels: "weakref.WeakKeyDictionary[MultibodyPlant, object]" = (
+    weakref.WeakKeyDictionary()
+)
+
+
+def _system_model(plant: MultibodyPlant, frame_E) -> ArmDynamics:
+    """An ArmDynamics of ``plant`` for a system, sharing the recursive passes.
+
+    Every system's model of one plant (the observer's and the controller's,
+    whatever their task frames) keeps the last passes in common
+    (``ArmModel.share_dynamics``): a state that one of them computed is not
+    computed again by the other.
+    """
+    model = ArmDynamics(plant, frame_E)
+    first = _system_kernels.get(plant)
+    if first is None:
+        _system_kernels[plant] = model.kernel
+    else:
+        model.kernel.share_dynamics(first)
+    return model
 
 
 def compiled_task_space_law(K_P, K_D, K_V0, K_R0, K_R, K_V, effort_limits):

@@ -574,11 +574,11 @@ class TaskSpaceController(LeafSystem):
         return rows, self._kernel_terms(context, rows)
 
     def _kernel_x(self, context) -> np.ndarray:
-        """x from the kernel's terms (compiled backend)."""
+        """The task coordinates x from the kernel's terms (compiled backend)."""
         return self._kernel_terms_of_mode(context)[1].out[:TASK_SIZE]
 
     def _kernel_xdot(self, context) -> np.ndarray:
-        """xdot from the kernel's terms (compiled backend).
+        """The task velocity xdot from the kernel's terms (compiled backend).
 
         Near the roll-pitch-yaw singularity, from the kinematics entry
         (Drake's angle rates).
