@@ -400,6 +400,13 @@ class ArmDynamics:
     parameters: a context whose mass or frame parameters were changed later
     is not supported.
 
+    Models of one tree can share their recursive passes
+    (``kernel.share_dynamics(other.kernel)``): each then reuses the last
+    passes (M, g, C v, C^T v and the bodies' motion) that either computed,
+    at the same (q, v) bit for bit. The MomentumObserver's and the
+    TaskSpaceController's models of one plant do, so that a state evaluated
+    by both is computed once.
+
     Args:
         plant: a finalized MultibodyPlant whose joints with degrees of
             freedom are revolute or prismatic, with gravity as its only

@@ -111,16 +111,18 @@ class MomentumObserver(LeafSystem):
     never the simulated scene): M(q), g(q) = gravity, f = joint damping and
     every other force element (:func:`lwr_safety.dynamics.dissipative_forces`)
     and C^T qd (:class:`lwr_safety.dynamics.CoriolisTransposeTimesV`, exact).
-    They are cache entries, as in Drake's InverseDynamics: the robot model's
-    context with the measured state set depends on the ``state`` input, and
-    p = M qd and C^T qd - g - f on it (or, compiled, on the ``state`` input
-    directly). Two backends compute them, with the same values to rounding:
+    Two backends compute them, with the same values to rounding:
     ``"compiled"``, one call per state into
     :class:`lwr_safety.dynamics.ArmDynamics` (the plant's tree, compiled;
-    gravity and joint damping are the only force elements it models; the
-    value is kept when the state input has the value it was computed at, as
-    at a Simulator's step start), and ``"drake"``, Drake's queries on the
-    model's context through pydrake (any force element).
+    gravity and joint damping are the only force elements it models), the
+    terms kept with the state input's value they were computed at and
+    computed again only for another value (they are a pure function of it;
+    the recursive passes are shared with a TaskSpaceController on the same
+    plant, see :class:`~lwr_safety.dynamics.ArmDynamics`), and ``"drake"``,
+    Drake's queries on the model's context through pydrake (any force
+    element), as cache entries as in Drake's InverseDynamics: the robot
+    model's context with the measured state set depends on the ``state``
+    input, and p = M qd and C^T qd - g - f on it.
 
     .. pydrake_system::
 

@@ -169,12 +169,15 @@ class TaskSpaceController(LeafSystem):
     torques to rounding. With ``"compiled"`` (the default when the kernel was
     built) one call per state and task into
     :class:`lwr_safety.dynamics.ArmDynamics` computes the kinematics, g and
-    the task terms from the state input (the damped SVD included), and the
-    compiled law the torque; within about 1.1 degrees of the roll-pitch-yaw
-    singularity Drake's RollPitchYaw routines and the numpy law take over.
-    With ``"drake"`` the terms come from Drake's queries on the model's
-    context through pydrake and numpy. The outputs ``x``, ``task_error`` and
-    ``task_error_rate`` use the kinematics only. Inputs are read only when
+    the task terms from the state input (the damped SVD included), kept per
+    task with the state input's value they were computed at (a pure function
+    of it; the recursive passes are shared with a MomentumObserver on the
+    same plant), and the compiled law the torque; within about 1.1 degrees
+    of the roll-pitch-yaw singularity Drake's RollPitchYaw routines and the
+    numpy law take over. With ``"drake"`` the terms come from Drake's
+    queries on the model's context through pydrake and numpy. The outputs
+    ``x``, ``task_error`` and ``task_error_rate`` use the kinematics only
+    (compiled: read from the kernel's terms). Inputs are read only when
     the mode needs them (``residual`` is not read in NOMINAL; the desired
     task is not read in ABORTED or REFLEX); a non-finite value read raises a
     RuntimeError naming the port.
