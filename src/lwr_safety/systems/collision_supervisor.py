@@ -94,6 +94,13 @@ class SupervisorConfig:
                 )
 
 
+_MODES = tuple(sorted(Mode))
+"""The modes by integer code (the codes are 0, 1, ...)."""
+
+_DID_NOTHING = EventStatus.DidNothing()
+"""The status of an update that leaves the state as it is (copied by Drake)."""
+
+
 class _State(NamedTuple):
     """What the hysteresis needs of the supervisor's discrete state."""
 
@@ -285,7 +292,7 @@ class CollisionSupervisor(LeafSystem):
     def _state(self, context) -> tuple[_State, int]:
         """The state held in ``context``, and the count of transitions."""
         mode, last_high, count = context.get_discrete_state_vector().value().tolist()
-        return _State(Mode(int(mode)), last_high), int(count)
+        return _State(_MODES[int(mode)], last_high), int(count)
 
     def _record(self, context) -> list[Transition]:
         # The storage of ``context`` itself (no copy).
@@ -389,7 +396,7 @@ class CollisionSupervisor(LeafSystem):
         if step is None:
             # The Simulator then keeps the state as it is (nothing to copy
             # back, nothing downstream invalidated).
-            return EventStatus.DidNothing()
+            return _DID_NOTHING
         new_state, transition = step
         if transition is not None:
             record = self._record(context)
