@@ -74,8 +74,13 @@ class ActuatorModel(LeafSystem):
         self.DeclarePeriodicDiscreteUpdateEvent(
             period_sec=period, offset_sec=0.0, update=self._update
         )
+        # The latched torque and the draw; the commanded torque too unless
+        # delayed.
+        sources = {self.xd_ticket()}
+        if not self._delay:
+            sources.add(self.input_port_ticket(self._commanded.get_index()))
         self._applied = self.DeclareVectorOutputPort(
-            "applied", BasicVector(n), self._calc_applied
+            "applied", BasicVector(n), self._calc_applied, sources
         )
 
     def get_commanded_input_port(self):

@@ -72,7 +72,10 @@ class JointFriction(LeafSystem):
         self.velocity = float(velocity)
         self._state = self.DeclareVectorInputPort("state", 2 * n)
         self._generalized_force = self.DeclareVectorOutputPort(
-            "generalized_force", BasicVector(n), self._calc_force
+            "generalized_force",
+            BasicVector(n),
+            self._calc_force,
+            {self.input_port_ticket(self._state.get_index())},
         )
 
     def get_state_input_port(self):

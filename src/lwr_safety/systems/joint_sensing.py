@@ -198,7 +198,13 @@ class JointSensing(LeafSystem):
             period_sec=period, offset_sec=0.0, update=self._update
         )
         self._measured_state_port = self.DeclareVectorOutputPort(
-            "measured_state", BasicVector(2 * n), self._calc_output
+            "measured_state",
+            BasicVector(2 * n),
+            self._calc_output,
+            {
+                self.input_port_ticket(self._state_port.get_index()),
+                self.xd_ticket(),
+            },
         )
 
     def get_state_input_port(self):
