@@ -400,6 +400,13 @@ class ArmDynamics:
     parameters: a context whose mass or frame parameters were changed later
     is not supported.
 
+    Models of one tree can share their recursive passes
+    (``kernel.share_dynamics(other.kernel)``): each then reuses the last
+    passes (M, g, C v, C^T v and the bodies' motion) that either computed,
+    at the same (q, v) bit for bit. The MomentumObserver's and the
+    TaskSpaceController's models of one plant do, so that a state evaluated
+    by both is computed once.
+
     Args:
         plant: a finalized MultibodyPlant whose joints with degrees of
             freedom are revolute or prismatic, with gravity as its only
@@ -619,10 +626,32 @@ def make_system_backend(
             )
             return "drake", None
         try:
-            return "compiled", ArmDynamics(plant, frame_E)
+            return "compiled", _system_model(plant, frame_E)
         except UnsupportedPlantError:
             return "drake", None  # Drake's queries handle any plant.
-    return "compiled", ArmDynamics(plant, frame_E)
+    return "compiled", _system_model(plant, frame_E)
+
+
+_system_kernels: "weakref.WeakKeyDictionary[MultibodyPlant, object]" = (
+    weakref.WeakKeyDictionary()
+)
+
+
+def _system_model(plant: MultibodyPlant, frame_E) -> ArmDynamics:
+    """An ArmDynamics of ``plant`` for a system, sharing the recursive passes.
+
+    Every system's model of one plant (the observer's and the controller's,
+    whatever their task frames) keeps the last passes in common
+    (``ArmModel.share_dynamics``): a state that one of them computed is not
+    computed again by the other.
+    """
+    model = ArmDynamics(plant, frame_E)
+    first = _system_kernels.get(plant)
+    if first is None:
+        _system_kernels[plant] = model.kernel
+    else:
+        model.kernel.share_dynamics(first)
+    return model
 
 
 def compiled_task_space_law(K_P, K_D, K_V0, K_R0, K_R, K_V, effort_limits):
