@@ -42,6 +42,21 @@ def test_repeated_runs_do_not_keep_their_python_memory():
     assert growth < 300e3, f"{growth / 1e3:.0f} kB kept per run"
 
 
+def test_repeated_runs_do_not_keep_their_plants():
+    from pydrake.multibody.plant import MultibodyPlant
+
+    def plants():
+        gc.collect()
+        return sum(isinstance(o, MultibodyPlant) for o in gc.get_objects())
+
+    scenario = _short("no_relaxation")
+    simulate(scenario)
+    before = plants()
+    for _ in range(3):
+        simulate(scenario)
+    assert plants() == before
+
+
 def test_release_frees_what_the_systems_reference():
     diagram, parts = build_diagram(_short("no_relaxation"))
     held = np.ones(10)

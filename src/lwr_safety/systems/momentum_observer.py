@@ -233,7 +233,7 @@ class MomentumObserver(LeafSystem):
             self._plant_context_entry = self.DeclareCacheEntry(
                 "the robot model's context at the measured state",
                 ValueProducer(
-                    allocate=lambda: AbstractValue.Make(plant.CreateDefaultContext()),
+                    allocate=self._new_plant_context,
                     calc=self._calc_plant_context,
                 ),
                 {state_ticket},
@@ -282,6 +282,11 @@ class MomentumObserver(LeafSystem):
     def get_residual_output_port(self):
         """The ``residual`` output port (n)."""
         return self._residual_port
+
+    def _new_plant_context(self):
+        # Through self, not a closure over the plant, so that
+        # simulation.release_python_systems can free the plant.
+        return AbstractValue.Make(self._plant.CreateDefaultContext())
 
     def _calc_plant_context(self, context, value):
         self._plant.SetPositionsAndVelocities(

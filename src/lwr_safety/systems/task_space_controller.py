@@ -335,12 +335,11 @@ class TaskSpaceController(LeafSystem):
         )
 
     def _declare_cache_entries(self):
-        plant = self._plant
         state = {self._ticket(self._state_port)}
         self._plant_context_entry = self.DeclareCacheEntry(
             "the robot model's context at the measured state",
             ValueProducer(
-                allocate=lambda: AbstractValue.Make(plant.CreateDefaultContext()),
+                allocate=lambda: AbstractValue.Make(self._plant.CreateDefaultContext()),
                 calc=self._calc_plant_context,
             ),
             state,
