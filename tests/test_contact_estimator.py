@@ -312,3 +312,63 @@ def test_the_links_are_the_bodies_the_joints_move_in_velocity_order():
     plant, _, _ = add_scene_plant(DiagramBuilder(), scene)
     assert plant.num_bodies() > len(names) + 2  # world, base, links, payload
     assert [b.name() for b in moving_links(plant)] == names
+
+
+def _updated(system, context, residual, threshold=None):
+    """The system's outputs after one update with these inputs."""
+    system.GetInputPort("residual").FixValue(context, residual)
+    if threshold is not None:
+        system.GetInputPort("threshold").FixValue(context, threshold)
+    update = system.EvalUniquePeriodicDiscreteUpdate(context)
+    context.get_mutable_discrete_state().SetFrom(update)
+    return {
+        name: system.GetOutputPort(name).Eval(context).copy()
+        for name in ("contact_link", "contact_point", "contact_force", "ambiguous")
+    }
+
+
+def test_thresholds_from_the_input_bound_what_leaks_beyond_the_contact_link(setup):
+    """A push on link 4 whose residual leaks 1.5x the fixed thresholds into
+    joints 5-7 (as inertia errors make it): with the fixed thresholds the
+    contact looks as if it were beyond link 4; with input thresholds above
+    the leak (a dynamic threshold's), it is isolated on link 4 and located."""
+    arm, _, capsules = setup
+    fixed = np.array([2.0, 2.0, 1.0, 1.0, 1.0, 0.4, 0.4])
+    r_K, p_WC, F_W = _contact(arm, capsules, 4, 0.4, 0.3, 40.0)
+    leak = np.r_[np.zeros(4), 1.5 * fixed[4:] * np.array([1.0, -1.0, 1.0])]
+    r = r_K + leak
+    plain = ContactEstimator(arm, threshold=fixed)
+    context = plain.CreateDefaultContext()
+    plain.GetInputPort("state").FixValue(context, np.r_[Q, np.zeros(7)])
+    assert _updated(plain, context, r)["contact_link"][0] >= 5
+    raised = fixed.copy()
+    raised[4:] = 3.0 * fixed[4:]
+    system = ContactEstimator(arm, threshold=fixed, threshold_input=True)
+    context = system.CreateDefaultContext()
+    system.GetInputPort("state").FixValue(context, np.r_[Q, np.zeros(7)])
+    out = _updated(system, context, r, raised)
+    assert out["contact_link"][0] == 4
+    assert np.linalg.norm(out["contact_point"] - p_WC) < 0.02
+    assert np.linalg.norm(out["contact_force"] - F_W) < 0.1 * 40.0
+    # The thresholds of one update do not stay: estimate() keeps the fixed.
+    assert system.estimate(Q, r).link == plain.estimate(Q, r).link >= 5
+
+
+def test_input_thresholds_equal_to_the_fixed_ones_give_the_same_estimates(setup):
+    arm, _, capsules = setup
+    fixed = np.array([2.0, 2.0, 1.0, 1.0, 1.0, 0.4, 0.4])
+    plain = ContactEstimator(arm, threshold=fixed)
+    fed = ContactEstimator(arm, threshold=2.0 * fixed, threshold_input=True)
+    contexts = []
+    for system in (plain, fed):
+        context = system.CreateDefaultContext()
+        system.GetInputPort("state").FixValue(context, np.r_[Q, np.zeros(7)])
+        contexts.append(context)
+    for k, theta, z in [(4, 0.4, 0.3), (5, -1.0, 0.2), (4, -2.0, -0.2)]:
+        r, _, _ = _contact(arm, capsules, k, theta, z, 30.0)
+        a = _updated(plain, contexts[0], r)
+        b = _updated(fed, contexts[1], r, fixed)
+        for name in a:
+            assert np.array_equal(a[name], b[name]), name
+    with pytest.raises(RuntimeError, match="threshold_input=True"):
+        plain.get_threshold_input_port()

@@ -32,6 +32,7 @@ from lwr_safety.scenario import (
     ScenarioError,
     SupervisorConfig,
 )
+from lwr_safety.simulation import set_initial_state
 from lwr_safety.systems import (
     ActuatorModel,
     CollisionSupervisor,
@@ -373,6 +374,31 @@ def test_supervisor_reads_the_dynamic_threshold_and_may_only_detect():
     assert supervisor.GetOutputPort("mode").Eval(context)[0] == 0.0  # no reaction
 
 
+def test_the_estimator_can_read_the_supervisors_dynamic_threshold():
+    scenario = apply_overrides(
+        load_scenario("no_relaxation"),
+        [
+            "supervisor.threshold=dynamic",
+            "supervisor.threshold_velocity_gain=[2, 2, 1, 1, 1, 0.5, 0.5]",
+            "estimator.dynamic_threshold=true",
+            "simulator.duration=0.3",
+        ],
+    )
+    diagram, parts = build_diagram(scenario)
+    simulator = Simulator(diagram)
+    set_initial_state(diagram, parts, simulator.get_mutable_context(), scenario)
+    simulator.AdvanceTo(0.3)  # moving: the threshold is above r_low
+    context = simulator.get_context()
+    supervisor_threshold = parts.supervisor.get_threshold_input_port().Eval(
+        parts.supervisor.GetMyContextFromRoot(context)
+    )
+    estimator_threshold = parts.estimator.get_threshold_input_port().Eval(
+        parts.estimator.GetMyContextFromRoot(context)
+    )
+    assert np.all(supervisor_threshold > np.asarray(scenario.supervisor.r_low))
+    assert np.array_equal(estimator_threshold, supervisor_threshold)
+
+
 # ------------------------------------------------------------ the scenario
 
 
@@ -407,6 +433,8 @@ def test_every_option_is_off_by_default():
         ("model_error.payload_com=[0, 0]", "model_error.payload_com"),
         ("supervisor.threshold=adaptive", "supervisor.threshold"),
         ("supervisor.threshold_torque_gain=[1,1]", "supervisor.threshold_torque_gain"),
+        # The estimator's dynamic thresholds are the supervisor's: fixed here.
+        ("estimator.dynamic_threshold=true", "estimator.dynamic_threshold"),
     ],
 )
 def test_bad_fields_are_refused_by_name(override, field):

@@ -38,6 +38,7 @@ def _systems():
     yield TaskSpaceController(arm, ControllerConfig())
     yield CartesianTrajectory(TrajectoryConfig(), np.zeros(6))
     yield ContactEstimator(arm)
+    yield ContactEstimator(arm, threshold_input=True)
     yield ContactEstimateVisualizer(Meshcat())
     yield DynamicThreshold(np.ones(N), np.ones(N), np.ones(N), 50.0, 1e-3)
     yield JointFriction(np.ones(N), np.ones(N))
@@ -72,7 +73,11 @@ def test_docstring_lists_the_ports_in_order(systems):
             ("output_ports", system.num_output_ports(), system.get_output_port),
         ):
             names = [get(i).get_name() for i in range(count)]
-            assert block.get(kind, []) == names, (type(system).__name__, kind)
+            # An "(optional)" port is declared by some constructions only.
+            documented = block.get(kind, [])
+            required = [p for p in documented if not p.endswith(" (optional)")]
+            every = [p.removesuffix(" (optional)") for p in documented]
+            assert names in (required, every), (type(system).__name__, kind)
 
 
 def test_every_port_has_its_getter(systems):

@@ -212,6 +212,7 @@ def build_diagram(scenario: Scenario, meshcat=None) -> tuple[Diagram, DiagramPar
                     else None
                 ),
                 backend=backend,
+                threshold_input=config.dynamic_threshold,
             ),
         )
 
@@ -328,6 +329,10 @@ def build_diagram(scenario: Scenario, meshcat=None) -> tuple[Diagram, DiagramPar
         builder.Connect(
             threshold.get_output_port(), supervisor.GetInputPort("threshold")
         )
+        if estimator is not None and scenario.estimator.dynamic_threshold:
+            builder.Connect(
+                threshold.get_output_port(), estimator.GetInputPort("threshold")
+            )
     builder.Connect(supervisor.GetOutputPort("mode"), controller.GetInputPort("mode"))
     builder.Connect(
         plant.get_contact_results_output_port(),

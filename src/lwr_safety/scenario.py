@@ -66,7 +66,11 @@ class Scenario:
     model_error: ModelErrorConfig = dc.field(default_factory=ModelErrorConfig)
 
     def check(self, name: str = "") -> None:
-        """The rules between sections: periods within the run, one sampled loop."""
+        """The rules between sections.
+
+        Periods within the run, one sampled loop, the estimator's dynamic
+        thresholds only with the supervisor's.
+        """
         duration = self.simulator.duration
         for section in ("supervisor", "controller", "observer"):
             period = getattr(self, section).period
@@ -95,6 +99,14 @@ class Scenario:
                 "needs the sampled loop, controller.period = observer.period > 0 "
                 f"(e.g. 1e-3, the LWR's 1 kHz); got controller.period "
                 f"{controller}, observer.period {observer}",
+            )
+        if self.estimator.dynamic_threshold and self.supervisor.threshold != "dynamic":
+            raise field_error(
+                "estimator",
+                "dynamic_threshold",
+                "takes the supervisor's dynamic thresholds: it needs "
+                "supervisor.threshold = dynamic, got "
+                f"{self.supervisor.threshold!r}",
             )
 
 

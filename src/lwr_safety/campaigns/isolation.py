@@ -31,8 +31,9 @@ positions, torque noise and delay, +-10 % model error, unmodelled friction;
 the supervisor detects without reacting), all of them or only the groups
 named (:data:`~lwr_safety.campaigns.detection.CONDITIONS`), so that their
 effects can be told apart, seeded per run, with the estimator's thresholds
-at the recommended r_low (below them the residual is noise):
-:func:`run_scene`. The scenes are drawn on the base scenario, noise-free.
+those of the supervisor (the recommended dynamic thresholds: below them the
+residual is noise and model error): :func:`run_scene`. The scenes are
+drawn on the base scenario, noise-free.
 
 :func:`run_campaign` runs the tasks on the study engine
 (:func:`lwr_safety.engine.run_tasks`: a local Dask cluster by default), and
@@ -150,7 +151,10 @@ def run_scene(scene: Scenario, seed: int, run: int, real_robot) -> Scenario:
     ``scene`` itself, or, with ``real_robot``, ``scene`` under
     :func:`~lwr_safety.campaigns.detection.real_robot_conditions` (noise and
     model error seeded by (seed, run); all the conditions for True, else
-    those named) with the estimator's thresholds at the supervisor's r_low.
+    those named) with the estimator's thresholds those of the supervisor:
+    its r_low and, as the supervisor's are dynamic, its dynamic thresholds
+    at every update (they bound the model error's share of r, which leaks
+    into the joints beyond the contact link).
     """
     real_robot = _real_robot(real_robot)
     if not real_robot:
@@ -162,7 +166,11 @@ def run_scene(scene: Scenario, seed: int, run: int, real_robot) -> Scenario:
         int(np.random.SeedSequence([seed, run]).generate_state(1)[0]),
         conditions=CONDITIONS if real_robot is True else real_robot,
     )
-    estimator = dc.replace(noisy.estimator, threshold=list(noisy.supervisor.r_low))
+    estimator = dc.replace(
+        noisy.estimator,
+        threshold=list(noisy.supervisor.r_low),
+        dynamic_threshold=noisy.supervisor.threshold == "dynamic",
+    )
     return dc.replace(noisy, estimator=estimator)
 
 

@@ -96,6 +96,12 @@ class EstimatorConfig:
     # observer.K_I) before the fit: the fitted torque is the external torque
     # over the last period rather than the lagging residual.
     lag_compensation: bool = True
+    # Whether to take, at every update, the supervisor's dynamic thresholds
+    # (supervisor.threshold: dynamic) instead of ``threshold``: with model
+    # error, the residual of a contact on link k leaks into joints k+1..n
+    # (the inertias' error times the contact's accelerations), which the
+    # dynamic threshold bounds and a fixed one does not.
+    dynamic_threshold: bool = False
 
 
 # The outputs, each the whole of one discrete state group (a state output
@@ -449,6 +455,7 @@ class ContactEstimator(LeafSystem):
         input_ports:
         - state
         - residual
+        - threshold (optional)
         output_ports:
         - contact_link
         - contact_point
@@ -460,6 +467,9 @@ class ContactEstimator(LeafSystem):
     Input ports:
         state: the arm's state (q, qdot), 2n.
         residual: the momentum residual r (n), Nm.
+        threshold: (n) per-joint thresholds (Nm) read at every update in
+            place of the ``threshold`` argument, only with
+            ``threshold_input=True`` (e.g. a DynamicThreshold's output).
 
     Output ports:
         contact_link: (1) the contact link 1..n, -1 when no contact.
@@ -487,6 +497,7 @@ class ContactEstimator(LeafSystem):
         observer_gain=None,
         search_every: int = 10,
         backend: str | None = None,
+        threshold_input: bool = False,
     ):
         """Builds the estimator.
 
@@ -521,6 +532,10 @@ class ContactEstimator(LeafSystem):
                 unchanged; 1 searches at every update.
             backend: ``"compiled"`` (the kernel's link poses and Jacobians),
                 ``"drake"`` (pydrake's queries) or None (compiled if built).
+            threshold_input: whether to declare the ``threshold`` input
+                port, whose values replace ``threshold`` at every update
+                (the isolation test and the fit's weights); ``threshold``
+                then serves :meth:`estimate` only.
 
         Raises:
             ValueError: a parameter out of range (named).
@@ -644,6 +659,9 @@ class ContactEstimator(LeafSystem):
         ]
         self._state_port = self.DeclareVectorInputPort("state", 2 * n)
         self._residual_port = self.DeclareVectorInputPort("residual", n)
+        self._threshold_port = (
+            self.DeclareVectorInputPort("threshold", n) if threshold_input else None
+        )
         self._output_groups = []
         self._output_ports = {}
         for name, size in _OUTPUTS:
@@ -661,6 +679,19 @@ class ContactEstimator(LeafSystem):
     def get_residual_input_port(self):
         """The ``residual`` input port (r, n; Nm)."""
         return self._residual_port
+
+    def get_threshold_input_port(self):
+        """The ``threshold`` input port (n, Nm), with ``threshold_input`` only.
+
+        Raises:
+            RuntimeError: the estimator has fixed thresholds (no such port).
+        """
+        if self._threshold_port is None:
+            raise RuntimeError(
+                "ContactEstimator has no threshold input port: it exists only "
+                "with threshold_input=True"
+            )
+        return self._threshold_port
 
     def get_contact_link_output_port(self):
         """The ``contact_link`` output port (1)."""
@@ -697,6 +728,20 @@ class ContactEstimator(LeafSystem):
         return self._period
 
     def _update(self, context, discrete_state) -> None:
+        if self._threshold_port is None:
+            self._update_estimate(context, discrete_state)
+            return
+        # The input's thresholds for this update only: every method reads
+        # them from these two attributes, which are restored afterwards.
+        threshold = self._threshold_port.Eval(context)
+        fixed = self._weight, self._threshold_list
+        self._weight, self._threshold_list = 1.0 / threshold, threshold.tolist()
+        try:
+            self._update_estimate(context, discrete_state)
+        finally:
+            self._weight, self._threshold_list = fixed
+
+    def _update_estimate(self, context, discrete_state) -> None:
         # discrete_state holds a copy of the current state: only what
         # changes is written.
         r = self._residual_port.Eval(context)
