@@ -55,8 +55,20 @@ def test_task_key_is_the_hash_of_the_canonical_task():
     assert task_key({"x": np.float64(2.5)}) == task_key({"x": 2.5})
     assert task_key({"x": 2.5}) != task_key({"x": 2.5000001})
     scenario = load_scenario("no_relaxation")
-    digest = hashlib.sha256(scenario_to_yaml(scenario).encode()).hexdigest()[:16]
+    # The YAML the scenario had before estimator.dynamic_threshold existed:
+    # at its default the field is left out, so older study folders resume.
+    text = scenario_to_yaml(scenario)
+    older = text.replace("  dynamic_threshold: false\n", "")
+    assert older != text
+    digest = hashlib.sha256(older.encode()).hexdigest()[:16]
     assert task_key(scenario) == digest == task_key(load_scenario("no_relaxation"))
+    dynamic = apply_overrides(
+        scenario, ["supervisor.threshold=dynamic", "estimator.dynamic_threshold=true"]
+    )
+    assert (
+        task_key(dynamic)
+        == (hashlib.sha256(scenario_to_yaml(dynamic).encode()).hexdigest()[:16])
+    )
     changed = apply_overrides(scenario, ["supervisor.r_relax=3"])
     assert task_key(changed) != digest
     assert task_key({"scenario": changed}) != task_key({"scenario": scenario})

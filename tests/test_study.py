@@ -458,3 +458,22 @@ def test_rows_hold_the_seeds_of_their_runs(dask_client):
     assert [r["model_error_seed"] for r in rows] == [3, 8]
     assert [r["sensing_seed"] for r in rows] == [4, 4]
     assert rows[0]["peak_residual_max"] != rows[1]["peak_residual_max"]
+
+
+def test_a_resumed_study_gives_its_kept_rows_the_seed_columns(dask_client, tmp_path):
+    # A folder written before the seed columns existed: its rows lack them.
+    import pyarrow as pa
+
+    base = apply_overrides(load_scenario("no_relaxation"), ["simulator.duration=0.05"])
+    out = tmp_path / "out"
+    sweep(base, "supervisor.r_relax", [3.0], client=dask_client, out=out)
+    path = out / "sweep.parquet"
+    table = pq.read_table(path)
+    table = table.drop_columns(["sensing_seed", "model_error_seed"])
+    pq.write_table(pa.Table.from_pylist(table.to_pylist()), path)
+    rows = sweep(base, "supervisor.r_relax", [3.0, 4.0], client=dask_client, out=out)
+    assert [r["sensing_seed"] for r in rows] == [0, 0]
+    assert [r["model_error_seed"] for r in rows] == [0, 0]
+    assert [r["value"] for r in rows] == [3.0, 4.0]
+    with open(out / "sweep.csv") as f:
+        assert all(r["sensing_seed"] == "0" for r in csv.DictReader(f))

@@ -150,7 +150,7 @@ def _plain(value):
 def _canonical(value, where: str = "task"):
     """``value`` as JSON data, for :func:`task_key`."""
     if isinstance(value, Scenario):
-        return {"__scenario__": scenario_to_yaml(value)}
+        return {"__scenario__": _key_yaml(value)}
     value = _plain(value)
     if isinstance(value, dict):
         bad = [k for k in value if not isinstance(k, str)]
@@ -167,6 +167,31 @@ def _canonical(value, where: str = "task"):
     )
 
 
+KEY_NEUTRAL_DEFAULTS = {("estimator", "dynamic_threshold"): "false"}
+"""Scenario fields added after studies were first written, with the YAML of
+the default that gives the earlier behaviour: at that default a field is
+left out of a scenario's key text, so that a study folder written before
+the field existed keeps its keys and resumes."""
+
+
+def _key_yaml(scenario: Scenario) -> str:
+    """The scenario's YAML for its key.
+
+    Without the fields of :data:`KEY_NEUTRAL_DEFAULTS` that hold their
+    default.
+    """
+    lines, section = [], None
+    for line in scenario_to_yaml(scenario).splitlines(keepends=True):
+        if not line.startswith(" "):
+            section = line.split(":", 1)[0]
+        else:
+            name, _, value = line.strip().partition(":")
+            if KEY_NEUTRAL_DEFAULTS.get((section, name)) == value.strip():
+                continue
+        lines.append(line)
+    return "".join(lines)
+
+
 def task_key(task) -> str:
     """A stable hash of a task: 16 hex digits.
 
@@ -180,7 +205,7 @@ def task_key(task) -> str:
         TypeError: the task is neither, or holds something else.
     """
     if isinstance(task, Scenario):
-        text = scenario_to_yaml(task)
+        text = _key_yaml(task)
     elif isinstance(task, dict):
         text = json.dumps(
             _canonical(task), sort_keys=True, separators=(",", ":"), ensure_ascii=False
@@ -936,11 +961,27 @@ class _Batch:
         self.warned: set[str] = set()
         self.bar: _Progress | None = None
 
+    def _kept(self, rows: dict) -> dict:
+        """Rows kept from an earlier run, given the labels they lack.
+
+        A table written before a label column existed has none: the label
+        is known from the task, as for a new row.
+        """
+        index = {key: i for i, key in enumerate(self.keys)}
+        for key, kept in rows.items():
+            labels = self.labels[index[key]] if key in index else {}
+            for row in kept:
+                for name, value in labels.items():
+                    if row.get(name) is None:
+                        row[name] = value
+        return rows
+
     def run(self) -> list[dict]:
         table = self.table
         if table is not None:
             table.check()
-            self.rows = table.load(self.keys)  # read only: what is left to do
+            # read only: what is left to do
+            self.rows = self._kept(table.load(self.keys))
         todo = [i for i, key in enumerate(self.keys) if key not in self.rows]
         self.bar = bar = _Progress(
             self.progress, len(self.tasks), len(self.tasks) - len(todo)
@@ -955,7 +996,8 @@ class _Batch:
                 self._on(client, todo, bar)
             else:
                 with folder_lock(table.folder):
-                    self.rows = table.load(self.keys, clear=True)  # under the lock
+                    # under the lock
+                    self.rows = self._kept(table.load(self.keys, clear=True))
                     todo = [i for i, k in enumerate(self.keys) if k not in self.rows]
                     self._write(final=False)
                     try:

@@ -207,20 +207,32 @@ def condition_names(conditions) -> tuple[str, ...]:
         conditions: "all", or names of :data:`CONDITIONS` (a comma-separated
             text or an iterable of texts).
 
+    Returns:
+        The names, in the order of :data:`CONDITIONS`, with ``sampling``
+        added when ``encoders`` or ``torque`` is named.
+
     Raises:
         ScenarioError: an unknown or missing name, naming the allowed ones.
     """
     if isinstance(conditions, str):
         names = [c.strip() for c in conditions.split(",") if c.strip()]
-    else:
+    elif isinstance(conditions, (list, tuple, set, frozenset)):
         names = [str(c) for c in conditions]
+    else:
+        raise ScenarioError(
+            "real-robot conditions: expected 'all' or names (a text or a list), "
+            f"got {conditions!r}"
+        )
     if names == ["all"]:
         return CONDITIONS
+    allowed = f"'all' alone, or names among {', '.join(CONDITIONS)}"
+    if "all" in names:
+        raise ScenarioError(f"real-robot conditions: 'all' with others: give {allowed}")
     unknown = [c for c in names if c not in CONDITIONS]
     if unknown or not names:
         raise ScenarioError(
             f"real-robot conditions: {', '.join(unknown) or 'none given'}: "
-            f"expected 'all' or names among {', '.join(CONDITIONS)}"
+            f"expected {allowed}"
         )
     chosen = set(names)
     if chosen & {"encoders", "torque"}:

@@ -138,8 +138,15 @@ def isolation_tasks(
             "seed": seed,
             "runs": list(range(t * per_task, min(runs, (t + 1) * per_task))),
             "base": base,
-            # Only when set, so that the keys of noise-free tasks stay as they were.
-            **({"real_robot": real_robot} if real_robot else {}),
+            # Only when set, so that the keys of noise-free tasks stay as they
+            # were. Real-robot runs give the estimator the supervisor's
+            # thresholds (run_scene): in the key, so that a folder of runs
+            # made with fixed ones is not resumed as if they were the same.
+            **(
+                {"real_robot": real_robot, "estimator_thresholds": "supervisor"}
+                if real_robot
+                else {}
+            ),
         }
         for t in range(-(-runs // per_task))
     ]
@@ -429,7 +436,7 @@ def run_campaign(
     scheduler: str | None = None,
     progress=True,
     force: bool = False,
-    real_robot: bool = False,
+    real_robot=False,
 ):
     """Runs the isolation campaign; writes its table, summary and figures.
 
