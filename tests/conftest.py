@@ -54,12 +54,17 @@ def pytest_collection_modifyitems(config, items):
         layers = sorted({m.name for m in item.iter_markers() if m.name in LAYERS})
         if len(layers) != 1:
             wrong.append(f"{item.nodeid} ({', '.join(layers) or 'none'})")
-        # The first costly fixture the test uses names its group (none uses
-        # two: two groups would make both fixtures again in a third).
+        # The costly fixture the test uses names its group; a test using two
+        # would make both again on a third worker, so it is refused.
         names = getattr(item, "fixturenames", ())
-        group = next((g for f, g in SHARED_FIXTURES.items() if f in names), None)
-        if group is not None:
-            item.add_marker(pytest.mark.xdist_group(group))
+        groups = [g for f, g in SHARED_FIXTURES.items() if f in names]
+        if len(groups) > 1:
+            raise pytest.UsageError(
+                f"{item.nodeid} uses the costly session fixtures of groups "
+                f"{groups}: a test may use one (tests/conftest.py, SHARED_FIXTURES)"
+            )
+        if groups:
+            item.add_marker(pytest.mark.xdist_group(groups[0]))
     if wrong:
         raise pytest.UsageError(
             f"every test is in exactly one layer ({', '.join(LAYERS)}), set by "

@@ -237,22 +237,30 @@ def test_the_second_process_draws_the_figures_drawn_here(short_reproduce, tmp_pa
         assert (other / path.name).read_bytes() == path.read_bytes(), path.name
 
 
-def test_a_failed_figure_process_fails_the_reproduction(tmp_path, monkeypatch):
+@pytest.mark.parametrize(
+    "code, why", [("raise SystemExit('no fonts')", "no fonts"), ("pass", "no list")]
+)
+def test_a_failed_figure_process_leaves_the_figures_to_this_one(
+    tmp_path, monkeypatch, code, why
+):
     from lwr_safety.reproduce import run
 
     monkeypatch.setattr(run, "usable_cores", lambda: 2)
-    monkeypatch.setattr(run, "_FIGURE_PROCESS_CODE", "raise SystemExit('no fonts')")
+    monkeypatch.setattr(run, "_FIGURE_PROCESS_CODE", code)
     out = tmp_path / "out"
-    with pytest.raises(RuntimeError, match="second process: no fonts"):
-        reproduce.reproduce(
-            out,
-            names=["no_relaxation"],
-            overrides=["simulator.duration=0.01"],
-            html=False,
-            progress=False,
-            log=lambda message: None,
-        )
-    assert list(tmp_path.iterdir()) == []  # no output, no temporary folder
+    messages = []
+    reproduce.reproduce(
+        out,
+        names=["no_relaxation"],
+        overrides=["simulator.duration=0.01"],
+        html=False,
+        progress=False,
+        log=messages.append,
+    )
+    assert any("second process" in m and why in m for m in messages), messages
+    assert (out / "metrics.json").exists()
+    assert sorted(p.name for p in out.glob("*.png"))  # drawn here
+    assert [p.name for p in tmp_path.iterdir()] == ["out"]  # no temporary folder
     # On one core the figures are drawn here, with no second process.
     monkeypatch.setattr(run, "usable_cores", lambda: 1)
     assert run._figure_process() is None

@@ -100,7 +100,13 @@ class _FigureProcess:
             raise RuntimeError(f"drawing the figures in a second process: {why}")
         sys.stderr.write(err)  # its warnings, if any
         # The list is its last line (an import may have printed before it).
-        return [Path(path) for path in json.loads(out.splitlines()[-1])]
+        lines = out.splitlines()
+        try:
+            return [Path(path) for path in json.loads(lines[-1])]
+        except (IndexError, ValueError, TypeError):
+            raise RuntimeError(
+                "drawing the figures in a second process: it printed no list of figures"
+            ) from None
 
 
 def _figure_process() -> _FigureProcess | None:
@@ -259,9 +265,14 @@ def reproduce(
                 progress=progress,
                 log=log,
             )
+        figures = None
         if drawer is not None:
-            figures = drawer.figures()
-        else:
+            try:
+                figures = drawer.figures()
+            except RuntimeError as e:
+                # The results are good: draw them here instead.
+                log(f"warning: {e}; drawing the figures in this process")
+        if figures is None:
             figures = write_figures(results, tmp)
         write_metrics_json(results, tmp, second)
         write_comparison(results, tmp, second)
