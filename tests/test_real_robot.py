@@ -587,6 +587,29 @@ def test_tiny_campaign_writes_the_documented_columns(tmp_path, dask_client):
     assert (tmp_path / "c" / "roc.png").stat().st_size > 0
 
 
+def test_campaign_overrides_apply_to_every_run_after_the_conditions(tmp_path):
+    from lwr_safety.campaigns.detection import detection_run, make_tasks
+
+    plain = make_tasks(1, 4)[0]
+    assert "overrides" not in plain  # earlier campaigns keep their keys
+    gain = "observer.K_I=[200, 200, 200, 200, 200, 200, 200]"
+    (task,) = make_tasks(1, 4, overrides=[gain])
+    assert task["overrides"] == [gain] and task["seed"] == plain["seed"]
+    rows = [detection_run(t) for t in (plain, task)]
+    scenes = []
+    for k, row in enumerate(rows):
+        (tmp_path / f"{k}.yaml").write_text(row["scenario_yaml"])
+        scenes.append(load_scenario(str(tmp_path / f"{k}.yaml")))
+    assert scenes[0].observer.K_I == [100.0] * N
+    assert scenes[1].observer.K_I == [200.0] * N
+    # The rest is the same run under the same conditions...
+    assert scenes[1].sensing == scenes[0].sensing
+    assert scenes[1].robot.q0 == scenes[0].robot.q0
+    # ...whose residual the gain changes: the free-motion maxima differ.
+    maxima = [[row[f"free_residual_{j}"] for j in range(1, N + 1)] for row in rows]
+    assert maxima[0] != maxima[1]
+
+
 @pytest.mark.parametrize(
     "args, message",
     [
@@ -597,6 +620,8 @@ def test_tiny_campaign_writes_the_documented_columns(tmp_path, dask_client):
             "collision_fraction must be in [0, 1]",
         ),
         (["--runs", "2", "--seed", "1", "--model-error", "x"], "--model-error"),
+        (["--runs", "2", "--seed", "1", "--set", "observer.K_I=x"], "observer.K_I"),
+        (["--runs", "2", "--seed", "1", "--set", "observer.gain=1"], "observer.gain"),
     ],
 )
 def test_campaign_command_refuses_bad_arguments_in_one_line(

@@ -360,6 +360,7 @@ def _cmd_campaign_detection(args) -> int:
         args.out,
         collision_fraction=args.collision_fraction,
         conditions=conditions,
+        overrides=args.overrides,
         force=args.force,
         progress=not args.quiet,
         workers=args.workers,
@@ -437,6 +438,12 @@ def _add_detection_parser(campaigns, common) -> None:
         default=0.0,
         metavar="KG",
         help="an unknown payload of up to KG at the flange (default none)",
+    )
+    _add_set_option(
+        p_det,
+        "override a scenario field in every run, after the real-robot "
+        "conditions (repeatable), e.g. --set observer.K_I=[200,200,200,200,200,"
+        "200,200]",
     )
     p_det.set_defaults(func=_cmd_campaign_detection)
 

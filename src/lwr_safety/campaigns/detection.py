@@ -56,6 +56,7 @@ from lwr_safety.scenario import (
     Scenario,
     ScenarioError,
     SupervisorConfig,
+    apply_overrides,
     load_scenario,
     scenario_to_yaml,
     validate_scenario,
@@ -425,12 +426,14 @@ def make_tasks(
     *,
     collision_fraction: float = 0.5,
     conditions: dict | None = None,
+    overrides: Sequence[str] = (),
 ) -> list[dict]:
     """The campaign's tasks: one dict per run for :func:`detection_run`.
 
     Runs alternate free and collision so that any prefix is balanced:
     run k is a collision run when floor((k + 1) f) > floor(k f), f the
-    collision fraction.
+    collision fraction. ``overrides`` (``FIELD=VALUE`` texts) are applied
+    to every run's scenario after the real-robot conditions.
 
     Raises:
         ScenarioError: runs not a whole number >= 1, a fraction outside
@@ -456,6 +459,8 @@ def make_tasks(
                 "seed": run_seed(seed, k),
                 "kind": "collision" if collision else "free",
                 "conditions": dict(conditions or {}),
+                # Only when given, so that the keys of earlier campaigns stay.
+                **({"overrides": list(overrides)} if overrides else {}),
             }
         )
     return tasks
@@ -525,8 +530,9 @@ def detection_run(task: dict) -> dict:
     """One run of the campaign: draw the scene and conditions, simulate, score.
 
     Module-level and picklable for the study engine. ``task`` holds
-    ``run``, ``seed``, ``kind`` ("free" or "collision") and ``conditions``
-    (keyword arguments of :func:`real_robot_conditions`). The scene is
+    ``run``, ``seed``, ``kind`` ("free" or "collision"), ``conditions``
+    (keyword arguments of :func:`real_robot_conditions`) and, if any,
+    ``overrides`` (``FIELD=VALUE`` texts applied after them). The scene is
     drawn on the paper's conditions, then the real-robot ones are put on it.
 
     Returns:
@@ -541,6 +547,8 @@ def detection_run(task: dict) -> dict:
     link = int(rng.choice(SPHERE_LINKS)) if task["kind"] == "collision" else None
     scene = random_scene(rng, _base(), sphere_link=link)
     scenario = real_robot_conditions(scene, task["seed"], **task["conditions"])
+    if task.get("overrides"):
+        scenario = apply_overrides(scenario, task["overrides"])
     scenario = dc.replace(scenario, name=f"detection_{task['run']:04d}")
     result = simulate(scenario)
     row = {
@@ -826,6 +834,7 @@ def detection_campaign(
     *,
     collision_fraction: float = 0.5,
     conditions: dict | None = None,
+    overrides: Sequence[str] = (),
     force: bool = False,
     progress: bool = True,
     **engine,
@@ -844,6 +853,9 @@ def detection_campaign(
         conditions: keyword arguments of :func:`real_robot_conditions`
             (``model_error``, ``torque_noise_fraction``, ``payload_mass``,
             ``thresholds``).
+        overrides: ``FIELD=VALUE`` texts applied to every run's scenario
+            after the real-robot conditions (e.g. ``observer.K_I=[...]`` or
+            a threshold gain), so that a gain's effect can be measured.
         force: replace an existing result in ``out``.
         progress: one line per finished run on stderr.
         engine: passed to the study engine (``client``, ``scheduler``,
@@ -856,11 +868,18 @@ def detection_campaign(
     from lwr_safety.output import atomic_folder, check_writable_target, write_figure
 
     conditions = dict(conditions or {})
+    overrides = list(overrides)
     tasks = make_tasks(
-        runs, seed, collision_fraction=collision_fraction, conditions=conditions
+        runs,
+        seed,
+        collision_fraction=collision_fraction,
+        conditions=conditions,
+        overrides=overrides,
     )
-    # Validates the conditions once, before any run.
-    real_robot_conditions(_base(), 0, **conditions)
+    # Validates the conditions and the overrides once, before any run.
+    checked = real_robot_conditions(_base(), 0, **conditions)
+    if overrides:
+        apply_overrides(checked, overrides)
     out = check_writable_target(out, force=force)
     # The engine keeps the finished runs here as they finish: the same
     # command again resumes an interrupted campaign.
@@ -883,6 +902,9 @@ def detection_campaign(
         summary["proposed_r_low"] = None  # no unsaturated free run
     summary["campaign"]["thresholds"] = conditions.get("thresholds", RECOMMENDED)
     summary["seed"] = seed
+    # Applied after the conditions and the thresholds above: what a run
+    # used is in its scenarios/run_NNNN.yaml.
+    summary["overrides"] = overrides
     summary["conditions"] = {
         "model_error": conditions.get("model_error", MODEL_ERROR),
         "torque_noise_fraction": conditions.get(
