@@ -120,7 +120,7 @@ def dynamic_gains(
 
 RECOMMENDED = {
     "threshold": "dynamic",
-    # propose_r_low(rows, 1.5) on the 31 unsaturated free runs of
+    # propose_r_low(rows, 1.5) on the 34 unsaturated free runs of
     # lwr-safety campaign detection --runs 40 --seed 1000 --collision-fraction 0
     "r_low": [2.56, 3.06, 2.16, 2.34, 1.61, 0.98, 0.96],
     **dynamic_gains(),
