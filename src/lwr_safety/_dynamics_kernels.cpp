@@ -473,15 +473,18 @@ class ArmModel {
   // (M, g, C qd, C^T qd and the bodies' motion) that either ran, and reuse
   // them at the same (q, qd), bit for bit. The trees must be the same
   // (their task frames may differ).
-  void ShareDynamics(ArmModel& other) {
-    if (&other == this) return;
-    if (other.n_ != n_ || other.parent_ != parent_ ||
-        other.prismatic_ != prismatic_ || !SameTree(other)) {
+  void ShareDynamics(ArmModel* other) {
+    if (other == nullptr) {
+      throw std::invalid_argument("share_dynamics: other must be a model");
+    }
+    if (other == this) return;
+    if (other->n_ != n_ || other->parent_ != parent_ ||
+        other->prismatic_ != prismatic_ || !SameTree(*other)) {
       throw std::invalid_argument(
           "share_dynamics: the models' trees differ");
     }
-    if (!other.shared_) other.shared_ = std::make_shared<Passes>();
-    shared_ = other.shared_;
+    if (!other->shared_) other->shared_ = std::make_shared<Passes>();
+    shared_ = other->shared_;
   }
 
   // Everything at (q, v) in one flat array; see the Python wrapper.
