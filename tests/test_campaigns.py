@@ -6,6 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from lwr_safety import engine
 from lwr_safety.campaigns import isolation, scenes
 from lwr_safety.simulation import simulate
 
@@ -131,6 +132,18 @@ def test_real_robot_conditions_apply_only_the_groups_named():
     assert all(task["real_robot"] == ["sampling", "torque"] for task in tasks)
     assert isolation.isolation_tasks(6, 0, scene, real_robot="all")[0]["real_robot"]
     assert isolation.run_scene(scene, 0, 3, "model").model_error.inertia > 0
+    # The estimator on the supervisor's dynamic thresholds, or on the r_low.
+    assert isolation.run_scene(scene, 0, 3, True).estimator.dynamic_threshold
+    fixed = isolation.run_scene(scene, 0, 3, True, "fixed")
+    assert not fixed.estimator.dynamic_threshold
+    assert fixed.estimator.threshold == fixed.supervisor.r_low
+    keys = {
+        engine.task_key(isolation.isolation_tasks(6, 0, scene, True, kind)[0])
+        for kind in ("supervisor", "fixed")
+    }
+    assert len(keys) == 2
+    with pytest.raises(ScenarioError, match="supervisor, fixed"):
+        isolation.isolation_tasks(6, 0, scene, True, "dynamic")
 
 
 def test_cli_refuses_an_unknown_real_robot_condition(tmp_path):

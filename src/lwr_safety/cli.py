@@ -256,6 +256,7 @@ def _cmd_campaign_isolation(args) -> int:
         progress=not args.quiet,
         force=args.force,
         real_robot=False if args.real_robot is None else args.real_robot,
+        estimator_thresholds=args.estimator_thresholds,
     )
     print(
         f"{summary.get('impacts', 0)} impacts >= {summary['min_force']:g} N "
@@ -335,6 +336,13 @@ def _add_campaign_parsers(sub, common, override_help) -> None:
         "conditions (1 kHz sampling, sensing noise, +-10%% model error, friction), "
         "seeded per run; CONDITIONS (default all) may name some of "
         "sampling,encoders,torque,model,friction (comma-separated)",
+    )
+    p_iso.add_argument(
+        "--estimator-thresholds",
+        choices=("supervisor", "fixed"),
+        default="supervisor",
+        help="with --real-robot: the estimator on the supervisor's (dynamic) "
+        "thresholds at every update (default), or on the fixed r_low",
     )
     _add_set_option(p_iso, override_help)
     p_iso.set_defaults(func=_cmd_campaign_isolation)

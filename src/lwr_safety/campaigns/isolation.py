@@ -55,7 +55,7 @@ import numpy as np
 
 from lwr_safety.campaigns.scenes import SPHERE_LINKS, random_scenes
 from lwr_safety.output import atomic_write_text, write_figure
-from lwr_safety.scenario import Scenario, load_scenario
+from lwr_safety.scenario import Scenario, ScenarioError, load_scenario
 from lwr_safety.simulation import simulate
 
 NAME = "isolation"
@@ -109,8 +109,26 @@ def _real_robot(real_robot):
     return True if chosen == CONDITIONS else list(chosen)
 
 
+ESTIMATOR_THRESHOLDS = ("supervisor", "fixed")
+"""The estimator's thresholds under real-robot conditions: the supervisor's
+(its dynamic thresholds at every update, the default) or its fixed r_low."""
+
+
+def _check_estimator_thresholds(value: str) -> str:
+    if value not in ESTIMATOR_THRESHOLDS:
+        raise ScenarioError(
+            f"estimator_thresholds: expected one of "
+            f"{', '.join(ESTIMATOR_THRESHOLDS)}, got {value!r}"
+        )
+    return value
+
+
 def isolation_tasks(
-    runs: int, seed: int, base: Scenario | None = None, real_robot=False
+    runs: int,
+    seed: int,
+    base: Scenario | None = None,
+    real_robot=False,
+    estimator_thresholds: str = "supervisor",
 ) -> list[dict]:
     """The campaign's tasks: one dict per start pose, up to six runs each.
 
@@ -121,16 +139,19 @@ def isolation_tasks(
         real_robot: whether the runs are under real-robot conditions
             (:func:`run_scene`): False, True (all of them), or "all" or
             names of :data:`~lwr_safety.campaigns.detection.CONDITIONS`.
+        estimator_thresholds: under real-robot conditions, the estimator's
+            thresholds (:data:`ESTIMATOR_THRESHOLDS`, see :func:`run_scene`).
 
     Raises:
         ValueError: ``runs`` or ``seed`` not a whole number in range.
-        ScenarioError: an unknown condition.
+        ScenarioError: an unknown condition or ``estimator_thresholds``.
     """
     for name, value, low in (("runs", runs, 1), ("seed", seed, 0)):
         if isinstance(value, bool) or not isinstance(value, int) or value < low:
             raise ValueError(f"{name} must be a whole number >= {low}, got {value!r}")
     base = load_scenario("no_relaxation") if base is None else base
     real_robot = _real_robot(real_robot)
+    _check_estimator_thresholds(estimator_thresholds)
     per_task = len(SPHERE_LINKS)
     return [
         {
@@ -139,11 +160,10 @@ def isolation_tasks(
             "runs": list(range(t * per_task, min(runs, (t + 1) * per_task))),
             "base": base,
             # Only when set, so that the keys of noise-free tasks stay as they
-            # were. Real-robot runs give the estimator the supervisor's
-            # thresholds (run_scene): in the key, so that a folder of runs
-            # made with fixed ones is not resumed as if they were the same.
+            # were. The estimator's thresholds are in the key, so that runs
+            # made with the other kind are not resumed as if the same.
             **(
-                {"real_robot": real_robot, "estimator_thresholds": "supervisor"}
+                {"real_robot": real_robot, "estimator_thresholds": estimator_thresholds}
                 if real_robot
                 else {}
             ),
@@ -152,17 +172,25 @@ def isolation_tasks(
     ]
 
 
-def run_scene(scene: Scenario, seed: int, run: int, real_robot) -> Scenario:
+def run_scene(
+    scene: Scenario,
+    seed: int,
+    run: int,
+    real_robot,
+    estimator_thresholds: str = "supervisor",
+) -> Scenario:
     """The scenario run ``run`` of a campaign of seed ``seed`` simulates.
 
     ``scene`` itself, or, with ``real_robot``, ``scene`` under
     :func:`~lwr_safety.campaigns.detection.real_robot_conditions` (noise and
     model error seeded by (seed, run); all the conditions for True, else
-    those named) with the estimator's thresholds those of the supervisor:
-    its r_low and, as the supervisor's are dynamic, its dynamic thresholds
-    at every update (they bound the model error's share of r, which leaks
-    into the joints beyond the contact link).
+    those named) with the estimator's thresholds at the supervisor's r_low
+    and, with ``estimator_thresholds`` "supervisor" and the supervisor's
+    thresholds dynamic, its dynamic thresholds at every update (they bound
+    the model error's share of r, which leaks into the joints beyond the
+    contact link); "fixed" keeps the r_low.
     """
+    _check_estimator_thresholds(estimator_thresholds)
     real_robot = _real_robot(real_robot)
     if not real_robot:
         return scene
@@ -176,7 +204,8 @@ def run_scene(scene: Scenario, seed: int, run: int, real_robot) -> Scenario:
     estimator = dc.replace(
         noisy.estimator,
         threshold=list(noisy.supervisor.r_low),
-        dynamic_threshold=noisy.supervisor.threshold == "dynamic",
+        dynamic_threshold=estimator_thresholds == "supervisor"
+        and noisy.supervisor.threshold == "dynamic",
     )
     return dc.replace(noisy, estimator=estimator)
 
@@ -262,6 +291,7 @@ def impact_rows(task: dict) -> list[dict]:
             task["seed"],
             run,
             task.get("real_robot", False),
+            task.get("estimator_thresholds", "supervisor"),
         )
         start = wall_clock.perf_counter()
 
@@ -437,6 +467,7 @@ def run_campaign(
     progress=True,
     force: bool = False,
     real_robot=False,
+    estimator_thresholds: str = "supervisor",
 ):
     """Runs the isolation campaign; writes its table, summary and figures.
 
@@ -457,13 +488,15 @@ def run_campaign(
         real_robot: the runs under real-robot conditions (:func:`run_scene`):
             False, True (all), or "all" or names of
             :data:`~lwr_safety.campaigns.detection.CONDITIONS`.
+        estimator_thresholds: under real-robot conditions, "supervisor" (the
+            default) or "fixed" (:func:`run_scene`).
 
     Returns:
         (frame, summary): the table (a pandas DataFrame) and :func:`summarize`.
     """
     from lwr_safety.engine import run_tasks
 
-    tasks = isolation_tasks(runs, seed, base, real_robot)
+    tasks = isolation_tasks(runs, seed, base, real_robot, estimator_thresholds)
     frame = run_tasks(
         impact_rows,
         tasks,
@@ -485,6 +518,8 @@ def run_campaign(
     summary["real_robot"] = (
         bool(real_robot) if isinstance(real_robot, bool) else list(real_robot)
     )
+    if real_robot:
+        summary["estimator_thresholds"] = estimator_thresholds
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     for stem, plot in (("confusion", plot_confusion), ("histograms", plot_histograms)):
         fig = plot(frame, min_force)
