@@ -144,6 +144,15 @@ def test_real_robot_conditions_apply_only_the_groups_named():
     assert len(keys) == 2
     with pytest.raises(ScenarioError, match="supervisor, fixed"):
         isolation.isolation_tasks(6, 0, scene, True, "dynamic")
+    # Overrides under real-robot conditions come after them, so they hold.
+    override = ["supervisor.r_low=[5, 5, 5, 5, 5, 5, 5]"]
+    held = isolation.run_scene(scene, 0, 3, True, "supervisor", override)
+    assert held.supervisor.r_low == [5.0] * 7 and held.estimator.dynamic_threshold
+    (task,) = isolation.isolation_tasks(6, 0, scene, True, overrides=override)
+    assert task["overrides"] == override
+    assert (
+        "overrides" not in isolation.isolation_tasks(6, 0, scene, overrides=override)[0]
+    )
 
 
 def test_cli_refuses_an_unknown_real_robot_condition(tmp_path):
@@ -164,4 +173,23 @@ def test_cli_refuses_an_unknown_real_robot_condition(tmp_path):
     assert "noise" in done.stderr
     assert "sampling, encoders, torque, model, friction" in done.stderr
     assert "Traceback" not in done.stderr
+    assert not (tmp_path / "iso").exists()
+
+
+def test_cli_refuses_estimator_thresholds_without_real_robot(tmp_path):
+    from helpers import run_cli
+
+    done = run_cli(
+        "campaign",
+        "isolation",
+        "--runs",
+        "1",
+        "--estimator-thresholds",
+        "fixed",
+        "--out",
+        str(tmp_path / "iso"),
+        "--quiet",
+    )
+    assert done.returncode == 2
+    assert "--estimator-thresholds: only with --real-robot" in done.stderr
     assert not (tmp_path / "iso").exists()

@@ -323,7 +323,14 @@ def _updated(system, context, residual, threshold=None):
     context.get_mutable_discrete_state().SetFrom(update)
     return {
         name: system.GetOutputPort(name).Eval(context).copy()
-        for name in ("contact_link", "contact_point", "contact_force", "ambiguous")
+        for name in (
+            "contact_link",
+            "contact_point",
+            "contact_force",
+            "ambiguous",
+            "residual_fit",
+            "confidence",
+        )
     }
 
 
@@ -370,5 +377,7 @@ def test_input_thresholds_equal_to_the_fixed_ones_give_the_same_estimates(setup)
         b = _updated(fed, contexts[1], r, fixed)
         for name in a:
             assert np.array_equal(a[name], b[name]), name
+        # r = J^T F exactly: the fit explains it (in Nm, unweighted).
+        assert b["residual_fit"][0] < 1e-2 * np.linalg.norm(r)
     with pytest.raises(RuntimeError, match="threshold_input=True"):
         plain.get_threshold_input_port()

@@ -584,6 +584,11 @@ def test_tiny_campaign_writes_the_documented_columns(tmp_path, dask_client):
     assert not free_scene.obstacle.enabled and hit_scene.obstacle.enabled
     assert not hit_scene.supervisor.react and hit_scene.model_error.friction
     assert summary["free_runs"] == 1 and summary["collision_runs"] == 1
+    # The summary names the thresholds the runs used, and no overrides.
+    used = summary["campaign"]["thresholds"]
+    assert used["r_low"] == hit_scene.supervisor.r_low
+    assert used["threshold"] == hit_scene.supervisor.threshold == "dynamic"
+    assert summary["overrides"] == []
     assert (tmp_path / "c" / "roc.png").stat().st_size > 0
 
 

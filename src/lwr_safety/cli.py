@@ -244,6 +244,8 @@ def _cmd_compare(args) -> int:
 def _cmd_campaign_isolation(args) -> int:
     from lwr_safety.campaigns.isolation import TARGETS, run_campaign
 
+    if args.real_robot is None and args.estimator_thresholds != "supervisor":
+        raise UsageError("--estimator-thresholds: only with --real-robot")
     base = apply_overrides(load_scenario(args.base), args.overrides)
     # The study engine checks the folder, and resumes a campaign left in it.
     out = Path(args.out)
@@ -257,6 +259,9 @@ def _cmd_campaign_isolation(args) -> int:
         force=args.force,
         real_robot=False if args.real_robot is None else args.real_robot,
         estimator_thresholds=args.estimator_thresholds,
+        # Under real-robot conditions, again after them: they set some of
+        # the same fields.
+        overrides=args.overrides if args.real_robot is not None else (),
     )
     print(
         f"{summary.get('impacts', 0)} impacts >= {summary['min_force']:g} N "

@@ -206,7 +206,7 @@ def condition_names(conditions) -> tuple[str, ...]:
 
     Args:
         conditions: "all", or names of :data:`CONDITIONS` (a comma-separated
-            text or an iterable of texts).
+            text, or a list, tuple or set of texts).
 
     Returns:
         The names, in the order of :data:`CONDITIONS`, with ``sampling``
@@ -879,7 +879,7 @@ def detection_campaign(
     # Validates the conditions and the overrides once, before any run.
     checked = real_robot_conditions(_base(), 0, **conditions)
     if overrides:
-        apply_overrides(checked, overrides)
+        checked = apply_overrides(checked, overrides)
     out = check_writable_target(out, force=force)
     # The engine keeps the finished runs here as they finish: the same
     # command again resumes an interrupted campaign.
@@ -900,7 +900,15 @@ def detection_campaign(
         }
     except ValueError:
         summary["proposed_r_low"] = None  # no unsaturated free run
-    summary["campaign"]["thresholds"] = conditions.get("thresholds", RECOMMENDED)
+    # What the runs used: the conditions' thresholds after the overrides.
+    used = checked.supervisor
+    summary["campaign"]["thresholds"] = {
+        "threshold": used.threshold,
+        "r_low": list(used.r_low),
+        "threshold_velocity_gain": list(used.threshold_velocity_gain),
+        "threshold_acceleration_gain": list(used.threshold_acceleration_gain),
+        "threshold_torque_gain": list(used.threshold_torque_gain),
+    }
     summary["seed"] = seed
     # Applied after the conditions and the thresholds above: what a run
     # used is in its scenarios/run_NNNN.yaml.

@@ -49,13 +49,14 @@ from __future__ import annotations
 import dataclasses as dc
 import json
 import time as wall_clock
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
 from lwr_safety.campaigns.scenes import SPHERE_LINKS, random_scenes
 from lwr_safety.output import atomic_write_text, write_figure
-from lwr_safety.scenario import Scenario, ScenarioError, load_scenario
+from lwr_safety.scenario import Scenario, ScenarioError, apply_overrides, load_scenario
 from lwr_safety.simulation import simulate
 
 NAME = "isolation"
@@ -129,6 +130,7 @@ def isolation_tasks(
     base: Scenario | None = None,
     real_robot=False,
     estimator_thresholds: str = "supervisor",
+    overrides: Sequence[str] = (),
 ) -> list[dict]:
     """The campaign's tasks: one dict per start pose, up to six runs each.
 
@@ -141,6 +143,9 @@ def isolation_tasks(
             names of :data:`~lwr_safety.campaigns.detection.CONDITIONS`.
         estimator_thresholds: under real-robot conditions, the estimator's
             thresholds (:data:`ESTIMATOR_THRESHOLDS`, see :func:`run_scene`).
+        overrides: under real-robot conditions, ``FIELD=VALUE`` texts applied
+            to each run after them (the base's own overrides serve the
+            noise-free scene search).
 
     Raises:
         ValueError: ``runs`` or ``seed`` not a whole number in range.
@@ -167,6 +172,7 @@ def isolation_tasks(
                 if real_robot
                 else {}
             ),
+            **({"overrides": list(overrides)} if real_robot and overrides else {}),
         }
         for t in range(-(-runs // per_task))
     ]
@@ -178,6 +184,7 @@ def run_scene(
     run: int,
     real_robot,
     estimator_thresholds: str = "supervisor",
+    overrides: Sequence[str] = (),
 ) -> Scenario:
     """The scenario run ``run`` of a campaign of seed ``seed`` simulates.
 
@@ -188,7 +195,8 @@ def run_scene(
     and, with ``estimator_thresholds`` "supervisor" and the supervisor's
     thresholds dynamic, its dynamic thresholds at every update (they bound
     the model error's share of r, which leaks into the joints beyond the
-    contact link); "fixed" keeps the r_low.
+    contact link); "fixed" keeps the r_low. ``overrides`` (``FIELD=VALUE``
+    texts) are applied last.
     """
     _check_estimator_thresholds(estimator_thresholds)
     real_robot = _real_robot(real_robot)
@@ -207,7 +215,8 @@ def run_scene(
         dynamic_threshold=estimator_thresholds == "supervisor"
         and noisy.supervisor.threshold == "dynamic",
     )
-    return dc.replace(noisy, estimator=estimator)
+    noisy = dc.replace(noisy, estimator=estimator)
+    return apply_overrides(noisy, list(overrides)) if overrides else noisy
 
 
 def _labels(task: dict) -> dict:
@@ -292,6 +301,7 @@ def impact_rows(task: dict) -> list[dict]:
             run,
             task.get("real_robot", False),
             task.get("estimator_thresholds", "supervisor"),
+            task.get("overrides", ()),
         )
         start = wall_clock.perf_counter()
 
@@ -468,6 +478,7 @@ def run_campaign(
     force: bool = False,
     real_robot=False,
     estimator_thresholds: str = "supervisor",
+    overrides: Sequence[str] = (),
 ):
     """Runs the isolation campaign; writes its table, summary and figures.
 
@@ -490,13 +501,26 @@ def run_campaign(
             :data:`~lwr_safety.campaigns.detection.CONDITIONS`.
         estimator_thresholds: under real-robot conditions, "supervisor" (the
             default) or "fixed" (:func:`run_scene`).
+        overrides: under real-robot conditions, ``FIELD=VALUE`` texts applied
+            to each run after them (:func:`run_scene`).
 
     Returns:
         (frame, summary): the table (a pandas DataFrame) and :func:`summarize`.
     """
     from lwr_safety.engine import run_tasks
 
-    tasks = isolation_tasks(runs, seed, base, real_robot, estimator_thresholds)
+    tasks = isolation_tasks(
+        runs, seed, base, real_robot, estimator_thresholds, overrides
+    )
+    if tasks[0].get("overrides"):  # refused in one line before any run
+        run_scene(
+            tasks[0]["base"],
+            seed,
+            0,
+            tasks[0]["real_robot"],
+            estimator_thresholds,
+            overrides,
+        )
     frame = run_tasks(
         impact_rows,
         tasks,

@@ -534,8 +534,10 @@ class ContactEstimator(LeafSystem):
                 ``"drake"`` (pydrake's queries) or None (compiled if built).
             threshold_input: whether to declare the ``threshold`` input
                 port, whose values replace ``threshold`` at every update
-                (the isolation test and the fit's weights); ``threshold``
-                then serves :meth:`estimate` only.
+                (the isolation test, the fit's weights and its residual);
+                ``threshold`` then serves :meth:`estimate` only, and every
+                update with a contact is a full search (no tracking between
+                searches, whose errors would be weighted differently).
 
         Raises:
             ValueError: a parameter out of range (named).
@@ -732,14 +734,15 @@ class ContactEstimator(LeafSystem):
             self._update_estimate(context, discrete_state)
             return
         # The input's thresholds for this update only: every method reads
-        # them from these two attributes, which are restored afterwards.
+        # them from these three attributes, which are restored afterwards.
         threshold = self._threshold_port.Eval(context)
-        fixed = self._weight, self._threshold_list
+        fixed = self._threshold, self._weight, self._threshold_list
+        self._threshold = threshold
         self._weight, self._threshold_list = 1.0 / threshold, threshold.tolist()
         try:
             self._update_estimate(context, discrete_state)
         finally:
-            self._weight, self._threshold_list = fixed
+            self._threshold, self._weight, self._threshold_list = fixed
 
     def _update_estimate(self, context, discrete_state) -> None:
         # discrete_state holds a copy of the current state: only what
@@ -768,7 +771,11 @@ class ContactEstimator(LeafSystem):
         estimate = track = None
         link = int(memory[_TRACK_LINK])
         since = int(memory[_SINCE_SEARCH]) + 1
-        if link > 0 and lowest == int(memory[_LOWEST]) and since < self._search_every:
+        # Tracking compares the tracked fit with the last search's competitor:
+        # both must be weighted alike, so thresholds that change from one
+        # update to the next (the input's) search every time.
+        tracks = self._threshold_port is None and since < self._search_every
+        if link > 0 and lowest == int(memory[_LOWEST]) and tracks:
             # Track the last contact: refine around its point on its shape.
             owner = int(memory[_TRACK_SHAPE])
             frames = self._shape_frames(self._link_frames(q, link), link, owner)
