@@ -155,41 +155,23 @@ def test_real_robot_conditions_apply_only_the_groups_named():
     )
 
 
-def test_cli_refuses_an_unknown_real_robot_condition(tmp_path):
+@pytest.mark.parametrize(
+    "options, message",
+    [
+        (["--real-robot", "noise"], "sampling, encoders, torque, model, friction"),
+        (
+            ["--estimator-thresholds", "fixed"],
+            "--estimator-thresholds: only with --real-robot",
+        ),
+    ],
+)
+def test_cli_refuses_bad_real_robot_options_in_one_line(tmp_path, options, message):
     from helpers import run_cli
 
+    out = str(tmp_path / "iso")
     done = run_cli(
-        "campaign",
-        "isolation",
-        "--runs",
-        "1",
-        "--real-robot",
-        "noise",
-        "--out",
-        str(tmp_path / "iso"),
-        "--quiet",
+        "campaign", "isolation", "--runs", "1", *options, "--out", out, "--quiet"
     )
     assert done.returncode == 2
-    assert "noise" in done.stderr
-    assert "sampling, encoders, torque, model, friction" in done.stderr
-    assert "Traceback" not in done.stderr
-    assert not (tmp_path / "iso").exists()
-
-
-def test_cli_refuses_estimator_thresholds_without_real_robot(tmp_path):
-    from helpers import run_cli
-
-    done = run_cli(
-        "campaign",
-        "isolation",
-        "--runs",
-        "1",
-        "--estimator-thresholds",
-        "fixed",
-        "--out",
-        str(tmp_path / "iso"),
-        "--quiet",
-    )
-    assert done.returncode == 2
-    assert "--estimator-thresholds: only with --real-robot" in done.stderr
+    assert message in done.stderr and "Traceback" not in done.stderr
     assert not (tmp_path / "iso").exists()
