@@ -968,8 +968,8 @@ class _Batch:
         is known from the task, as for a new row.
         """
         index = {key: i for i, key in enumerate(self.keys)}
-        for key, kept in rows.items():
-            labels = self.labels[index[key]] if key in index else {}
+        for key, kept in rows.items():  # keys of this batch only
+            labels = self.labels[index[key]]
             for row in kept:
                 for name, value in labels.items():
                     if row.get(name) is None:

@@ -901,13 +901,8 @@ def detection_campaign(
     except ValueError:
         summary["proposed_r_low"] = None  # no unsaturated free run
     # What the runs used: the conditions' thresholds after the overrides.
-    used = checked.supervisor
     summary["campaign"]["thresholds"] = {
-        "threshold": used.threshold,
-        "r_low": list(used.r_low),
-        "threshold_velocity_gain": list(used.threshold_velocity_gain),
-        "threshold_acceleration_gain": list(used.threshold_acceleration_gain),
-        "threshold_torque_gain": list(used.threshold_torque_gain),
+        key: getattr(checked.supervisor, key) for key in RECOMMENDED
     }
     summary["seed"] = seed
     # Applied after the conditions and the thresholds above: what a run

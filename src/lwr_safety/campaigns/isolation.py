@@ -512,14 +512,10 @@ def run_campaign(
     tasks = isolation_tasks(
         runs, seed, base, real_robot, estimator_thresholds, overrides
     )
+    real_robot = tasks[0].get("real_robot", False)
     if tasks[0].get("overrides"):  # refused in one line before any run
         run_scene(
-            tasks[0]["base"],
-            seed,
-            0,
-            tasks[0]["real_robot"],
-            estimator_thresholds,
-            overrides,
+            tasks[0]["base"], seed, 0, real_robot, estimator_thresholds, overrides
         )
     frame = run_tasks(
         impact_rows,
@@ -538,10 +534,7 @@ def run_campaign(
     out = Path(out)
     summary = summarize(frame, min_force)
     summary["seed"] = seed
-    real_robot = _real_robot(real_robot)
-    summary["real_robot"] = (
-        bool(real_robot) if isinstance(real_robot, bool) else list(real_robot)
-    )
+    summary["real_robot"] = real_robot
     if real_robot:
         summary["estimator_thresholds"] = estimator_thresholds
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")

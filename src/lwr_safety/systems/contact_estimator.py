@@ -566,7 +566,7 @@ class ContactEstimator(LeafSystem):
                 raise ValueError(f"ContactEstimator: {name} must be >= 0, got {value}")
         self._n = n
         self._plant = arm_plant
-        self._threshold = threshold
+        self._use_thresholds(threshold)
         self._period = float(period)
         self._friction = float(friction)
         self._cos_cone = 1.0 / np.sqrt(1.0 + friction**2)
@@ -593,8 +593,6 @@ class ContactEstimator(LeafSystem):
         if shapes is None:
             shapes = arm_collision_shapes()
         self._bodies = moving_links(arm_plant)
-        self._weight = 1.0 / threshold
-        self._threshold_list = threshold.tolist()
         # Per link: the shapes; per shape: T_BG^T, which maps a Jacobian in B
         # (about Bo, force rows first) to one in G (about Go).
         self._shapes = {k: [] for k in range(1, n + 1)}
@@ -733,16 +731,22 @@ class ContactEstimator(LeafSystem):
         if self._threshold_port is None:
             self._update_estimate(context, discrete_state)
             return
-        # The input's thresholds for this update only: every method reads
-        # them from these three attributes, which are restored afterwards.
-        threshold = self._threshold_port.Eval(context)
-        fixed = self._threshold, self._weight, self._threshold_list
-        self._threshold = threshold
-        self._weight, self._threshold_list = 1.0 / threshold, threshold.tolist()
+        # The input's thresholds for this update only, restored afterwards.
+        fixed = self._threshold
+        self._use_thresholds(self._threshold_port.Eval(context))
         try:
             self._update_estimate(context, discrete_state)
         finally:
-            self._threshold, self._weight, self._threshold_list = fixed
+            self._use_thresholds(fixed)
+
+    def _use_thresholds(self, threshold: np.ndarray) -> None:
+        """Sets the thresholds every method reads and what derives from them.
+
+        The fit's weights, 1 / threshold, and the thresholds as Python floats.
+        """
+        self._threshold = threshold
+        self._weight = 1.0 / threshold
+        self._threshold_list = threshold.tolist()
 
     def _update_estimate(self, context, discrete_state) -> None:
         # discrete_state holds a copy of the current state: only what
