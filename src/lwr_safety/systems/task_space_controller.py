@@ -407,7 +407,7 @@ class TaskSpaceController(LeafSystem):
             x_of, xdot_of = self._kernel_x, self._kernel_xdot
         else:
             kinematics = self._kinematics_entry.ticket()
-            x_of = xdot_of = None
+            x_of, xdot_of = self._kinematics_x, self._kinematics_xdot
         self._actuation_port = self.DeclareVectorOutputPort(
             "actuation",
             BasicVector(n),
@@ -424,8 +424,6 @@ class TaskSpaceController(LeafSystem):
             ),
             torque,
         )
-        x_of = x_of or (lambda context: self._kinematics_entry.Eval(context).x)
-        xdot_of = xdot_of or (lambda context: self._kinematics_entry.Eval(context).xdot)
         self._x_port = self.DeclareVectorOutputPort(
             "x",
             BasicVector(TASK_SIZE),
@@ -574,6 +572,14 @@ class TaskSpaceController(LeafSystem):
             mode = _MODE_OF_CODE.get(float(self._mode_port.Eval(context)[0]))
             rows = _TASK_ROWS.get(mode, TASK_SIZE)
         return rows, self._kernel_terms(context, rows)
+
+    def _kinematics_x(self, context) -> np.ndarray:
+        """The task coordinates x from the kinematics entry (drake backend)."""
+        return self._kinematics_entry.Eval(context).x
+
+    def _kinematics_xdot(self, context) -> np.ndarray:
+        """The task velocity xdot from the kinematics entry (drake backend)."""
+        return self._kinematics_entry.Eval(context).xdot
 
     def _kernel_x(self, context) -> np.ndarray:
         """The task coordinates x from the kernel's terms (compiled backend)."""
