@@ -43,26 +43,39 @@ def test_random_scene_refuses_a_link_it_cannot_place():
 def test_the_summary_counts_and_compares_with_the_targets():
     frame = pd.DataFrame(
         {
-            "task": [0, 0, 1, 1],
-            "run": [0, 1, 6, 7],
-            "error": ["", "", "", ""],
-            "peak_force": [50.0, 5.0, 30.0, 20.0],
-            "true_link": [4, 4, 5, 2],
-            "estimated_link": [4, 3, 5, 3],
-            "estimated_link_touching": [True, False, True, False],
-            "links_in_contact": [1, 1, 1, 2],
-            "point_error": [0.01, 0.5, 0.03, 0.2],
-            "force_error": [0.05, 0.9, 0.02, 0.5],
-            "angle_error": [2.0, 90.0, 4.0, 30.0],
-            "ambiguous": [False, True, False, True],
+            "task": [0, 0, 1, 1, 1],
+            "run": [0, 1, 6, 7, 8],
+            "error": ["", "", "", "", ""],
+            "peak_force": [50.0, 5.0, 30.0, 20.0, 40.0],
+            "true_link": [4, 4, 5, 2, 6],
+            "estimated_link": [4, 3, 5, 3, 5],
+            "estimated_link_touching": [True, False, True, False, False],
+            "links_in_contact": [1, 1, 1, 2, 1],
+            "point_error": [0.01, 0.5, 0.03, 0.2, 0.06],
+            "force_error": [0.05, 0.9, 0.02, 0.5, 0.1],
+            "angle_error": [2.0, 90.0, 4.0, 30.0, 8.0],
+            "ambiguous": [False, True, False, True, False],
+            # The last row kept from a table written before the column.
+            "determined": [True, False, True, False, None],
         }
     )
     summary = isolation.summarize(frame, min_force=10.0)
-    assert summary["impacts"] == 3  # the 5 N impact is not scored
-    assert summary["link_correct_fraction"] == pytest.approx(2 / 3)
-    assert summary["point_error_median"] == pytest.approx(0.03)
-    assert summary["single_link"]["impacts"] == 2
-    assert summary["single_link"]["link_correct_fraction"] == 1.0
+    assert summary["impacts"] == 4  # the 5 N impact is not scored
+    assert summary["link_correct_fraction"] == pytest.approx(2 / 4)
+    assert summary["point_error_median"] == pytest.approx(0.045)
+    assert summary["single_link"]["impacts"] == 3
+    assert summary["single_link"]["link_correct_fraction"] == pytest.approx(2 / 3)
+    assert summary["determined_fraction"] == pytest.approx(2 / 3)
+    assert summary["determined"]["impacts"] == 2
+    assert summary["determined"]["link_correct_fraction"] == 1.0
+    # The 2 -> 3 miss touches two links; the 6 -> 5 one is unflagged.
+    assert summary["wrong_links"] == {
+        "total": 2,
+        "multi_link": 1,
+        "ambiguous": 0,
+        "none": 0,
+        "silent": 1,
+    }
     assert summary["targets"]["link_correct_fraction"]["met"] is False
     assert summary["targets"]["angle_error_median"]["met"] is True
 

@@ -133,6 +133,27 @@ def test_a_contact_on_link_2_is_flagged_ambiguous(setup):
     assert estimate.confidence == 0.0
 
 
+def test_two_simultaneous_pushes_are_flagged_not_located(setup):
+    # An object touching links 4 and 5 at once: r is the sum of two point
+    # contacts' torques, which no single push explains, so the best single
+    # contact is a compromise and must say so.
+    arm, estimator, capsules = setup
+    r4, _, _ = _contact(arm, capsules, 4, 2.5, 0.9, 60.0)
+    r5, _, _ = _contact(arm, capsules, 5, 2.0, -0.9, 40.0)
+    r = r4 + r5
+    estimate = estimator.estimate(Q, r)
+    assert estimate.link in (4, 5)
+    assert estimate.residual_fit > 0.05 * np.linalg.norm(r)
+    assert estimate.ambiguous
+    assert estimate.confidence == 0.0
+    # Either push alone is one point contact: not flagged.
+    for alone in (r4, r5):
+        assert not estimator.estimate(Q, alone).ambiguous
+    # With the misfit test off, the compromise is reported as a location.
+    lenient = ContactEstimator(arm, misfit_tolerance=np.inf).estimate(Q, r)
+    assert lenient.link == estimate.link and not lenient.ambiguous
+
+
 def test_a_force_through_a_joint_axis_is_flagged_or_located(setup):
     # A push on link 4 whose line of action meets joint 4's axis: tau_4 = 0,
     # so the residual's structure says "link 3 or beyond".
@@ -206,6 +227,8 @@ def test_bad_parameters_are_refused_by_name(setup):
         ContactEstimator(arm, friction=-0.1)
     with pytest.raises(ValueError, match="search_every"):
         ContactEstimator(arm, search_every=0)
+    with pytest.raises(ValueError, match="misfit_tolerance"):
+        ContactEstimator(arm, misfit_tolerance=0.0)
 
 
 class _RecordingMeshcat:
@@ -381,3 +404,33 @@ def test_input_thresholds_equal_to_the_fixed_ones_give_the_same_estimates(setup)
         assert b["residual_fit"][0] < 1e-2 * np.linalg.norm(r)
     with pytest.raises(RuntimeError, match="threshold_input=True"):
         plain.get_threshold_input_port()
+
+
+def test_the_campaign_marks_an_impact_determined_by_the_exact_torque(setup):
+    # score_impacts' "determined": the plant's own contact torque at the
+    # peak, fitted afresh. A push mid-capsule on link 4 is determined; one
+    # on link 2 (two equations, three unknowns) is not.
+    from lwr_safety.campaigns import isolation
+
+    arm, estimator, capsules = setup
+    for k, theta, z, expected in ((4, 2.5, -0.5, True), (2, 1.0, 0.5, False)):
+        tau, p_WC, F_W = _contact(arm, capsules, k, theta, z, 60.0)
+        links = np.zeros(8)
+        links[k] = 60.0
+        two = np.zeros((2, 3))
+        logs = {
+            "time": np.array([0.0, 1e-3]),
+            "q": np.tile(Q, (2, 1)),
+            "tau_contact": np.tile(tau, (2, 1)),
+            "contact_force_vector": np.tile(F_W, (2, 1)),
+            "contact_force_links": np.tile(links, (2, 1)),
+            "contact_point": np.tile(p_WC, (2, 1)),
+            "contact_force_estimate": two,
+            "contact_point_estimate": two,
+            "contact_link_estimate": np.full(2, -1.0),
+            "contact_estimate_ambiguous": np.zeros(2),
+        }
+        impact = {"peak_time": 0.0, "peak_force": 60.0}
+        (row,) = isolation.score_impacts(logs, [impact], estimator)
+        assert row["determined"] is expected
+        assert "determined" not in isolation.score_impacts(logs, [impact])[0]

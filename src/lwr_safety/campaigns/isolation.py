@@ -19,7 +19,13 @@ simulated plant's contact results:
 - ``point_error`` (m): |p_WC estimated - p_WC of the plant's main contact|;
 - ``force_error``: | |F estimated| - |F true| | / |F true| (a fraction), F
   the total contact force on the arm (``contact_force_vector``);
-- ``angle_error`` (degrees): the angle between the two forces.
+- ``angle_error`` (degrees): the angle between the two forces;
+- ``determined``: whether the plant's own contact torque at the peak
+  (``tau_contact``: no observer, no noise) is explained by one point contact
+  and by no other (a fresh estimator's full search on it is not flagged
+  ambiguous), that is, whether any estimator from r and q could single the
+  contact out; an impact that is not determined is the physics' ambiguity,
+  not the residual's.
 
 The estimate scored is the one computed from the inputs at the peak's sample
 (logged one sample later: loggers publish before the estimator's update).
@@ -234,12 +240,16 @@ def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.degrees(np.arccos(np.clip(a @ b / (na * nb), -1.0, 1.0))))
 
 
-def score_impacts(logs: dict, impacts: list[dict]) -> list[dict]:
+def score_impacts(logs: dict, impacts: list[dict], estimator=None) -> list[dict]:
     """One row per impact: the estimate at its peak against the truth.
 
     Args:
         logs: a result's logs (with the estimator's).
         impacts: its metrics' ``impacts``.
+        estimator: a :class:`~lwr_safety.systems.ContactEstimator` of the
+            simulated arm (its kinematics and collision shapes) that gives
+            each row ``determined`` (see the module's docstring); None
+            leaves the column out.
     """
     time = logs["time"]
     rows = []
@@ -277,7 +287,29 @@ def score_impacts(logs: dict, impacts: list[dict]) -> list[dict]:
                 "ambiguous": bool(logs["contact_estimate_ambiguous"][j]),
             }
         )
+        if estimator is not None:
+            exact = estimator.estimate(logs["q"][i], logs["tau_contact"][i])
+            rows[-1]["determined"] = bool(exact.link > 0 and not exact.ambiguous)
     return rows
+
+
+def _exact_torque_estimator(scene: Scenario):
+    """A fresh estimator of the scene's arm, for ``determined``.
+
+    The nominal thresholds weight the fit (the paper's r_low); only the
+    arm's kinematics and collision shapes matter, which model error leaves
+    unchanged.
+    """
+    from lwr_safety.plant import make_arm_plant
+    from lwr_safety.systems.contact_estimator import (
+        ContactEstimator,
+        arm_collision_shapes,
+    )
+
+    return ContactEstimator(
+        make_arm_plant(scene.robot),
+        arm_collision_shapes(scene.robot),
+    )
 
 
 def impact_rows(task: dict) -> list[dict]:
@@ -328,7 +360,9 @@ def impact_rows(task: dict) -> list[dict]:
             "q0": json.dumps([round(v, 6) for v in scene.robot.q0]),
             "direction": json.dumps([round(v, 6) for v in scene.trajectory.direction]),
         }
-        scored = score_impacts(result.logs, result.metrics["impacts"])
+        scored = score_impacts(
+            result.logs, result.metrics["impacts"], _exact_torque_estimator(scene)
+        )
         rows += [{**info, **row} for row in scored] or [{**info, "impact": -1}]
     return rows
 
@@ -344,8 +378,14 @@ def summarize(frame, min_force: float = MIN_FORCE) -> dict:
         fraction), ``angle_error_median`` (deg); the same over the impacts
         not flagged ambiguous (``unambiguous``), over those where a single
         link touches at the peak (``single_link``: a point contact, the
-        estimator's model) and per true link; and ``targets`` (each with its
-        value over all the scored impacts and whether it is met).
+        estimator's model), over those the exact contact torque determines
+        (``determined``, when the table has the column; ``determined_fraction``
+        their share) and per true link; ``wrong_links``: the wrong links
+        counted once each, in this order, as ``multi_link`` (more than one
+        link touches), ``ambiguous`` (flagged), ``none`` (no contact
+        estimated) and ``silent`` (a wrong link, unflagged); and ``targets``
+        (each with its value over all the scored impacts and whether it is
+        met).
     """
     ok = frame[frame["error"] == ""] if "error" in frame else frame
     failed = (
@@ -388,6 +428,26 @@ def summarize(frame, min_force: float = MIN_FORCE) -> dict:
         if len(scored)
         else {},
     }
+    if "determined" in scored and len(scored):
+        # Rows kept from a table written before the column have no value.
+        known = scored[scored["determined"].notna()]
+        determined = known["determined"].astype(bool)
+        summary["determined_fraction"] = (
+            float(determined.mean()) if len(known) else float("nan")
+        )
+        summary["determined"] = figures(known[determined])
+    if len(scored):
+        wrong = scored[scored["estimated_link"] != scored["true_link"]]
+        multi = wrong["links_in_contact"] > 1
+        flagged = ~multi & wrong["ambiguous"].astype(bool)
+        none = ~multi & ~flagged & (wrong["estimated_link"] < 0)
+        summary["wrong_links"] = {
+            "total": len(wrong),
+            "multi_link": int(multi.sum()),
+            "ambiguous": int(flagged.sum()),
+            "none": int(none.sum()),
+            "silent": int((~multi & ~flagged & ~none).sum()),
+        }
     summary["targets"] = {}
     for key, (op, target) in TARGETS.items():
         value = summary.get(key)

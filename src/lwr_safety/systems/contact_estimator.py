@@ -37,9 +37,14 @@ within the tolerance ``fit_tolerance`` (weighted, absolute) +
 ``ambiguity_distance`` along the surface (the magnitude re-fitted, to first
 order) changes the fit by less than that: a contact whose torques leave the
 point undetermined (too few joints before it, a force through joint axes),
-which the estimator reports rather than guessing silently. ``confidence``
-is the margin, (e_2 - e_1) / (e_2 + tol) in [0, 1], between the best fit's
-weighted error e_1 and the best competitor's e_2.
+which the estimator reports rather than guessing silently. It is flagged as
+well when even the best fit leaves more than ``misfit_tolerance`` times that
+tolerance of r unexplained, above a joint's threshold (below them all, the
+rest is within what the thresholds take for noise): r is not the torque of
+one point contact (an object touching two links at once, a force outside the
+cone), so the best single contact is a compromise, not a location. ``confidence`` is the
+margin, (e_2 - e_1) / (e_2 + tol) in [0, 1], between the best fit's
+weighted error e_1 and the best competitor's e_2 (0 when flagged).
 
 The estimator runs as a periodic discrete update (``period``, 1 ms by
 default): each update reads q and r, and does nothing beyond a threshold
@@ -494,6 +499,7 @@ class ContactEstimator(LeafSystem):
         ambiguity_distance: float = 0.03,
         fit_tolerance: float = 0.05,
         fit_tolerance_relative: float = 0.01,
+        misfit_tolerance: float = 3.0,
         observer_gain=None,
         search_every: int = 10,
         backend: str | None = None,
@@ -519,6 +525,11 @@ class ContactEstimator(LeafSystem):
             fit_tolerance: the absolute tolerance of the ambiguity test, in
                 units of the thresholds.
             fit_tolerance_relative: its part relative to |W r|.
+            misfit_tolerance: the best fit's weighted error above which the
+                estimate is flagged (r is not one point contact's torque),
+                in multiples of the ambiguity test's tolerance, when the
+                unexplained torque also exceeds a joint's threshold; > 0,
+                inf never flags a misfit.
             observer_gain: the observer's K_I (1/s, n values) to undo its
                 first-order lag: the torque fitted at an update is
                 (r_k - a r_{k-1}) / (1 - a), a = exp(-K_I period), the
@@ -554,6 +565,7 @@ class ContactEstimator(LeafSystem):
             ("period", period),
             ("spacing", spacing),
             ("ambiguity_distance", ambiguity_distance),
+            ("misfit_tolerance", misfit_tolerance),
         ):
             if not value > 0:
                 raise ValueError(f"ContactEstimator: {name} must be > 0, got {value}")
@@ -573,6 +585,7 @@ class ContactEstimator(LeafSystem):
         self._spacing = float(spacing)
         self._ambiguity_distance = float(ambiguity_distance)
         self._tol = (float(fit_tolerance), float(fit_tolerance_relative))
+        self._misfit = float(misfit_tolerance)
         if isinstance(search_every, bool) or not (
             isinstance(search_every, int) and search_every >= 1
         ):
@@ -1070,7 +1083,10 @@ class ContactEstimator(LeafSystem):
         """The estimate of a fit (error, F_G, p_G, n_G) with competitor error e2.
 
         The competitor error is also bounded by the local spread
-        (:meth:`_spread`): a valley of equally good points is ambiguous.
+        (:meth:`_spread`): a valley of equally good points is ambiguous, and
+        so is a best fit that leaves ``misfit_tolerance`` times the
+        tolerance of r unexplained, above a joint's threshold (no point
+        contact gives r).
         """
         e1, F_G, p_G, n_G = fit
         R_WG, p_WGo, Jg, _ = shape_frames
@@ -1084,7 +1100,10 @@ class ContactEstimator(LeafSystem):
         )
         residual = r - (wrench @ Jg) * self._threshold
         tol = self._tolerance(rw)
-        ambiguous = magnitude == 0 or e2 <= e1 + tol
+        misfit = e1 > self._misfit * tol and bool(
+            np.any(np.abs(residual) > self._threshold)
+        )
+        ambiguous = magnitude == 0 or e2 <= e1 + tol or misfit
         if ambiguous:
             confidence = 0.0
         elif np.isinf(e2):
