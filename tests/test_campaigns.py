@@ -150,6 +150,12 @@ def test_real_robot_conditions_apply_only_the_groups_named():
     fixed = isolation.run_scene(scene, 0, 3, True, "fixed")
     assert not fixed.estimator.dynamic_threshold
     assert fixed.estimator.threshold == fixed.supervisor.r_low
+    # The lag compensation averages over more periods under noise, and its
+    # window is in the task (and its key); noise-free runs keep one period.
+    assert fixed.estimator.lag_window == isolation.REAL_ROBOT_LAG_WINDOW > 1
+    assert scene.estimator.lag_window == 1
+    assert isolation.isolation_tasks(6, 0, scene, True)[0]["lag_window"] > 1
+    assert "lag_window" not in isolation.isolation_tasks(6, 0, scene)[0]
     keys = {
         engine.task_key(isolation.isolation_tasks(6, 0, scene, True, kind)[0])
         for kind in ("supervisor", "fixed")

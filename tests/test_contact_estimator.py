@@ -193,15 +193,19 @@ def test_below_threshold_there_is_no_contact(setup):
     assert not estimate.ambiguous
 
 
-def test_the_system_undoes_the_observers_lag(setup):
+@pytest.mark.parametrize("lag_window", [1, 3])
+def test_the_system_undoes_the_observers_lag(setup, lag_window):
     """The residual of a step of tau_K is (1 - exp(-K_I t)) tau_K (eq. 8).
 
     Fed that residual sample by sample, the system's estimate is the full
-    force from the first samples on, where r itself is a fraction of it.
+    force from the first samples on (once the window holds samples of the
+    step), where r itself is a fraction of it.
     """
     arm, _, capsules = setup
     K_I, period = 100.0, 1e-3
-    system = ContactEstimator(arm, observer_gain=np.full(7, K_I), period=period)
+    system = ContactEstimator(
+        arm, observer_gain=np.full(7, K_I), period=period, lag_window=lag_window
+    )
     r_K, p_WC, F_W = _contact(arm, capsules, 4, 0.4, 0.3, 40.0)
     context = system.CreateDefaultContext()
     system.GetInputPort("state").FixValue(context, np.r_[Q, np.zeros(7)])
@@ -217,6 +221,38 @@ def test_the_system_undoes_the_observers_lag(setup):
     assert system.GetOutputPort("contact_link").Eval(context)[0] == 4
     assert np.linalg.norm(force - F_W) < 0.01 * 40.0
     assert np.linalg.norm(point - p_WC) < 2e-3
+
+
+def test_a_longer_lag_window_averages_the_residuals_noise(setup):
+    """White noise of std s on r gives (r_k - a^W r_{k-W}) / (1 - a^W) a
+    noise of s sqrt(1 + a^(2W)) / (1 - a^W): 14.2 s for W = 1 and 3.0 s for
+    W = 5 at K_I = 100, 1 kHz. The fitted force's error follows it."""
+    arm, _, capsules = setup
+    K_I, period = 100.0, 1e-3
+    r_K, _, F_W = _contact(arm, capsules, 4, 2.5, -0.5, 60.0)
+    rng = np.random.default_rng(7)
+    noise = 0.02 * rng.standard_normal((60, 7))
+    errors = {}
+    for window in (1, 5):
+        system = ContactEstimator(
+            arm, observer_gain=np.full(7, K_I), period=period, lag_window=window
+        )
+        context = system.CreateDefaultContext()
+        system.GetInputPort("state").FixValue(context, np.r_[Q, np.zeros(7)])
+        samples = []
+        for k in range(1, 61):
+            r = (1.0 - np.exp(-K_I * k * period)) * r_K + noise[k - 1]
+            system.GetInputPort("residual").FixValue(context, r)
+            update = system.EvalUniquePeriodicDiscreteUpdate(context)
+            # Taken anew each time, so that the outputs' cache is invalidated.
+            context.get_mutable_discrete_state().SetFrom(update)
+            if k > 10:
+                force = system.GetOutputPort("contact_force").Eval(context)
+                samples.append(np.linalg.norm(force - F_W))
+        errors[window] = np.sqrt(np.mean(np.square(samples)))
+    assert errors[5] < 0.3 * errors[1]  # 3.0 / 14.2 = 0.21
+    with pytest.raises(ValueError, match="lag_window"):
+        ContactEstimator(arm, lag_window=0)
 
 
 def test_bad_parameters_are_refused_by_name(setup):

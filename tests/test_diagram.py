@@ -49,6 +49,17 @@ def test_diagram_wires_the_named_blocks():
     assert inspector.num_geometries() > parts.arm_plant.num_bodies()
 
 
+def test_the_estimator_section_reaches_the_block():
+    scenario = apply_overrides(
+        load_scenario("no_relaxation"),
+        ["estimator.lag_window=4", "estimator.period=0.002"],
+    )
+    _, parts = build_diagram(scenario)
+    assert parts.estimator.lag_window == 4
+    assert parts.estimator.period == 0.002
+    assert build_diagram(load_scenario("no_relaxation"))[1].estimator.lag_window == 1
+
+
 def test_logs_are_evenly_sampled_and_shaped(short_run):
     logs = short_run.logs
     assert LOG_KEYS <= set(logs)

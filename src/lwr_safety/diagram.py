@@ -211,6 +211,7 @@ def build_diagram(scenario: Scenario, meshcat=None) -> tuple[Diagram, DiagramPar
                     if config.lag_compensation
                     else None
                 ),
+                lag_window=config.lag_window,
                 backend=backend,
                 threshold_input=config.dynamic_threshold,
             ),

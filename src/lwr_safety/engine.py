@@ -167,7 +167,10 @@ def _canonical(value, where: str = "task"):
     )
 
 
-KEY_NEUTRAL_DEFAULTS = {("estimator", "dynamic_threshold"): "false"}
+KEY_NEUTRAL_DEFAULTS = {
+    ("estimator", "dynamic_threshold"): "false",
+    ("estimator", "lag_window"): "1",
+}
 """Scenario fields added after studies were first written, with the YAML of
 the default that gives the earlier behaviour: at that default a field is
 left out of a scenario's key text, so that a study folder written before

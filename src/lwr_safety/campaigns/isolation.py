@@ -116,6 +116,12 @@ def _real_robot(real_robot):
     return True if chosen == CONDITIONS else list(chosen)
 
 
+REAL_ROBOT_LAG_WINDOW = 10
+"""The estimator's ``lag_window`` under real-robot conditions (update
+periods): its lag compensation averages the external torque over the last
+10 ms, which divides the differentiated velocities' noise it amplifies by
+about ten (1 in the noise-free runs, the estimator's default)."""
+
 ESTIMATOR_THRESHOLDS = ("supervisor", "fixed")
 """The estimator's thresholds under real-robot conditions: the supervisor's
 (its dynamic thresholds at every update, the default) or its fixed r_low."""
@@ -174,7 +180,11 @@ def isolation_tasks(
             # were. The estimator's thresholds are in the key, so that runs
             # made with the other kind are not resumed as if the same.
             **(
-                {"real_robot": real_robot, "estimator_thresholds": estimator_thresholds}
+                {
+                    "real_robot": real_robot,
+                    "estimator_thresholds": estimator_thresholds,
+                    "lag_window": REAL_ROBOT_LAG_WINDOW,
+                }
                 if real_robot
                 else {}
             ),
@@ -191,6 +201,7 @@ def run_scene(
     real_robot,
     estimator_thresholds: str = "supervisor",
     overrides: Sequence[str] = (),
+    lag_window: int = REAL_ROBOT_LAG_WINDOW,
 ) -> Scenario:
     """The scenario run ``run`` of a campaign of seed ``seed`` simulates.
 
@@ -201,7 +212,8 @@ def run_scene(
     and, with ``estimator_thresholds`` "supervisor" and the supervisor's
     thresholds dynamic, its dynamic thresholds at every update (they bound
     the model error's share of r, which leaks into the joints beyond the
-    contact link); "fixed" keeps the r_low. ``overrides`` (``FIELD=VALUE``
+    contact link); "fixed" keeps the r_low; and the estimator's lag
+    compensation over ``lag_window`` periods. ``overrides`` (``FIELD=VALUE``
     texts) are applied last.
     """
     _check_estimator_thresholds(estimator_thresholds)
@@ -220,6 +232,7 @@ def run_scene(
         threshold=list(noisy.supervisor.r_low),
         dynamic_threshold=estimator_thresholds == "supervisor"
         and noisy.supervisor.threshold == "dynamic",
+        lag_window=lag_window,
     )
     noisy = dc.replace(noisy, estimator=estimator)
     return apply_overrides(noisy, list(overrides)) if overrides else noisy
@@ -334,6 +347,8 @@ def impact_rows(task: dict) -> list[dict]:
             task.get("real_robot", False),
             task.get("estimator_thresholds", "supervisor"),
             task.get("overrides", ()),
+            # Tasks written before the window was set kept the default.
+            task.get("lag_window", 1),
         )
         start = wall_clock.perf_counter()
 
@@ -573,10 +588,17 @@ def run_campaign(
         runs, seed, base, real_robot, estimator_thresholds, overrides
     )
     real_robot = tasks[0].get("real_robot", False)
-    if tasks[0].get("overrides"):  # refused in one line before any run
-        run_scene(
-            tasks[0]["base"], seed, 0, real_robot, estimator_thresholds, overrides
-        )
+    # The first run's scenario: bad overrides are refused in one line
+    # before any run, and the summary names the estimator's settings.
+    first = run_scene(
+        tasks[0]["base"],
+        seed,
+        0,
+        real_robot,
+        estimator_thresholds,
+        tasks[0].get("overrides", ()),
+        tasks[0].get("lag_window", 1),
+    )
     frame = run_tasks(
         impact_rows,
         tasks,
@@ -597,6 +619,7 @@ def run_campaign(
     summary["real_robot"] = real_robot
     if real_robot:
         summary["estimator_thresholds"] = estimator_thresholds
+    summary["estimator_lag_window"] = first.estimator.lag_window
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     for stem, plot in (("confusion", plot_confusion), ("histograms", plot_histograms)):
         fig = plot(frame, min_force)
@@ -609,6 +632,7 @@ def run_campaign(
 
 __all__ = [
     "MIN_FORCE",
+    "REAL_ROBOT_LAG_WINDOW",
     "TARGETS",
     "impact_rows",
     "isolation_tasks",

@@ -101,6 +101,11 @@ class EstimatorConfig:
     # observer.K_I) before the fit: the fitted torque is the external torque
     # over the last period rather than the lagging residual.
     lag_compensation: bool = True
+    # The number of update periods the lag compensation spans: the fitted
+    # torque is a weighted average of the external torque over them, which
+    # amplifies the residual's noise less (14x for 1 period at K_I = 100,
+    # 1 ms; 1.7x for 10) at the cost of a lag of about half of them.
+    lag_window: int = field(1, positive=True)
     # Whether to take, at every update, the supervisor's dynamic thresholds
     # (supervisor.threshold: dynamic) instead of ``threshold``: with model
     # error, the residual of a contact on link k leaks into joints k+1..n
@@ -129,7 +134,7 @@ _TRACK_SHAPE = 4  # index of the shape among the link's
 _TRACK_POINT = slice(5, 8)  # p_GC on that shape (m)
 _TRACK_NORMAL = slice(8, 11)  # its outward normal, in G
 _COMPETITOR = 11  # the best competitor's weighted error at that search
-_PREVIOUS = 12  # the previous residual: n values
+_PREVIOUS = 12  # the last lag_window residuals, oldest first: n values each
 
 DEFAULT_THRESHOLD = (2.0, 2.0, 1.0, 1.0, 1.0, 0.4, 0.4)
 """Default per-joint thresholds of |r_j| (Nm): the supervisor's r_low."""
@@ -501,6 +506,7 @@ class ContactEstimator(LeafSystem):
         fit_tolerance_relative: float = 0.01,
         misfit_tolerance: float = 3.0,
         observer_gain=None,
+        lag_window: int = 1,
         search_every: int = 10,
         backend: str | None = None,
         threshold_input: bool = False,
@@ -536,6 +542,12 @@ class ContactEstimator(LeafSystem):
                 external torque averaged over the last period (exact for
                 eq. (8) when tau_K is constant over it; it amplifies the
                 residual's noise by about 1 / (K_I period)); None fits r.
+            lag_window: the number of periods W the lag compensation spans:
+                (r_k - a^W r_{k-W}) / (1 - a^W), a weighted average of the
+                external torque over the last W periods (exact for eq. (8) when
+                tau_K is constant over them), which amplifies white noise
+                on r by sqrt(1 + a^(2W)) / (1 - a^W): 14.2 for W = 1 and
+                1.7 for W = 10 at K_I = 100, 1 ms (a whole number >= 1).
             search_every: between two full searches (every hypothesis link,
                 every candidate), at most this many updates track the last
                 contact (refined around its point on its link) while its fit
@@ -594,6 +606,14 @@ class ContactEstimator(LeafSystem):
                 f"got {search_every!r}"
             )
         self._search_every = search_every
+        if isinstance(lag_window, bool) or not (
+            isinstance(lag_window, int) and lag_window >= 1
+        ):
+            raise ValueError(
+                f"ContactEstimator: lag_window must be a whole number >= 1, "
+                f"got {lag_window!r}"
+            )
+        self._window = lag_window
         self._decay = None
         if observer_gain is not None:
             gain = np.asarray(observer_gain, dtype=float).reshape(-1)
@@ -602,7 +622,7 @@ class ContactEstimator(LeafSystem):
                     f"ContactEstimator: observer_gain must be None or {n} values "
                     f"> 0 (1/s), got {gain.tolist()}"
                 )
-            self._decay = np.exp(-gain * self._period)
+            self._decay = np.exp(-gain * self._period * lag_window)
         if shapes is None:
             shapes = arm_collision_shapes()
         self._bodies = moving_links(arm_plant)
@@ -682,7 +702,7 @@ class ContactEstimator(LeafSystem):
             group = self.DeclareDiscreteState(initial)
             self._output_groups.append(group)
             self._output_ports[name] = self.DeclareStateOutputPort(name, group)
-        self._memory = self.DeclareDiscreteState(np.zeros(_PREVIOUS + n))
+        self._memory = self.DeclareDiscreteState(np.zeros(_PREVIOUS + lag_window * n))
         self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
 
     def get_state_input_port(self):
@@ -740,6 +760,11 @@ class ContactEstimator(LeafSystem):
         """The update period (s)."""
         return self._period
 
+    @property
+    def lag_window(self) -> int:
+        """The number of update periods the lag compensation spans."""
+        return self._window
+
     def _update(self, context, discrete_state) -> None:
         if self._threshold_port is None:
             self._update_estimate(context, discrete_state)
@@ -776,13 +801,13 @@ class ContactEstimator(LeafSystem):
                         group, [-1.0] if name == "contact_link" else np.zeros(size)
                     )
                 memory[:_PREVIOUS] = 0.0
-            memory[_PREVIOUS:] = r
+            self._remember(memory, r)
             return
         tau = r
         if self._decay is not None:
             a = self._decay
-            tau = (r - a * memory[_PREVIOUS:]) / (1.0 - a)
-        memory[_PREVIOUS:] = r
+            tau = (r - a * memory[_PREVIOUS : _PREVIOUS + self._n]) / (1.0 - a)
+        self._remember(memory, r)
         q = self._state_port.Eval(context)[: self._n]
         rw = tau * self._weight
         estimate = track = None
@@ -832,6 +857,12 @@ class ContactEstimator(LeafSystem):
             memory[_SINCE_SEARCH] = since
         else:
             memory[_TRACK_LINK] = 0.0  # search next time
+
+    def _remember(self, memory, r) -> None:
+        """Appends r to the memory's last residuals, dropping the oldest."""
+        n = self._n
+        memory[_PREVIOUS : len(memory) - n] = memory[_PREVIOUS + n :]
+        memory[len(memory) - n :] = r
 
     def link_kinematics(self, q, link: int) -> tuple[np.ndarray, np.ndarray]:
         """(X_WB as 3 x 4, J of B about Bo in W, 6 x n angular first) at q."""
