@@ -598,21 +598,13 @@ class ContactEstimator(LeafSystem):
         self._ambiguity_distance = float(ambiguity_distance)
         self._tol = (float(fit_tolerance), float(fit_tolerance_relative))
         self._misfit = float(misfit_tolerance)
-        if isinstance(search_every, bool) or not (
-            isinstance(search_every, int) and search_every >= 1
-        ):
-            raise ValueError(
-                f"ContactEstimator: search_every must be a whole number >= 1, "
-                f"got {search_every!r}"
-            )
+        for name, value in (("search_every", search_every), ("lag_window", lag_window)):
+            if isinstance(value, bool) or not (isinstance(value, int) and value >= 1):
+                raise ValueError(
+                    f"ContactEstimator: {name} must be a whole number >= 1, "
+                    f"got {value!r}"
+                )
         self._search_every = search_every
-        if isinstance(lag_window, bool) or not (
-            isinstance(lag_window, int) and lag_window >= 1
-        ):
-            raise ValueError(
-                f"ContactEstimator: lag_window must be a whole number >= 1, "
-                f"got {lag_window!r}"
-            )
         self._window = lag_window
         self._decay = None
         if observer_gain is not None:
