@@ -55,22 +55,25 @@ def test_task_key_is_the_hash_of_the_canonical_task():
     assert task_key({"x": np.float64(2.5)}) == task_key({"x": 2.5})
     assert task_key({"x": 2.5}) != task_key({"x": 2.5000001})
     scenario = load_scenario("no_relaxation")
-    # The YAML the scenario had before estimator.dynamic_threshold existed:
-    # at its default the field is left out, so older study folders resume.
+    # The YAML the scenario had before estimator.dynamic_threshold and
+    # lag_window existed: at their defaults the fields are left out, so
+    # older study folders resume.
     text = scenario_to_yaml(scenario)
     older = text.replace("  dynamic_threshold: false\n", "")
-    assert older != text
+    older = older.replace("  lag_window: 1\n", "")
+    assert len(older) < len(text.replace("  dynamic_threshold: false\n", ""))
     digest = hashlib.sha256(older.encode()).hexdigest()[:16]
     assert task_key(scenario) == digest == task_key(load_scenario("no_relaxation"))
     dynamic = apply_overrides(
         scenario, ["supervisor.threshold=dynamic", "estimator.dynamic_threshold=true"]
     )
-    assert (
-        task_key(dynamic)
-        == (hashlib.sha256(scenario_to_yaml(dynamic).encode()).hexdigest()[:16])
-    )
+    # Away from its default a field is in the key text.
+    dynamic_text = scenario_to_yaml(dynamic).replace("  lag_window: 1\n", "")
+    assert task_key(dynamic) == hashlib.sha256(dynamic_text.encode()).hexdigest()[:16]
     changed = apply_overrides(scenario, ["supervisor.r_relax=3"])
     assert task_key(changed) != digest
+    windowed = apply_overrides(scenario, ["estimator.lag_window=10"])
+    assert task_key(windowed) != digest
     assert task_key({"scenario": changed}) != task_key({"scenario": scenario})
     with pytest.raises(TypeError, match="a task must be a Scenario or a dict"):
         task_key([1, 2])
