@@ -272,6 +272,17 @@ def _cmd_campaign_isolation(args) -> int:
         value = target["value"]
         op, bound = TARGETS[key]
         print(f"  {key}: {format_value(value)} (target {op} {bound}) {verdict}")
+    determined = summary.get("determined", {})
+    if determined.get("impacts"):
+        figures = ", ".join(
+            f"{key} {format_value(determined[key])}"
+            for key in TARGETS
+            if determined.get(key) is not None
+        )
+        print(
+            f"  over the {determined['impacts']} impacts the contact torque "
+            f"determines: {figures}"
+        )
     print(f"table in {out / 'isolation.csv'}, summary in {out / 'summary.json'}")
     return 0
 
