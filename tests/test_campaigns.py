@@ -43,41 +43,46 @@ def test_random_scene_refuses_a_link_it_cannot_place():
 def test_the_summary_counts_and_compares_with_the_targets():
     frame = pd.DataFrame(
         {
-            "task": [0, 0, 1, 1, 1],
-            "run": [0, 1, 6, 7, 8],
-            "error": ["", "", "", "", ""],
-            "peak_force": [50.0, 5.0, 30.0, 20.0, 40.0],
-            "true_link": [4, 4, 5, 2, 6],
-            "estimated_link": [4, 3, 5, 3, 5],
-            "estimated_link_touching": [True, False, True, False, False],
-            "links_in_contact": [1, 1, 1, 2, 1],
-            "point_error": [0.01, 0.5, 0.03, 0.2, 0.06],
-            "force_error": [0.05, 0.9, 0.02, 0.5, 0.1],
-            "angle_error": [2.0, 90.0, 4.0, 30.0, 8.0],
-            "ambiguous": [False, True, False, True, False],
-            # The last row kept from a table written before the column.
-            "determined": [True, False, True, False, None],
+            "task": [0, 0, 1, 1, 1, 1],
+            "run": [0, 1, 6, 7, 8, 9],
+            "error": ["", "", "", "", "", ""],
+            "peak_force": [50.0, 5.0, 30.0, 20.0, 40.0, 25.0],
+            "true_link": [4, 4, 5, 2, 6, 3],
+            "estimated_link": [4, 3, 5, 3, 5, -1],
+            "estimated_link_touching": [True, False, True, False, False, False],
+            "links_in_contact": [1, 1, 1, 2, 1, 1],
+            "point_error": [0.01, 0.5, 0.03, 0.2, 0.06, np.nan],
+            "force_error": [0.05, 0.9, 0.02, 0.5, 0.1, np.nan],
+            "angle_error": [2.0, 90.0, 4.0, 30.0, 8.0, np.nan],
+            "ambiguous": [False, True, False, True, False, False],
+            # Run 8's row kept from a table written before the column.
+            "determined": [True, False, True, False, None, True],
         }
     )
     summary = isolation.summarize(frame, min_force=10.0)
-    assert summary["impacts"] == 4  # the 5 N impact is not scored
-    assert summary["link_correct_fraction"] == pytest.approx(2 / 4)
+    assert summary["impacts"] == 5  # the 5 N impact is not scored
+    assert summary["link_correct_fraction"] == pytest.approx(2 / 5)
     assert summary["point_error_median"] == pytest.approx(0.045)
-    assert summary["single_link"]["impacts"] == 3
-    assert summary["single_link"]["link_correct_fraction"] == pytest.approx(2 / 3)
-    assert summary["determined_fraction"] == pytest.approx(2 / 3)
-    assert summary["determined"]["impacts"] == 2
-    assert summary["determined"]["link_correct_fraction"] == 1.0
-    # The 2 -> 3 miss touches two links; the 6 -> 5 one is unflagged.
+    assert summary["single_link"]["impacts"] == 4
+    assert summary["single_link"]["link_correct_fraction"] == pytest.approx(2 / 4)
+    assert summary["determined_missing"] == 1
+    assert summary["determined_fraction"] == pytest.approx(3 / 4)
+    assert summary["determined"]["impacts"] == 3
+    assert summary["determined"]["link_correct_fraction"] == pytest.approx(2 / 3)
+    # 2 -> 3 touches two links, 6 -> 5 is unflagged, 3 -> none.
     assert summary["wrong_links"] == {
-        "total": 2,
+        "total": 3,
         "multi_link": 1,
         "ambiguous": 0,
-        "none": 0,
+        "none": 1,
         "silent": 1,
     }
     assert summary["targets"]["link_correct_fraction"]["met"] is False
     assert summary["targets"]["angle_error_median"]["met"] is True
+    # A table written before the column: every scored row lacks it.
+    older = isolation.summarize(frame.drop(columns="determined"), min_force=10.0)
+    assert older["determined_missing"] == 5 and "determined" not in older
+    json.dumps(older, allow_nan=False)  # standard JSON: no NaN anywhere
 
 
 def test_a_real_robot_run_is_the_scene_under_the_detection_conditions():
@@ -153,6 +158,9 @@ def test_real_robot_conditions_apply_only_the_groups_named():
     # The lag compensation averages over more periods under noise, and its
     # window is in the task (and its key); noise-free runs keep one period.
     assert fixed.estimator.lag_window == isolation.REAL_ROBOT_LAG_WINDOW > 1
+    assert (
+        isolation.run_scene(scene, 0, 3, True, lag_window=3).estimator.lag_window == 3
+    )
     assert scene.estimator.lag_window == 1
     assert isolation.isolation_tasks(6, 0, scene, True)[0]["lag_window"] > 1
     assert "lag_window" not in isolation.isolation_tasks(6, 0, scene)[0]

@@ -154,6 +154,25 @@ def test_two_simultaneous_pushes_are_flagged_not_located(setup):
     assert lenient.link == estimate.link and not lenient.ambiguous
 
 
+def test_a_misfit_below_every_threshold_is_not_flagged(setup):
+    # A push plus a torque on joint 6 of 0.8 of its threshold (0.4 Nm), which
+    # no push on link 4 can explain: the unexplained part is more than three
+    # tolerances but within what the thresholds take for noise. At 1.5
+    # thresholds it is a torque the residual would detect: flagged.
+    arm, estimator, capsules = setup
+    r, _, _ = _contact(arm, capsules, 4, 2.5, -0.5, 40.0)
+    thresholds = np.array([2.0, 2.0, 1.0, 1.0, 1.0, 0.4, 0.4])
+    tolerance = 0.05 + 0.01 * np.linalg.norm(r / thresholds)
+    for share, flagged in ((0.8, False), (1.5, True)):
+        extra = np.zeros(7)
+        extra[5] = share * 0.4
+        assert share > 3.0 * tolerance  # the weighted misfit, were it unexplained
+        estimate = estimator.estimate(Q, r + extra, r)
+        assert estimate.link == 4
+        assert estimate.residual_fit > 0.9 * share * 0.4  # it is unexplained
+        assert estimate.ambiguous is flagged
+
+
 def test_a_force_through_a_joint_axis_is_flagged_or_located(setup):
     # A push on link 4 whose line of action meets joint 4's axis: tau_4 = 0,
     # so the residual's structure says "link 3 or beyond".
@@ -253,6 +272,7 @@ def test_a_longer_lag_window_averages_the_residuals_noise(setup):
     assert errors[5] < 0.3 * errors[1]  # 3.0 / 14.2 = 0.21
     with pytest.raises(ValueError, match="lag_window"):
         ContactEstimator(arm, lag_window=0)
+    assert ContactEstimator(arm, lag_window=np.int64(2)).lag_window == 2
 
 
 def test_bad_parameters_are_refused_by_name(setup):
@@ -447,8 +467,11 @@ def test_the_campaign_marks_an_impact_determined_by_the_exact_torque(setup):
     # peak, fitted afresh. A push mid-capsule on link 4 is determined; one
     # on link 2 (two equations, three unknowns) is not.
     from lwr_safety.campaigns import isolation
+    from lwr_safety.scenario import load_scenario
 
-    arm, estimator, capsules = setup
+    arm, _, capsules = setup
+    # The campaign's own fresh estimator of the scene's arm.
+    estimator = isolation._exact_torque_estimator(load_scenario("no_relaxation"))
     for k, theta, z, expected in ((4, 2.5, -0.5, True), (2, 1.0, 0.5, False)):
         tau, p_WC, F_W = _contact(arm, capsules, k, theta, z, 60.0)
         links = np.zeros(8)

@@ -272,6 +272,12 @@ def _cmd_campaign_isolation(args) -> int:
         value = target["value"]
         op, bound = TARGETS[key]
         print(f"  {key}: {format_value(value)} (target {op} {bound}) {verdict}")
+    if summary.get("determined_missing"):
+        print(
+            f"  warning: {summary['determined_missing']} impacts come from rows "
+            "kept from an older table, without 'determined' and scored by the "
+            "estimator of then; --force runs them again"
+        )
     determined = summary.get("determined", {})
     if determined.get("impacts"):
         figures = ", ".join(

@@ -21,11 +21,12 @@ simulated plant's contact results:
   the total contact force on the arm (``contact_force_vector``);
 - ``angle_error`` (degrees): the angle between the two forces;
 - ``determined``: whether the plant's own contact torque at the peak
-  (``tau_contact``: no observer, no noise) is explained by one point contact
-  and by no other (a fresh estimator's full search on it is not flagged
-  ambiguous), that is, whether any estimator from r and q could single the
-  contact out; an impact that is not determined is the physics' ambiguity,
-  not the residual's.
+  (``tau_contact``: no observer, no noise) is explained by one normal push
+  on the links' collision shapes and by no other within the estimator's
+  tolerance (a fresh estimator's full search on it, with the paper's r_low
+  as thresholds, is not flagged ambiguous); an impact that is not
+  determined is one the estimator's model leaves ambiguous even with a
+  perfect residual, so its misses are not the residual's.
 
 The estimate scored is the one computed from the inputs at the peak's sample
 (logged one sample later: loggers publish before the estimator's update).
@@ -117,10 +118,10 @@ def _real_robot(real_robot):
 
 
 REAL_ROBOT_LAG_WINDOW = 10
-"""The estimator's ``lag_window`` under real-robot conditions (update
-periods): its lag compensation averages the external torque over the last
-10 ms, which divides the differentiated velocities' noise it amplifies by
-about ten (1 in the noise-free runs, the estimator's default)."""
+"""The estimator's ``lag_window`` under real-robot conditions: its lag
+compensation spans the last 10 update periods (10 ms at 1 kHz), which
+amplifies white noise on r 1.7 times instead of 14 (K_I = 100); the
+noise-free runs keep the estimator's default, 1."""
 
 ESTIMATOR_THRESHOLDS = ("supervisor", "fixed")
 """The estimator's thresholds under real-robot conditions: the supervisor's
@@ -309,9 +310,10 @@ def score_impacts(logs: dict, impacts: list[dict], estimator=None) -> list[dict]
 def _exact_torque_estimator(scene: Scenario):
     """A fresh estimator of the scene's arm, for ``determined``.
 
-    The nominal thresholds weight the fit (the paper's r_low); only the
-    arm's kinematics and collision shapes matter, which model error leaves
-    unchanged.
+    The arm's kinematics and collision shapes (which model error leaves
+    unchanged), the scene's candidate spacing and friction cone, and the
+    paper's r_low as thresholds: they weight the fit, set its tolerance and
+    the lowest admissible link, the same for every scene.
     """
     from lwr_safety.plant import make_arm_plant
     from lwr_safety.systems.contact_estimator import (
@@ -322,6 +324,8 @@ def _exact_torque_estimator(scene: Scenario):
     return ContactEstimator(
         make_arm_plant(scene.robot),
         arm_collision_shapes(scene.robot),
+        friction=scene.estimator.friction,
+        spacing=scene.estimator.spacing,
     )
 
 
@@ -382,6 +386,13 @@ def impact_rows(task: dict) -> list[dict]:
     return rows
 
 
+def _percentile(values, q: float) -> float | None:
+    """The q-th percentile of the finite values, None when there is none."""
+    values = np.asarray(values, dtype=float)
+    values = values[np.isfinite(values)]
+    return float(np.percentile(values, q)) if values.size else None
+
+
 def summarize(frame, min_force: float = MIN_FORCE) -> dict:
     """The scored figures over the impacts of at least ``min_force``.
 
@@ -394,8 +405,10 @@ def summarize(frame, min_force: float = MIN_FORCE) -> dict:
         not flagged ambiguous (``unambiguous``), over those where a single
         link touches at the peak (``single_link``: a point contact, the
         estimator's model), over those the exact contact torque determines
-        (``determined``, when the table has the column; ``determined_fraction``
-        their share) and per true link; ``wrong_links``: the wrong links
+        (``determined``, when rows have the column; ``determined_fraction``
+        their share, ``determined_missing`` the scored rows without it, kept
+        from a table written before it) and per true link; ``wrong_links``:
+        the wrong links
         counted once each, in this order, as ``multi_link`` (more than one
         link touches), ``ambiguous`` (flagged), ``none`` (no contact
         estimated) and ``silent`` (a wrong link, unflagged); and ``targets``
@@ -420,10 +433,10 @@ def summarize(frame, min_force: float = MIN_FORCE) -> dict:
                 rows["estimated_link_touching"].astype(bool).mean()
             ),
             "ambiguous_fraction": float(rows["ambiguous"].astype(bool).mean()),
-            "point_error_median": float(np.nanmedian(rows["point_error"])),
-            "point_error_p90": float(np.nanpercentile(rows["point_error"], 90)),
-            "force_error_median": float(np.nanmedian(rows["force_error"])),
-            "angle_error_median": float(np.nanmedian(rows["angle_error"])),
+            "point_error_median": _percentile(rows["point_error"], 50),
+            "point_error_p90": _percentile(rows["point_error"], 90),
+            "force_error_median": _percentile(rows["force_error"], 50),
+            "angle_error_median": _percentile(rows["angle_error"], 50),
         }
 
     summary = {
@@ -443,14 +456,18 @@ def summarize(frame, min_force: float = MIN_FORCE) -> dict:
         if len(scored)
         else {},
     }
-    if "determined" in scored and len(scored):
+    if len(scored):
         # Rows kept from a table written before the column have no value.
-        known = scored[scored["determined"].notna()]
-        determined = known["determined"].astype(bool)
-        summary["determined_fraction"] = (
-            float(determined.mean()) if len(known) else float("nan")
+        known = (
+            scored[scored["determined"].notna()]
+            if "determined" in scored
+            else scored.iloc[:0]
         )
-        summary["determined"] = figures(known[determined])
+        summary["determined_missing"] = len(scored) - len(known)
+        if len(known):
+            determined = known["determined"].astype(bool)
+            summary["determined_fraction"] = float(determined.mean())
+            summary["determined"] = figures(known[determined])
     if len(scored):
         wrong = scored[scored["estimated_link"] != scored["true_link"]]
         multi = wrong["links_in_contact"] > 1

@@ -42,9 +42,10 @@ well when even the best fit leaves more than ``misfit_tolerance`` times that
 tolerance of r unexplained, above a joint's threshold (below them all, the
 rest is within what the thresholds take for noise): r is not the torque of
 one point contact (an object touching two links at once, a force outside the
-cone), so the best single contact is a compromise, not a location. ``confidence`` is the
-margin, (e_2 - e_1) / (e_2 + tol) in [0, 1], between the best fit's
-weighted error e_1 and the best competitor's e_2 (0 when flagged).
+cone), so the best single contact is a compromise, not a location.
+``confidence`` is the margin, (e_2 - e_1) / (e_2 + tol) in [0, 1], between
+the best fit's weighted error e_1 and the best competitor's e_2 (0 when
+flagged).
 
 The estimator runs as a periodic discrete update (``period``, 1 ms by
 default): each update reads q and r, and does nothing beyond a threshold
@@ -66,6 +67,7 @@ per-candidate Python work.
 
 import dataclasses as dc
 import math
+import numbers
 
 import numpy as np
 from pydrake.geometry import Capsule, Cylinder, Sphere
@@ -99,12 +101,13 @@ class EstimatorConfig:
     spacing: float = field(0.01, positive=True)
     # Whether to undo the observer's first-order lag (eq. (8), with
     # observer.K_I) before the fit: the fitted torque is the external torque
-    # over the last period rather than the lagging residual.
+    # over the last lag_window periods rather than the lagging residual.
     lag_compensation: bool = True
     # The number of update periods the lag compensation spans: the fitted
     # torque is a weighted average of the external torque over them, which
-    # amplifies the residual's noise less (14x for 1 period at K_I = 100,
-    # 1 ms; 1.7x for 10) at the cost of a lag of about half of them.
+    # amplifies white noise on r less (14x for 1 period at K_I = 100, 1 ms;
+    # 1.7x for 10) at the cost of a lag of about half of them. No effect
+    # without lag_compensation.
     lag_window: int = field(1, positive=True)
     # Whether to take, at every update, the supervisor's dynamic thresholds
     # (supervisor.threshold: dynamic) instead of ``threshold``: with model
@@ -125,7 +128,7 @@ _OUTPUTS = (
     ("confidence", 1),
 )
 # Layout of the memory group: the tracked contact, for the updates between
-# full searches, and the residual read at the previous update.
+# full searches, and the residuals read at the last lag_window updates.
 _HELD = 0  # 1 while the outputs hold an estimate
 _TRACK_LINK = 1  # the tracked link, 0 for none (a full search next)
 _LOWEST = 2  # the lowest admissible link at the last full search
@@ -541,13 +544,15 @@ class ContactEstimator(LeafSystem):
                 (r_k - a r_{k-1}) / (1 - a), a = exp(-K_I period), the
                 external torque averaged over the last period (exact for
                 eq. (8) when tau_K is constant over it; it amplifies the
-                residual's noise by about 1 / (K_I period)); None fits r.
+                residual's noise by about 1 / (K_I period)), or over the
+                last ``lag_window`` periods; None fits r.
             lag_window: the number of periods W the lag compensation spans:
                 (r_k - a^W r_{k-W}) / (1 - a^W), a weighted average of the
                 external torque over the last W periods (exact for eq. (8) when
                 tau_K is constant over them), which amplifies white noise
                 on r by sqrt(1 + a^(2W)) / (1 - a^W): 14.2 for W = 1 and
-                1.7 for W = 10 at K_I = 100, 1 ms (a whole number >= 1).
+                1.7 for W = 10 at K_I = 100, 1 ms (a whole number >= 1; no
+                effect when ``observer_gain`` is None).
             search_every: between two full searches (every hypothesis link,
                 every candidate), at most this many updates track the last
                 contact (refined around its point on its link) while its fit
@@ -599,13 +604,15 @@ class ContactEstimator(LeafSystem):
         self._tol = (float(fit_tolerance), float(fit_tolerance_relative))
         self._misfit = float(misfit_tolerance)
         for name, value in (("search_every", search_every), ("lag_window", lag_window)):
-            if isinstance(value, bool) or not (isinstance(value, int) and value >= 1):
+            if isinstance(value, bool) or not (
+                isinstance(value, numbers.Integral) and value >= 1
+            ):
                 raise ValueError(
                     f"ContactEstimator: {name} must be a whole number >= 1, "
                     f"got {value!r}"
                 )
-        self._search_every = search_every
-        self._window = lag_window
+        self._search_every = int(search_every)
+        self._window = int(lag_window)
         self._decay = None
         if observer_gain is not None:
             gain = np.asarray(observer_gain, dtype=float).reshape(-1)
@@ -614,7 +621,7 @@ class ContactEstimator(LeafSystem):
                     f"ContactEstimator: observer_gain must be None or {n} values "
                     f"> 0 (1/s), got {gain.tolist()}"
                 )
-            self._decay = np.exp(-gain * self._period * lag_window)
+            self._decay = np.exp(-gain * self._period * self._window)
         if shapes is None:
             shapes = arm_collision_shapes()
         self._bodies = moving_links(arm_plant)
@@ -694,7 +701,7 @@ class ContactEstimator(LeafSystem):
             group = self.DeclareDiscreteState(initial)
             self._output_groups.append(group)
             self._output_ports[name] = self.DeclareStateOutputPort(name, group)
-        self._memory = self.DeclareDiscreteState(np.zeros(_PREVIOUS + lag_window * n))
+        self._memory = self.DeclareDiscreteState(np.zeros(_PREVIOUS + self._window * n))
         self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
 
     def get_state_input_port(self):
