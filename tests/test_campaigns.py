@@ -202,3 +202,29 @@ def test_cli_refuses_bad_real_robot_options_in_one_line(tmp_path, options, messa
     assert done.returncode == 2
     assert message in done.stderr and "Traceback" not in done.stderr
     assert not (tmp_path / "iso").exists()
+
+
+@pytest.mark.slow
+def test_the_isolation_campaign_locates_every_impact_the_torque_determines(
+    dask_client, tmp_path
+):
+    """Four noise-free runs on the study engine, scored against the plant.
+
+    Noise-free, an impact whose exact contact torque singles out one push is
+    located from the residual too: the right link, within 2 cm.
+    """
+    frame, summary = isolation.run_campaign(
+        tmp_path, 4, 0, client=dask_client, progress=False
+    )
+    scored = frame[frame["peak_force"] >= isolation.MIN_FORCE]
+    assert len(scored) >= 4 and summary["impacts"] == len(scored)
+    for _, row in scored.iterrows():
+        assert row["true_link"] in json.loads(row["touching_links"])
+    determined = scored[scored["determined"].astype(bool)]
+    assert len(determined) >= 1
+    assert (determined["estimated_link"] == determined["true_link"]).all()
+    assert (determined["point_error"] < 0.02).all()
+    assert summary["determined_missing"] == 0
+    assert summary["estimator_lag_window"] == 1
+    for name in ("isolation.csv", "summary.json", "confusion.png", "histograms.png"):
+        assert (tmp_path / name).stat().st_size > 0
