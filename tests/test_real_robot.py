@@ -526,6 +526,93 @@ def test_detection_outcome_scores_alarms_contacts_and_delays():
     assert free["first_contact"] is None and free["ratio_contact"] == 0.0
 
 
+def test_the_ideal_delay_is_the_exact_contact_torques_crossing():
+    """A contact torque ramping at 1 Nm/ms on joint 2 from 100 ms crosses a
+    dynamic threshold of 2.5 Nm at its third sample (3 Nm): 2 ms after the
+    first contact; through a fixed r_low of 4.2 Nm (no threshold logged),
+    at 4 ms. The residual, lagging behind, detects at 9 ms."""
+    from types import SimpleNamespace
+
+    from lwr_safety.campaigns.detection import score_run
+
+    time = np.arange(0, 0.2, T)
+    n = len(time)
+    force = np.zeros(n)
+    force[100:140] = 10.0 * np.arange(1, 41)  # 10 N at the first contact sample
+    tau = np.zeros((n, 7))
+    tau[100:140, 1] = np.arange(1, 41)  # 1 Nm per ms
+    cd = np.full(n, 0.2)
+    cd[109:150] = 1.5
+    logs = {
+        "time": time,
+        "contact_force": force,
+        "collision_index": cd,
+        "residual": np.zeros((n, 7)),
+        "tau_contact": tau,
+        "threshold": np.full((n, 7), 2.5),
+        "v": np.zeros((n, 7)),
+    }
+    scenario = SimpleNamespace(supervisor=SimpleNamespace(r_low=[4.2] * 7))
+    metrics = {"saturated_fraction": 0.0, "peak_position_error": 0.0}
+    result = SimpleNamespace(logs=logs, scenario=scenario, metrics=metrics)
+    row = score_run(result)
+    assert row["delay"] == pytest.approx(9e-3)
+    assert row["ideal_delay"] == pytest.approx(2e-3)
+    del logs["threshold"]
+    assert score_run(result)["ideal_delay"] == pytest.approx(4e-3)
+
+
+def test_the_summary_counts_alarms_detections_and_both_delays():
+    from lwr_safety.campaigns.detection import summarize
+
+    def row(kind, peak, detected, delay, ideal, alarm=False, saturated=0.0):
+        paper = {
+            f"paper_{k}": v
+            for k, v in (
+                ("false_alarm", True),
+                ("false_alarms", 1),
+                ("detected", detected),
+                ("delay", 0.0 if detected else None),
+                ("force_at_detection", 1.0 if detected else None),
+            )
+        }
+        return {
+            "kind": kind,
+            "peak_force": peak,
+            "detected": detected,
+            "delay": delay,
+            "ideal_delay": ideal,
+            "force_at_detection": 50.0 if detected else None,
+            "false_alarm": alarm,
+            "false_alarms": int(alarm),
+            "motion_time": 0.5,
+            "saturated_fraction": saturated,
+            **paper,
+        }
+
+    rows = [
+        row("free", 0.0, False, None, None),
+        row("free", 0.0, False, None, None, alarm=True, saturated=0.1),
+        row("collision", 100.0, True, 0.012, 0.003),
+        row("collision", 60.0, True, 0.020, 0.005),
+        row("collision", 15.0, False, None, 0.004),  # under 20 N: not counted
+        # A row kept from a table written before ideal_delay.
+        {**row("collision", 80.0, True, 0.010, None), "ideal_delay": None},
+    ]
+    summary = summarize(rows)
+    ours = summary["campaign"]
+    assert ours["free_runs_with_false_alarm"] == 1
+    assert ours["false_alarms_per_hour"] == pytest.approx(1 / (6 * 0.5 / 3600))
+    assert ours["impacts_at_least_20N"] == 3 and ours["detected_at_least_20N"] == 3
+    assert ours["median_delay"] == pytest.approx(0.012)
+    assert ours["median_ideal_delay"] == pytest.approx(0.004)  # of 3 and 5 ms
+    assert not ours["targets_met"]["median_delay_at_most_5ms"]
+    assert "median_ideal_delay" not in summary["paper"]
+    unsaturated = summary["campaign_unsaturated"]
+    assert unsaturated["free_runs"] == 1
+    assert unsaturated["free_runs_with_false_alarm"] == 0
+
+
 def test_propose_r_low_is_the_largest_free_residual_times_the_margin():
     from lwr_safety.campaigns.detection import propose_r_low
 

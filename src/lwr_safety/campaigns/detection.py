@@ -15,7 +15,10 @@ joint friction that the observer models with +-10 % error). It writes:
   at least :data:`DETECT_FORCE` was detected and with what delay from the
   first contact, for the campaign's thresholds (by default the library's
   recommended ones, :data:`RECOMMENDED`) and, with the prefix ``paper_``,
-  for the paper's fixed r_low on the same runs;
+  for the paper's fixed r_low on the same runs; ``ideal_delay``: the delay
+  of an ideal detector that saw the plant's exact contact torque through
+  the campaign's thresholds (what the thresholds alone allow; the rest of
+  ``delay`` is the residual's lag);
 - ``summary.json`` (:func:`summarize`): false alarms (runs and per hour of
   motion), impacts of at least :data:`TARGET_FORCE` detected, median and
   largest delays, for both threshold sets, and the thresholds proposed from
@@ -153,6 +156,7 @@ COLUMNS = [
     "peak_force",
     "detected",
     "delay",
+    "ideal_delay",
     "force_at_detection",
     "paper_false_alarm",
     "paper_false_alarms",
@@ -177,6 +181,7 @@ COLUMNS = [
 UNITS = {
     "peak_force": "N",
     "delay": "s",
+    "ideal_delay": "s",
     "paper_delay": "s",
     "force_at_detection": "N",
     "paper_force_at_detection": "N",
@@ -498,6 +503,15 @@ def score_run(result) -> dict:
     ours = detection_outcome(
         logs["time"], logs["contact_force"], logs["collision_index"]
     )
+    # An ideal detector: the plant's exact contact torque through the same
+    # thresholds (the dynamic ones as logged, else the fixed r_low), with no
+    # residual and no noise; the delay the thresholds alone would allow.
+    thresholds = logs.get("threshold", np.asarray(result.scenario.supervisor.r_low))
+    ideal = detection_outcome(
+        logs["time"],
+        logs["contact_force"],
+        np.max(np.abs(logs["tau_contact"]) / thresholds, axis=1),
+    )
     paper_cd = np.max(np.abs(logs["residual"]) / np.asarray(PAPER_R_LOW), axis=1)
     paper = detection_outcome(logs["time"], logs["contact_force"], paper_cd)
     free = (
@@ -507,6 +521,7 @@ def score_run(result) -> dict:
     )
     return {
         **ours,
+        "ideal_delay": ideal["delay"],
         **{
             f"paper_{key}": paper[key]
             for key in (
@@ -680,6 +695,21 @@ def _score_block(ok: Sequence[dict], prefix: str) -> dict:
         ),
         "median_delay": _median(delays),
         "max_delay": max(delays) if delays else None,
+        # The ideal detector's (the campaign's thresholds only), over the
+        # same impacts; rows kept from a table without it are left out.
+        **(
+            {
+                "median_ideal_delay": _median(
+                    [
+                        r["ideal_delay"]
+                        for r in strong
+                        if r.get("ideal_delay") is not None
+                    ]
+                )
+            }
+            if prefix == ""
+            else {}
+        ),
         "median_force_at_detection": _median(
             [r[f"{prefix}force_at_detection"] for r in detected_strong]
         ),
@@ -947,11 +977,18 @@ def format_summary(summary: dict) -> str:
         rate = b["false_alarms_per_hour"]
         per_hour = "-" if rate is None else f"{rate:.0f}"
         alarms = b["free_runs_with_false_alarm"]
+        ideal = b.get("median_ideal_delay")
         lines.append(
             f"  {label:20s}: free runs with a false alarm {alarms}/"
             f"{b['free_runs']} ({per_hour} per hour), impacts >= 20 N "
             f"detected {b['detected_at_least_20N']}/{b['impacts_at_least_20N']}, "
             f"median delay {median}"
+            + (
+                ""
+                if ideal is None
+                else f" (the exact contact torque through the same thresholds: "
+                f"{ideal * 1e3:.1f} ms)"
+            )
         )
     return "\n".join(lines)
 
