@@ -137,7 +137,7 @@ _TRACK_SHAPE = 4  # index of the shape among the link's
 _TRACK_POINT = slice(5, 8)  # p_GC on that shape (m)
 _TRACK_NORMAL = slice(8, 11)  # its outward normal, in G
 _COMPETITOR = 11  # the best competitor's weighted error at that search
-_PREVIOUS = 12  # the last lag_window residuals, oldest first: n values each
+_RESIDUALS = 12  # the last lag_window residuals, oldest first: n values each
 
 DEFAULT_THRESHOLD = (2.0, 2.0, 1.0, 1.0, 1.0, 0.4, 0.4)
 """Default per-joint thresholds of |r_j| (Nm): the supervisor's r_low."""
@@ -701,7 +701,9 @@ class ContactEstimator(LeafSystem):
             group = self.DeclareDiscreteState(initial)
             self._output_groups.append(group)
             self._output_ports[name] = self.DeclareStateOutputPort(name, group)
-        self._memory = self.DeclareDiscreteState(np.zeros(_PREVIOUS + self._window * n))
+        self._memory = self.DeclareDiscreteState(
+            np.zeros(_RESIDUALS + self._window * n)
+        )
         self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
 
     def get_state_input_port(self):
@@ -799,13 +801,13 @@ class ContactEstimator(LeafSystem):
                     discrete_state.set_value(
                         group, [-1.0] if name == "contact_link" else np.zeros(size)
                     )
-                memory[:_PREVIOUS] = 0.0
+                memory[:_RESIDUALS] = 0.0
             self._remember(memory, r)
             return
         tau = r
         if self._decay is not None:
             a = self._decay
-            tau = (r - a * memory[_PREVIOUS : _PREVIOUS + self._n]) / (1.0 - a)
+            tau = (r - a * memory[_RESIDUALS : _RESIDUALS + self._n]) / (1.0 - a)
         self._remember(memory, r)
         q = self._state_port.Eval(context)[: self._n]
         rw = tau * self._weight
@@ -860,7 +862,7 @@ class ContactEstimator(LeafSystem):
     def _remember(self, memory, r) -> None:
         """Appends r to the memory's last residuals, dropping the oldest."""
         n = self._n
-        memory[_PREVIOUS : len(memory) - n] = memory[_PREVIOUS + n :]
+        memory[_RESIDUALS : len(memory) - n] = memory[_RESIDUALS + n :]
         memory[len(memory) - n :] = r
 
     def link_kinematics(self, q, link: int) -> tuple[np.ndarray, np.ndarray]:
