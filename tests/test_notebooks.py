@@ -35,6 +35,7 @@ def test_there_is_an_overview_and_one_notebook_per_test():
         "03_task_abort.ipynb",
         "04_beyond_the_paper.ipynb",
         "05_real_robot_detection.ipynb",
+        "06_contact_isolation.ipynb",
     ]
 
 
