@@ -695,25 +695,15 @@ def _score_block(ok: Sequence[dict], prefix: str) -> dict:
         ),
         "median_delay": _median(delays),
         "max_delay": max(delays) if delays else None,
-        # The ideal detector's (the campaign's thresholds only), over the
-        # same impacts; rows kept from a table without it are left out.
-        **(
-            {
-                "median_ideal_delay": _median(
-                    [
-                        r["ideal_delay"]
-                        for r in strong
-                        if r.get("ideal_delay") is not None
-                    ]
-                )
-            }
-            if prefix == ""
-            else {}
-        ),
         "median_force_at_detection": _median(
             [r[f"{prefix}force_at_detection"] for r in detected_strong]
         ),
     }
+    if not prefix:
+        # The ideal detector's (the campaign's thresholds only), over the
+        # same impacts; rows kept from a table without it are left out.
+        ideal = [r["ideal_delay"] for r in strong if r.get("ideal_delay") is not None]
+        block["median_ideal_delay"] = _median(ideal)
     block["targets_met"] = {
         "no_false_alarm_in_free_runs": block["free_runs_with_false_alarm"] == 0,
         "every_impact_20N_detected": len(detected_strong) == len(strong),
@@ -978,17 +968,17 @@ def format_summary(summary: dict) -> str:
         per_hour = "-" if rate is None else f"{rate:.0f}"
         alarms = b["free_runs_with_false_alarm"]
         ideal = b.get("median_ideal_delay")
+        through = (
+            ""
+            if ideal is None
+            else f" (the exact contact torque through the same thresholds: "
+            f"{ideal * 1e3:.1f} ms)"
+        )
         lines.append(
             f"  {label:20s}: free runs with a false alarm {alarms}/"
             f"{b['free_runs']} ({per_hour} per hour), impacts >= 20 N "
             f"detected {b['detected_at_least_20N']}/{b['impacts_at_least_20N']}, "
-            f"median delay {median}"
-            + (
-                ""
-                if ideal is None
-                else f" (the exact contact torque through the same thresholds: "
-                f"{ideal * 1e3:.1f} ms)"
-            )
+            f"median delay {median}{through}"
         )
     return "\n".join(lines)
 

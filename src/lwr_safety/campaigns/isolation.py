@@ -340,6 +340,9 @@ def impact_rows(task: dict) -> list[dict]:
     scenes = random_scenes(rng, task["base"], sphere_links=links)
     placed = {int(s.description.rsplit(" ", 1)[1]): s for s in scenes}
     rows = []
+    # The runs of a task share the arm, its shapes and the estimator's
+    # spacing and cone: one exact-torque estimator serves them all.
+    exact = None
     for run, link in zip(runs, links, strict=True):
         scene = placed.get(link)
         if scene is None:
@@ -379,9 +382,9 @@ def impact_rows(task: dict) -> list[dict]:
             "q0": json.dumps([round(v, 6) for v in scene.robot.q0]),
             "direction": json.dumps([round(v, 6) for v in scene.trajectory.direction]),
         }
-        scored = score_impacts(
-            result.logs, result.metrics["impacts"], _exact_torque_estimator(scene)
-        )
+        if exact is None:
+            exact = _exact_torque_estimator(scene)
+        scored = score_impacts(result.logs, result.metrics["impacts"], exact)
         rows += [{**info, **row} for row in scored] or [{**info, "impact": -1}]
     return rows
 
@@ -408,12 +411,11 @@ def summarize(frame, min_force: float = MIN_FORCE) -> dict:
         (``determined``, when rows have the column; ``determined_fraction``
         their share, ``determined_missing`` the scored rows without it, kept
         from a table written before it) and per true link; ``wrong_links``:
-        the wrong links
-        counted once each, in this order, as ``multi_link`` (more than one
-        link touches), ``ambiguous`` (flagged), ``none`` (no contact
-        estimated) and ``silent`` (a wrong link, unflagged); and ``targets``
-        (each with its value over all the scored impacts and whether it is
-        met).
+        the wrong links counted once each, in this order, as ``multi_link``
+        (more than one link touches), ``ambiguous`` (flagged), ``none`` (no
+        contact estimated) and ``silent`` (a wrong link, unflagged); and
+        ``targets`` (each with its value over all the scored impacts and
+        whether it is met).
     """
     ok = frame[frame["error"] == ""] if "error" in frame else frame
     failed = (
@@ -468,7 +470,6 @@ def summarize(frame, min_force: float = MIN_FORCE) -> dict:
             determined = known["determined"].astype(bool)
             summary["determined_fraction"] = float(determined.mean())
             summary["determined"] = figures(known[determined])
-    if len(scored):
         wrong = scored[scored["estimated_link"] != scored["true_link"]]
         multi = wrong["links_in_contact"] > 1
         flagged = ~multi & wrong["ambiguous"].astype(bool)
