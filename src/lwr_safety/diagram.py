@@ -49,7 +49,7 @@ from pydrake.systems.primitives import (
 )
 
 from lwr_safety.kinematics import task_pose
-from lwr_safety.model_error import friction_coefficients, robot_model
+from lwr_safety.model_error import friction_coefficients, model_friction, robot_model
 from lwr_safety.plant import add_scene_plant, make_arm_plant
 from lwr_safety.scenario import Scenario, as_scenario, sensing_needs_samples
 from lwr_safety.systems.actuator_model import ActuatorModel
@@ -160,7 +160,7 @@ def build_diagram(scenario: Scenario, meshcat=None) -> tuple[Diagram, DiagramPar
     )
     observer_friction = None
     if scenario.observer.friction:
-        viscous, coulomb = friction_coefficients(model_error, with_error=False)
+        viscous, coulomb = model_friction(scenario)
         observer_friction = functools.partial(
             friction_torque,
             viscous=viscous,
@@ -275,7 +275,15 @@ def build_diagram(scenario: Scenario, meshcat=None) -> tuple[Diagram, DiagramPar
             clamp = builder.AddNamedSystem(
                 "applied_actuation", Saturation(-limits, limits)
             )
-            builder.Connect(actuation, clamp.get_input_port())
+            # With observer.torque_delay, the hold's output before it moves
+            # on at t_k: the previous sample's torque, which late actuators
+            # apply over the coming period.
+            commanded = (
+                holds["actuation"].get_output_port()
+                if scenario.observer.torque_delay
+                else actuation
+            )
+            builder.Connect(commanded, clamp.get_input_port())
             applied = clamp.get_output_port()
         actuation = holds["actuation"].get_output_port()
         actuation_unsaturated = holds["actuation_unsaturated"].get_output_port()

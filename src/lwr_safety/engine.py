@@ -170,6 +170,8 @@ def _canonical(value, where: str = "task"):
 KEY_NEUTRAL_DEFAULTS = {
     ("estimator", "dynamic_threshold"): "false",
     ("estimator", "lag_window"): "1",
+    ("model_error", "identified"): "false",
+    ("observer", "torque_delay"): "false",
 }
 """Scenario fields added after studies were first written, with the YAML of
 the default that gives the earlier behaviour: at that default a field is

@@ -77,6 +77,11 @@ class ModelErrorConfig:
     # Smoothing speed of the Coulomb term (rad/s): tanh(qd / friction_velocity)
     # replaces sign(qd), so that the error-controlled integrator copes.
     friction_velocity: float = field(0.01, positive=True)
+    # Whether the robot's model (controller and observer: links' masses and
+    # inertias, reflected inertias, the observer's friction) is identified
+    # from an excitation motion of the simulated arm, with the erroneous
+    # model above as the prior (lwr_safety.identification.identify).
+    identified: bool = False
 
 
 PAYLOAD_BODY = "payload"
@@ -127,6 +132,13 @@ def robot_model(scenario: "Scenario") -> tuple[RobotConfig, str | None]:
     """
     config = scenario.model_error
     robot = scenario.robot
+    if config.identified:
+        from lwr_safety.identification import identify
+        from lwr_safety.plant import arm_model_path
+
+        model = identify(scenario)
+        robot = dc.replace(robot, reflected_inertia=model.reflected_inertia.tolist())
+        return robot, model.model_text(arm_model_path().read_text())
     if config.reflected_inertia > 0:
         factors = error_factors(
             config.seed, _STREAM_REFLECTED, config.reflected_inertia, 7
@@ -161,6 +173,20 @@ def friction_coefficients(
         )
         viscous, coulomb = viscous * factors, coulomb * factors
     return viscous, coulomb
+
+
+def model_friction(scenario: "Scenario") -> tuple[np.ndarray, np.ndarray]:
+    """(F_V, F_S) of the friction model that ``observer.friction`` uses.
+
+    The unperturbed model (:func:`friction_coefficients` without error), or
+    the identified coefficients with ``model_error.identified``.
+    """
+    if scenario.model_error.identified:
+        from lwr_safety.identification import identify
+
+        model = identify(scenario)
+        return model.viscous, model.coulomb
+    return friction_coefficients(scenario.model_error, with_error=False)
 
 
 def add_payload(plant, arm_instance, mass: float, p_EP) -> None:

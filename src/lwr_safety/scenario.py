@@ -91,6 +91,13 @@ class Scenario:
                 "discrete observer needing the torque held over its period; got "
                 f"{observer}",
             )
+        if self.observer.torque_delay and observer == 0:
+            raise field_error(
+                "observer",
+                "torque_delay",
+                "needs the sampled observer (observer.period > 0, e.g. 1e-3); "
+                "got observer.period 0",
+            )
         option = self.sensing.sampled_option()
         if option is not None and not (controller > 0 and observer == controller):
             raise field_error(

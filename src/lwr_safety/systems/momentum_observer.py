@@ -38,6 +38,11 @@ class ObserverConfig:
     # Coulomb, Jubien et al.'s values times model_error.friction_scale):
     # the observer then cancels the friction it knows of.
     friction: bool = False
+    # Whether the sampled observer integrates the torque commanded one
+    # sample earlier: the one the actuators apply when they are a sample
+    # late (sensing.torque_delay), a delay the robot's torque interface has
+    # and knows. Needs period > 0.
+    torque_delay: bool = False
 
 
 @dc.dataclass
