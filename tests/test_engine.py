@@ -61,6 +61,12 @@ def test_task_key_is_the_hash_of_the_canonical_task():
     text = scenario_to_yaml(scenario)
     older = text.replace("  dynamic_threshold: false\n", "")
     older = older.replace("  lag_window: 1\n", "")
+    # And before model_error.identified and observer.torque_delay (not
+    # sensing.torque_delay, which is older).
+    older = older.replace("  identified: false\n", "")
+    observer_end = "  friction: false\n  torque_delay: false\ncontroller:"
+    assert observer_end in older
+    older = older.replace(observer_end, "  friction: false\ncontroller:")
     assert len(older) < len(text.replace("  dynamic_threshold: false\n", ""))
     digest = hashlib.sha256(older.encode()).hexdigest()[:16]
     assert task_key(scenario) == digest == task_key(load_scenario("no_relaxation"))
@@ -68,7 +74,12 @@ def test_task_key_is_the_hash_of_the_canonical_task():
         scenario, ["supervisor.threshold=dynamic", "estimator.dynamic_threshold=true"]
     )
     # Away from its default a field is in the key text.
-    dynamic_text = scenario_to_yaml(dynamic).replace("  lag_window: 1\n", "")
+    dynamic_text = (
+        scenario_to_yaml(dynamic)
+        .replace("  lag_window: 1\n", "")
+        .replace("  identified: false\n", "")
+        .replace(observer_end, "  friction: false\ncontroller:")
+    )
     assert task_key(dynamic) == hashlib.sha256(dynamic_text.encode()).hexdigest()[:16]
     changed = apply_overrides(scenario, ["supervisor.r_relax=3"])
     assert task_key(changed) != digest

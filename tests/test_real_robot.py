@@ -181,6 +181,25 @@ def test_torque_delay_is_exactly_one_sample(t_end):
     np.testing.assert_allclose(on_time, t_k, atol=1e-12)
 
 
+def test_observer_aligned_with_the_torque_delay_integrates_the_applied_torque():
+    # Free motion, exact model, late actuators and no noise: the residual
+    # is the observer's error on the torque it integrates, none once it
+    # takes the previous sample's (as small as with no delay at all).
+    base = SAMPLED + ["simulator.duration=0.2"]
+    maxima = {}
+    for name, extra in (
+        ("none", []),
+        ("late", ["sensing.torque_delay=true"]),
+        ("aligned", ["sensing.torque_delay=true", "observer.torque_delay=true"]),
+    ):
+        result = simulate(apply_overrides(load_scenario("no_relaxation"), base + extra))
+        assert result.logs["contact_force"].max() == 0.0
+        maxima[name] = np.abs(result.logs["residual"]).max()
+    assert maxima["none"] < 0.01
+    assert maxima["aligned"] < 0.01
+    assert maxima["late"] > 10 * maxima["aligned"]
+
+
 def test_torque_noise_has_the_seeded_statistics():
     sigma = np.array([0.5, 0.5, 0.3, 0.3, 0.3, 0.1, 0.1])
     builder = DiagramBuilder()
@@ -426,6 +445,7 @@ def test_every_option_is_off_by_default():
         ("sensing.velocity=differentiated", "sensing.velocity"),
         ("sensing.velocity_noise=0.01", "sensing.velocity_noise"),
         ("sensing.torque_delay=true", "sensing.torque_delay"),
+        ("observer.torque_delay=true", "observer.torque_delay"),
         ("sensing.velocity=numeric", "sensing.velocity"),
         ("sensing.seed=-1", "sensing.seed"),
         ("sensing.seed=0.5", "sensing.seed"),

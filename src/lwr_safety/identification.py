@@ -45,7 +45,7 @@ from pydrake.multibody.tree import MultibodyForces, SpatialInertia, UnitInertia
 from lwr_safety.systems.joint_friction import friction_torque
 
 if TYPE_CHECKING:
-    pass
+    from lwr_safety.scenario import Scenario
 
 NUM_LINK_PARAMETERS = 10
 """Standard inertial parameters per link: m, m c_x, m c_y, m c_z, and the
