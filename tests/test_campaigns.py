@@ -112,6 +112,34 @@ def test_a_real_robot_run_is_the_scene_under_the_detection_conditions():
     assert all("real_robot" not in task for task in isolation.isolation_tasks(12, 0))
 
 
+def test_identified_conditions_identify_the_model_and_align_the_observer():
+    from lwr_safety.campaigns.detection import (
+        RECOMMENDED_IDENTIFIED,
+        make_tasks,
+        real_robot_conditions,
+    )
+    from lwr_safety.scenario import ScenarioError, load_scenario
+
+    scene = load_scenario("no_relaxation")
+    plain = real_robot_conditions(scene, 5)
+    assert not plain.model_error.identified and not plain.observer.torque_delay
+    known = real_robot_conditions(
+        scene, 5, identified=True, thresholds=RECOMMENDED_IDENTIFIED
+    )
+    assert known.model_error.identified and known.sensing.torque_delay
+    assert known.observer.torque_delay
+    # The errors the identification starts from are the same draws.
+    assert known.model_error.inertia == plain.model_error.inertia > 0
+    assert known.supervisor.r_low == RECOMMENDED_IDENTIFIED["r_low"]
+    # No delay to align with: the observer stays as it is.
+    late_free = real_robot_conditions(scene, 5, conditions="model", identified=True)
+    assert late_free.model_error.identified and not late_free.observer.torque_delay
+    with pytest.raises(ScenarioError, match="identified must be true or false"):
+        real_robot_conditions(scene, 5, identified="yes")
+    # Tasks carry the option only when given: earlier campaigns keep their keys.
+    assert make_tasks(2, 0)[0]["conditions"] == {}
+
+
 def test_real_robot_conditions_apply_only_the_groups_named():
     """Each group alone changes only its own settings, with the same draws as
     when all are applied; noise needs samples, so it brings the sampled loop."""

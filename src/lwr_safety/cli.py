@@ -17,7 +17,8 @@
                         [--base SCENARIO] [--set FIELD=VALUE ...] [--force]
     lwr-safety campaign detection --runs N [--seed S] [--out DIR] [--force]
                        [--thresholds recommended|paper] [--model-error X]
-                       [--payload KG] [--collision-fraction F] [--workers W]
+                       [--payload KG] [--identified] [--collision-fraction F]
+                       [--workers W]
 
 SCENARIO is a shipped scenario's name (``lwr-safety list``) or a path to a
 YAML file: text with a folder separator or ending in ``.yaml``/``.yml`` is a
@@ -375,14 +376,18 @@ def _cmd_campaign_detection(args) -> int:
     from lwr_safety.campaigns.detection import (
         PAPER,
         RECOMMENDED,
+        RECOMMENDED_IDENTIFIED,
         detection_campaign,
         format_summary,
     )
 
+    recommended = RECOMMENDED_IDENTIFIED if args.identified else RECOMMENDED
     conditions = {
         "model_error": args.model_error,
         "payload_mass": args.payload,
-        "thresholds": PAPER if args.thresholds == "paper" else RECOMMENDED,
+        "thresholds": PAPER if args.thresholds == "paper" else recommended,
+        # Only when asked, so that the keys of earlier campaigns stay.
+        **({"identified": True} if args.identified else {}),
     }
     summary = detection_campaign(
         args.runs,
@@ -468,6 +473,13 @@ def _add_detection_parser(campaigns, common) -> None:
         default=0.0,
         metavar="KG",
         help="an unknown payload of up to KG at the flange (default none)",
+    )
+    p_det.add_argument(
+        "--identified",
+        action="store_true",
+        help="identify each robot's model from an excitation motion first and "
+        "align the observer with the torque delay; the recommended thresholds "
+        "are then those for an identified model",
     )
     _add_set_option(
         p_det,

@@ -133,6 +133,26 @@ gains of :func:`dynamic_gains` and the r_low that :func:`propose_r_low`
 gives from a calibration campaign of free runs (see the README); checked on
 campaigns with other seeds."""
 
+IDENTIFIED_MODEL_ERROR = 0.02
+"""The model error the thresholds assume once the model is identified
+(fraction): the identified model's torque error on a motion it was not
+identified from is about a tenth of that of a +-10 % model (see
+:mod:`lwr_safety.identification`); twice that, for margin."""
+
+RECOMMENDED_IDENTIFIED = {
+    "threshold": "dynamic",
+    # propose_r_low(rows, 1.5) on the 34 unsaturated free runs of
+    # lwr-safety campaign detection --runs 40 --seed 1000
+    # --collision-fraction 0 --identified
+    "r_low": [1.48, 1.73, 0.88, 1.26, 0.84, 0.59, 0.42],
+    **dynamic_gains(IDENTIFIED_MODEL_ERROR),
+}
+"""The recommended thresholds for a robot whose model is identified and
+whose observer is aligned with its torque interface's delay
+(``real_robot_conditions(..., identified=True)``): the gains of
+:func:`dynamic_gains` at :data:`IDENTIFIED_MODEL_ERROR` and the r_low of a
+calibration campaign (see the README)."""
+
 PAPER = {
     "threshold": "fixed",
     "r_low": PAPER_R_LOW,
@@ -255,6 +275,7 @@ def real_robot_conditions(
     payload_mass: float = 0.0,
     thresholds: dict | None = None,
     conditions=CONDITIONS,
+    identified: bool = False,
 ) -> Scenario:
     """``scenario`` under the campaign's real-robot conditions, seeded.
 
@@ -283,6 +304,12 @@ def real_robot_conditions(
             keep the scenario's own settings. The thresholds and the
             supervisor's detection without reaction always apply. The draws
             of each group do not depend on which others are applied.
+        identified: what a team deploying detection does first: the
+            robot's model is identified from an excitation motion
+            (``model_error.identified``, :mod:`lwr_safety.identification`),
+            and the observer integrates the torque the late actuators apply
+            (``observer.torque_delay``, the interface's one-sample delay
+            being known).
 
     Raises:
         ScenarioError: a bad value, naming it.
@@ -298,6 +325,11 @@ def real_robot_conditions(
             raise ScenarioError(
                 f"real_robot_conditions: {name} must be a number >= 0, got {value!r}"
             )
+    if not isinstance(identified, bool):
+        raise ScenarioError(
+            f"real_robot_conditions: identified must be true or false, got "
+            f"{identified!r}"
+        )
     chosen = condition_names(conditions)
     rng = np.random.default_rng([int(seed), 1])
     thresholds = RECOMMENDED if thresholds is None else thresholds
@@ -334,6 +366,9 @@ def real_robot_conditions(
         controller = dc.replace(controller, period=1e-3)
     if "friction" in chosen:
         observer = dc.replace(observer, friction=True)
+    if identified:
+        errors = dc.replace(errors, identified=True)
+        observer = dc.replace(observer, torque_delay=sensing.torque_delay)
     supervisor = dc.replace(
         scenario.supervisor,
         threshold=thresholds["threshold"],
@@ -872,7 +907,7 @@ def detection_campaign(
         collision_fraction: the share of collision runs.
         conditions: keyword arguments of :func:`real_robot_conditions`
             (``model_error``, ``torque_noise_fraction``, ``payload_mass``,
-            ``thresholds``).
+            ``thresholds``, ``identified``).
         overrides: ``FIELD=VALUE`` texts applied to every run's scenario
             after the real-robot conditions (e.g. ``observer.K_I=[...]`` or
             a threshold gain), so that a gain's effect can be measured.
@@ -936,6 +971,7 @@ def detection_campaign(
         "payload_mass": conditions.get("payload_mass", 0.0),
         "encoder_resolution": ENCODER_RESOLUTION_MOTOR_SIDE,
         "velocity_cutoff": VELOCITY_CUTOFF,
+        "identified": conditions.get("identified", False),
     }
     with atomic_folder(out, force=force) as tmp:
         write_campaign_csv(rows, tmp / "campaign.csv")
