@@ -722,6 +722,30 @@ def test_campaign_overrides_apply_to_every_run_after_the_conditions(tmp_path):
     assert maxima[0] != maxima[1]
 
 
+def test_identified_robot_leaves_a_smaller_free_motion_residual(tmp_path):
+    from lwr_safety.campaigns.detection import (
+        RECOMMENDED_IDENTIFIED,
+        detection_run,
+        make_tasks,
+    )
+
+    (plain,) = make_tasks(1, 4, collision_fraction=0.0)
+    known = dict(
+        plain,
+        conditions={"identified": True, "thresholds": RECOMMENDED_IDENTIFIED},
+    )
+    rows = [detection_run(t) for t in (plain, known)]
+    (tmp_path / "known.yaml").write_text(rows[1]["scenario_yaml"])
+    scene = load_scenario(str(tmp_path / "known.yaml"))
+    assert scene.model_error.identified and scene.observer.torque_delay
+    maxima = np.array(
+        [[row[f"free_residual_{j}"] for j in range(1, N + 1)] for row in rows]
+    )
+    # Same motion, same errors drawn; identified and aligned, the largest
+    # free-motion residual is less than half the erroneous model's.
+    assert maxima[1].max() < 0.5 * maxima[0].max(), maxima
+
+
 @pytest.mark.parametrize(
     "args, message",
     [
