@@ -518,6 +518,108 @@ def test_dynamic_threshold_acceleration_term_uses_the_velocity_difference():
     np.testing.assert_allclose(out, expected, rtol=1e-9)
 
 
+def _threshold_samples(system, velocities):
+    """The threshold output at each sample, then the update, as in the loop."""
+    context = system.CreateDefaultContext()
+    system.GetInputPort("actuation").FixValue(context, np.zeros(N))
+    out = []
+    for v in velocities:
+        system.GetInputPort("state").FixValue(context, np.r_[np.zeros(N), v])
+        out.append(system.get_output_port().Eval(context).copy())
+        update = system.EvalUniquePeriodicDiscreteUpdate(context)
+        context.get_mutable_discrete_state().SetFrom(update)
+    return np.array(out)
+
+
+def test_dynamic_threshold_lag_term_ignores_a_steady_acceleration_not_a_switch():
+    r_low, k_l, K_I = np.full(N, 0.5), np.linspace(0.05, 0.8, N), 100.0
+    system = DynamicThreshold(r_low, np.zeros(N), np.zeros(N), K_I, T, lag_gain=k_l)
+    qdd = np.linspace(-3, 3, N)
+    steps = 60
+    # From rest, qdd for 40 samples, then -qdd.
+    accelerations = [qdd if k < 40 else -qdd for k in range(1, steps)]
+    velocities = np.cumsum([np.zeros(N)] + [a * T for a in accelerations], axis=0)
+    out = _threshold_samples(system, velocities)
+    decay = np.exp(-K_I * T)
+    # F[qdd] before sample k (k >= 1) is (1 - decay^(k-1)) qdd: the term is
+    # k_l decay^(k-1) |qdd| while the acceleration holds...
+    for k in (1, 5, 39):
+        np.testing.assert_allclose(
+            out[k], r_low + k_l * decay ** (k - 1) * np.abs(qdd), rtol=1e-9
+        )
+    # ...and nearly 2 k_l |qdd| when it switches sign.
+    switch = 1 - decay**39
+    np.testing.assert_allclose(
+        out[40], r_low + k_l * (1 + switch) * np.abs(qdd), rtol=1e-9
+    )
+
+
+def test_dynamic_threshold_reversal_term_is_filtered_where_the_velocity_turns():
+    r_low, K_I, v_eps = np.full(N, 0.5), 100.0, 0.01
+    k_c = np.linspace(0.2, 1.5, N)
+    system = DynamicThreshold(
+        r_low,
+        np.zeros(N),
+        np.zeros(N),
+        K_I,
+        T,
+        reversal_gain=k_c,
+        reversal_velocity=v_eps,
+    )
+    qdd = 5.0
+    velocities = [np.full(N, -0.05 + qdd * T * k) for k in range(25)]
+    out = _threshold_samples(system, velocities)
+    decay, y, previous = np.exp(-K_I * T), np.zeros(N), np.zeros(N)
+    for k, v in enumerate(velocities):
+        np.testing.assert_allclose(out[k], r_low + y, rtol=1e-12, atol=1e-15)
+        a = (v - previous) / T
+        y = decay * y + (1 - decay) * k_c * np.abs(a) / np.cosh(v / v_eps) ** 2
+        previous = v
+    # Far from the reversal (k = 1: |qd| = 0.045 rad/s) the term is
+    # negligible; the filtered term peaks once |qd| has grown past v_eps
+    # again, a few samples after qd crosses 0 (k = 10).
+    peak = int(np.argmax(out[:, -1]))
+    assert 10 < peak <= 14
+    assert out[peak, -1] - r_low[-1] > 100 * (out[2, -1] - r_low[-1])
+
+
+def test_lag_gains_are_the_late_velocitys_bounds():
+    from lwr_safety.campaigns.detection import (
+        dynamic_gains,
+        largest_joint_inertias,
+        velocity_lag,
+    )
+    from lwr_safety.scenario import JUBIEN_COULOMB, REFLECTED_INERTIA
+
+    lag = 0.5e-3 + 1 / (2 * np.pi * 200.0)
+    assert velocity_lag(1e-3, 200.0) == pytest.approx(lag)
+    plain = dynamic_gains(0.02, K_I=200.0)
+    gains = dynamic_gains(0.02, K_I=200.0, lag_terms=True, friction_velocity=0.02)
+    assert "threshold_lag_gain" not in plain
+    np.testing.assert_allclose(
+        plain["threshold_acceleration_gain"],
+        (0.02 + 200.0 * lag) * np.asarray(REFLECTED_INERTIA),
+    )
+    np.testing.assert_allclose(
+        gains["threshold_acceleration_gain"], 0.02 * np.asarray(REFLECTED_INERTIA)
+    )
+    np.testing.assert_allclose(
+        gains["threshold_reversal_gain"], np.asarray(JUBIEN_COULOMB) * lag / 0.02
+    )
+    largest = np.asarray(largest_joint_inertias())
+    np.testing.assert_allclose(gains["threshold_lag_gain"], 200.0 * lag * largest)
+    # The largest M_ii bounds the mass matrix's diagonal over the joint ranges
+    # (sampled: within 2 %), and is at least the rotor's own inertia.
+    plant = make_arm_plant()
+    context = plant.CreateDefaultContext()
+    rng = np.random.default_rng(11)
+    low, high = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
+    for _ in range(200):
+        plant.SetPositions(context, rng.uniform(low, high))
+        assert np.all(np.diag(plant.CalcMassMatrix(context)) <= 1.02 * largest)
+    assert np.all(largest > np.asarray(REFLECTED_INERTIA))
+
+
 # ------------------------------------------------------------ the campaign
 
 
@@ -730,10 +832,9 @@ def test_identified_robot_leaves_a_smaller_free_motion_residual(tmp_path):
     )
 
     (plain,) = make_tasks(1, 4, collision_fraction=0.0)
-    known = dict(
-        plain,
-        conditions={"identified": True, "thresholds": RECOMMENDED_IDENTIFIED},
-    )
+    # The observer's gain as in the plain run: the model's effect alone.
+    thresholds = {k: v for k, v in RECOMMENDED_IDENTIFIED.items() if k != "K_I"}
+    known = dict(plain, conditions={"identified": True, "thresholds": thresholds})
     rows = [detection_run(t) for t in (plain, known)]
     (tmp_path / "known.yaml").write_text(rows[1]["scenario_yaml"])
     scene = load_scenario(str(tmp_path / "known.yaml"))

@@ -331,6 +331,9 @@ def build_diagram(scenario: Scenario, meshcat=None) -> tuple[Diagram, DiagramPar
                 scenario.observer.K_I,
                 sup_config.period,
                 acceleration_gain=sup_config.threshold_acceleration_gain,
+                reversal_gain=sup_config.threshold_reversal_gain,
+                reversal_velocity=scenario.model_error.friction_velocity,
+                lag_gain=sup_config.threshold_lag_gain,
             ),
         )
         builder.Connect(measured, threshold.GetInputPort("state"))

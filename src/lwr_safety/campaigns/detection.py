@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses as dc
+import functools
 import json
 import math
 import shutil
@@ -52,6 +53,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from lwr_safety.metrics import ABORT_AFTER_IMPACT, IMPACT_FORCE_THRESHOLD
+from lwr_safety.plant import RobotConfig
 from lwr_safety.scenario import (
     ENCODER_RESOLUTION_MOTOR_SIDE,
     NUM_JOINTS,
@@ -89,36 +91,84 @@ VELOCITY_CUTOFF = 200.0
 """Default cut-off of the differentiated velocity's low-pass (Hz)."""
 
 
+def velocity_lag(period: float = 1e-3, velocity_cutoff: float = VELOCITY_CUTOFF):
+    """How late the differentiated velocity is (s).
+
+    Half a period for the backward difference plus the low-pass's time
+    constant.
+    """
+    return period / 2 + 1.0 / (2.0 * math.pi * velocity_cutoff)
+
+
+@functools.lru_cache(maxsize=1)
+def largest_joint_inertias(samples: int = 500) -> tuple[float, ...]:
+    """The largest M_ii(q) over the joint ranges (kg m^2), rotors included.
+
+    The arm model's, over ``samples`` seeded poses uniform in its joint
+    limits.
+    """
+    from lwr_safety.plant import make_arm_plant
+
+    plant = make_arm_plant(RobotConfig())
+    context = plant.CreateDefaultContext()
+    rng = np.random.default_rng(0)
+    low, high = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
+    largest = np.zeros(plant.num_velocities())
+    for _ in range(samples):
+        plant.SetPositions(context, rng.uniform(low, high))
+        largest = np.maximum(largest, np.diag(plant.CalcMassMatrix(context)))
+    return tuple(float(m) for m in largest)
+
+
 def dynamic_gains(
     model_error: float = MODEL_ERROR,
     K_I: float = 100.0,
     period: float = 1e-3,
     velocity_cutoff: float = VELOCITY_CUTOFF,
+    lag_terms: bool = False,
+    friction_velocity: float = 0.01,
 ) -> dict:
     """The dynamic threshold's gains for a model error of +-``model_error``.
 
     - k_v = x F_V: the error of the observer's viscous friction;
     - k_a = (x + K_I lag) B: the error of the reflected inertias B, and the
-      momentum error of a velocity measured ``lag`` late (half a period for
-      the backward difference plus the low-pass's time constant), which
-      the residual's gain K_I turns into a torque;
+      momentum error of a velocity measured ``lag`` late
+      (:func:`velocity_lag`), which the residual's gain K_I turns into a
+      torque;
     - k_tau = 0.3 x: the masses' error on the torque that holds the arm
       (the links' independent errors partly cancel in g; 0.3 is what free
       runs needed).
 
-    Returns:
-        The three gain lists, by scenario field name.
-    """
-    from lwr_safety.scenario import JUBIEN_VISCOUS, REFLECTED_INERTIA
+    With ``lag_terms`` the late velocity is bounded by the terms made for
+    it instead (see :class:`~lwr_safety.systems.dynamic_threshold.
+    DynamicThreshold`): k_a = x B, the friction model's error where its
+    Coulomb term turns, k_c = F_S lag / v_eps, and the momentum's, k_l =
+    K_I lag max M_ii (:func:`largest_joint_inertias`), on the fast part of
+    the acceleration.
 
-    lag = period / 2 + 1.0 / (2.0 * math.pi * velocity_cutoff)
-    return {
+    Returns:
+        The gain lists, by scenario field name (with ``lag_terms``, also
+        ``threshold_reversal_gain`` and ``threshold_lag_gain``).
+    """
+    from lwr_safety.scenario import JUBIEN_COULOMB, JUBIEN_VISCOUS, REFLECTED_INERTIA
+
+    lag = velocity_lag(period, velocity_cutoff)
+    gains = {
         "threshold_velocity_gain": [model_error * f for f in JUBIEN_VISCOUS],
         "threshold_acceleration_gain": [
             (model_error + K_I * lag) * b for b in REFLECTED_INERTIA
         ],
         "threshold_torque_gain": [0.3 * model_error] * NUM_JOINTS,
     }
+    if lag_terms:
+        gains["threshold_acceleration_gain"] = [
+            model_error * b for b in REFLECTED_INERTIA
+        ]
+        gains["threshold_reversal_gain"] = [
+            f * lag / friction_velocity for f in JUBIEN_COULOMB
+        ]
+        gains["threshold_lag_gain"] = [K_I * lag * m for m in largest_joint_inertias()]
+    return gains
 
 
 RECOMMENDED = {
@@ -139,19 +189,38 @@ IDENTIFIED_MODEL_ERROR = 0.02
 identified from is about a tenth of that of a +-10 % model (see
 :mod:`lwr_safety.identification`); twice that, for margin."""
 
+IDENTIFIED_K_I = 200.0
+"""The observer's gain for an identified robot (1/s): with the model's error
+gone, a faster residual's noise is affordable."""
+
 RECOMMENDED_IDENTIFIED = {
     "threshold": "dynamic",
-    # propose_r_low(rows, 1.5) on the 34 unsaturated free runs of
+    # propose_r_low(rows, 1.5) on the unsaturated free runs of
     # lwr-safety campaign detection --runs 40 --seed 1000
     # --collision-fraction 0 --identified
-    "r_low": [1.48, 1.73, 0.88, 1.26, 0.84, 0.59, 0.42],
-    **dynamic_gains(IDENTIFIED_MODEL_ERROR),
+    "r_low": [1.75, 2.47, 1.48, 1.12, 0.79, 0.46, 0.34],
+    **dynamic_gains(IDENTIFIED_MODEL_ERROR, K_I=IDENTIFIED_K_I, lag_terms=True),
+    "K_I": [IDENTIFIED_K_I] * NUM_JOINTS,
 }
-"""The recommended thresholds for a robot whose model is identified and
-whose observer is aligned with its torque interface's delay
-(``real_robot_conditions(..., identified=True)``): the gains of
-:func:`dynamic_gains` at :data:`IDENTIFIED_MODEL_ERROR` and the r_low of a
-calibration campaign (see the README)."""
+"""The recommended detection settings for a robot whose model is identified
+and whose observer is aligned with its torque interface's delay
+(``real_robot_conditions(..., identified=True)``): the observer's gain
+:data:`IDENTIFIED_K_I` (key ``K_I``), the gains of :func:`dynamic_gains` at
+:data:`IDENTIFIED_MODEL_ERROR` with the late velocity's own terms, and the
+r_low of a calibration campaign (see the README)."""
+
+THRESHOLD_FIELDS = (
+    "threshold",
+    "r_low",
+    "threshold_velocity_gain",
+    "threshold_acceleration_gain",
+    "threshold_torque_gain",
+    "threshold_reversal_gain",
+    "threshold_lag_gain",
+)
+"""The supervisor's fields that a thresholds dict (:data:`RECOMMENDED`) may
+set; the last two are optional (zero when absent). A dict may also hold
+``K_I``, the observer's gain it was made for."""
 
 PAPER = {
     "threshold": "fixed",
@@ -361,6 +430,8 @@ def real_robot_conditions(
     if "friction" in chosen:
         errors = dc.replace(errors, friction=True, friction_error=model_error)
     observer, controller = scenario.observer, scenario.controller
+    if "K_I" in thresholds:
+        observer = dc.replace(observer, K_I=[float(k) for k in thresholds["K_I"]])
     if "sampling" in chosen:
         observer = dc.replace(observer, period=1e-3)
         controller = dc.replace(controller, period=1e-3)
@@ -376,6 +447,12 @@ def real_robot_conditions(
         threshold_velocity_gain=list(thresholds["threshold_velocity_gain"]),
         threshold_acceleration_gain=list(thresholds["threshold_acceleration_gain"]),
         threshold_torque_gain=list(thresholds["threshold_torque_gain"]),
+        threshold_reversal_gain=list(
+            thresholds.get("threshold_reversal_gain", [0.0] * NUM_JOINTS)
+        ),
+        threshold_lag_gain=list(
+            thresholds.get("threshold_lag_gain", [0.0] * NUM_JOINTS)
+        ),
         react=False,
         r_relax=None,
         r_abort=None,
@@ -957,8 +1034,9 @@ def detection_campaign(
         summary["proposed_r_low"] = None  # no unsaturated free run
     # What the runs used: the conditions' thresholds after the overrides.
     summary["campaign"]["thresholds"] = {
-        key: getattr(checked.supervisor, key) for key in RECOMMENDED
+        key: getattr(checked.supervisor, key) for key in THRESHOLD_FIELDS
     }
+    summary["campaign"]["K_I"] = list(checked.observer.K_I)
     summary["seed"] = seed
     # Applied after the conditions and the thresholds above: what a run
     # used is in its scenarios/run_NNNN.yaml.

@@ -68,6 +68,19 @@ class SupervisorConfig:
     threshold_torque_gain: list[float] = field(
         [0.0] * 7, length=PER_JOINT, nonnegative=True
     )
+    # Dynamic threshold: gain on sech^2(qd_i / v_eps) |qdd_i| (Nm s^2/rad),
+    # 7 values, v_eps = model_error.friction_velocity: the observer's
+    # friction model at a late velocity where its Coulomb term turns,
+    # F_S lag / v_eps.
+    threshold_reversal_gain: list[float] = field(
+        [0.0] * 7, length=PER_JOINT, nonnegative=True
+    )
+    # Dynamic threshold: gain on the fast part of the acceleration,
+    # |qdd_i - F[qdd_i]| (kg m^2), 7 values, added unfiltered: the momentum
+    # error of a late velocity, about K_I lag max M_ii.
+    threshold_lag_gain: list[float] = field(
+        [0.0] * 7, length=PER_JOINT, nonnegative=True
+    )
     # Whether the controller reacts. False = detect only: the supervisor
     # records its modes (transitions, CD) but its mode output stays NOMINAL,
     # so that the motion, and the residual, are those of the free task (what

@@ -18,7 +18,7 @@ def threshold_bound(
 
 
 class DynamicThreshold(LeafSystem):
-    r"""r_thr = r_low + F[k_v |qd| + k_a |qdd| + k_tau |tau|], per joint, sampled.
+    r"""r_thr = r_low + F[bound] + k_l |qdd - F[qdd]|, per joint, sampled.
 
     In the spirit of De Luca and Mattone's thresholds for residual-based
     fault detection (ICRA 2004): with model error, the residual r of eq. (7)
@@ -30,18 +30,37 @@ class DynamicThreshold(LeafSystem):
     times, then, F having a positive impulse response, |F[Delta_i]| <=
     F[b_i]: a threshold of r_low plus this filtered bound is crossed by the
     collision torque only. r_low keeps what the bound does not cover
-    (noise, Coulomb friction, delays). The acceleration is the backward
-    difference of the measured velocity over one period (the robot measures
-    no acceleration); a context's default state is a robot at rest.
+    (noise, delays). The acceleration is the backward difference of the
+    measured velocity over one period (the robot measures no acceleration);
+    a context's default state is a robot at rest.
+
+    Two terms bound what a velocity measured ``lag`` late does to r:
+
+    - through the friction model f(qd) = F_V qd + F_S tanh(qd / v_eps) that
+      the observer evaluates at the late velocity, an error of about
+      F_S lag |qdd| / v_eps sech^2(qd / v_eps) where the Coulomb term turns
+      (a velocity reversal, a start from rest): the gain k_c = F_S lag /
+      v_eps on sech^2(qd_i / v_eps) |qdd_i|, added to b_i;
+    - through the momentum p = M qd of eq. (7): an error M lag qdd in p
+      enters r as K_I lag times the fast part of M qdd, (M qdd) - F[M qdd],
+      at once, not filtered: the gain k_l (about K_I lag max M_ii) on
+      |qdd - F[qdd]|, added to r_thr directly. A steady acceleration adds
+      nothing; a torque that switches sign adds the change of qdd.
 
     A discrete system of period T (the supervisor's): the filter is the
     exact discretization of F for inputs held over each period,
 
     .. math::
-        y_{k+1} = e^{-K_I T} y_k + (1 - e^{-K_I T})
-                  \left(k_v |\dot q_k| + k_a \left|\frac{\dot q_k -
-                  \dot q_{k-1}}{T}\right| + k_\tau |\tau_k|\right),\quad
-        r_{thr,k} = r_{low} + y_k.
+        y_{k+1} = e^{-K_I T} y_k + (1 - e^{-K_I T}) b_k,\quad
+        a_{k+1} = e^{-K_I T} a_k + (1 - e^{-K_I T}) \ddot q_k,\\
+        b_k = k_v |\dot q_k| + \left(k_a + k_c\,\mathrm{sech}^2
+              \frac{\dot q_k}{v_\epsilon}\right) |\ddot q_k|
+              + k_\tau |\tau_k|,\quad
+        \ddot q_k = \frac{\dot q_k - \dot q_{k-1}}{T},\\
+        r_{thr,k} = r_{low} + y_k + k_l |\ddot q_k - a_k|.
+
+    With k_l > 0 the threshold output reads the ``state`` input (the
+    current sample's acceleration).
 
     .. pydrake_system::
 
@@ -61,9 +80,13 @@ class DynamicThreshold(LeafSystem):
         r_low: the constant part (Nm), n values > 0.
         velocity_gain: k_v (Nm s/rad), n values >= 0.
         torque_gain: k_tau (dimensionless), n values >= 0.
-        acceleration_gain: k_a (kg m^2), n values >= 0; None for zeros.
         K_I: the observer's gain (1/s), scalar or n values > 0.
         period: T (s), > 0.
+        acceleration_gain: k_a (kg m^2), n values >= 0; None for zeros.
+        reversal_gain: k_c (Nm s^2/rad), n values >= 0; None for zeros.
+        reversal_velocity: v_eps (rad/s), > 0: the friction model's
+            smoothing speed.
+        lag_gain: k_l (kg m^2), n values >= 0; None for zeros.
 
     Raises:
         ValueError: values of the wrong sign or length.
@@ -77,16 +100,27 @@ class DynamicThreshold(LeafSystem):
         K_I,
         period: float,
         acceleration_gain=None,
+        reversal_gain=None,
+        reversal_velocity: float = 0.01,
+        lag_gain=None,
     ):
         super().__init__()
         r_low = np.asarray(r_low, dtype=float).reshape(-1)
         n = r_low.size
-        if acceleration_gain is None:
-            acceleration_gain = np.zeros(n)
+        optional = {
+            "acceleration_gain": acceleration_gain,
+            "reversal_gain": reversal_gain,
+            "lag_gain": lag_gain,
+        }
         values = {
             "velocity_gain": np.asarray(velocity_gain, dtype=float).reshape(-1),
-            "acceleration_gain": np.asarray(acceleration_gain, dtype=float).reshape(-1),
             "torque_gain": np.asarray(torque_gain, dtype=float).reshape(-1),
+            **{
+                name: np.zeros(n)
+                if value is None
+                else np.asarray(value, dtype=float).reshape(-1)
+                for name, value in optional.items()
+            },
             "K_I": np.broadcast_to(np.asarray(K_I, dtype=float), (n,)).copy(),
         }
         for name, value in values.items():
@@ -102,27 +136,36 @@ class DynamicThreshold(LeafSystem):
             raise ValueError("DynamicThreshold: r_low and K_I must be > 0")
         if not (np.isfinite(period) and period > 0):
             raise ValueError(f"DynamicThreshold: period must be > 0, got {period}")
+        if not (np.isfinite(reversal_velocity) and reversal_velocity > 0):
+            raise ValueError(
+                "DynamicThreshold: reversal_velocity must be > 0, got "
+                f"{reversal_velocity}"
+            )
         self._n = n
         self._r_low = r_low
         self._k_v = values["velocity_gain"]
         self._k_a = values["acceleration_gain"]
         self._k_tau = values["torque_gain"]
+        self._k_c = values["reversal_gain"]
+        self._k_l = values["lag_gain"]
+        self._v_eps = float(reversal_velocity)
         self._period = float(period)
         self._decay = np.exp(-values["K_I"] * period)
         self._state = self.DeclareVectorInputPort("state", 2 * n)
         self._actuation = self.DeclareVectorInputPort("actuation", n)
-        # [y (n), the previous sample's velocity (n)].
-        self.DeclareDiscreteState(2 * n)
+        # [y (n), the previous sample's velocity (n), F[qdd] (n)].
+        self.DeclareDiscreteState(3 * n)
         self.DeclarePeriodicDiscreteUpdateEvent(
             period_sec=period, offset_sec=0.0, update=self._update
         )
+        prerequisites = {self.xd_ticket()}
+        if np.any(self._k_l > 0):
+            prerequisites.add(self.input_port_ticket(self._state.get_index()))
         self._threshold = self.DeclareVectorOutputPort(
             "threshold",
             BasicVector(n),
-            lambda context, out: out.SetFromVector(
-                self._r_low + context.get_discrete_state(0).get_value()[:n]
-            ),
-            prerequisites_of_calc={self.xd_ticket()},
+            self._calc_threshold,
+            prerequisites_of_calc=prerequisites,
         )
 
     def get_state_input_port(self):
@@ -137,18 +180,33 @@ class DynamicThreshold(LeafSystem):
         """The ``threshold`` output port (n; Nm)."""
         return self._threshold
 
+    def _calc_threshold(self, context, output) -> None:
+        n = self._n
+        z = context.get_discrete_state(0).get_value()
+        threshold = self._r_low + z[:n]
+        if np.any(self._k_l > 0):
+            qdd = (self._state.Eval(context)[n:] - z[n : 2 * n]) / self._period
+            threshold = threshold + self._k_l * np.abs(qdd - z[2 * n :])
+        output.SetFromVector(threshold)
+
     def _update(self, context, discrete_state) -> None:
         n = self._n
         z = context.get_discrete_state(0).get_value()
         v = self._state.Eval(context)[n:]
+        qdd = (v - z[n : 2 * n]) / self._period
         bound = threshold_bound(
-            v,
-            (v - z[n:]) / self._period,
-            self._actuation.Eval(context),
-            self._k_v,
-            self._k_a,
-            self._k_tau,
+            v, qdd, self._actuation.Eval(context), self._k_v, self._k_a, self._k_tau
         )
+        if np.any(self._k_c > 0):
+            sech2 = 1.0 - np.tanh(v / self._v_eps) ** 2
+            bound = bound + self._k_c * sech2 * np.abs(qdd)
+        gain = 1.0 - self._decay
         discrete_state.get_mutable_vector(0).SetFromVector(
-            np.concatenate([self._decay * z[:n] + (1.0 - self._decay) * bound, v])
+            np.concatenate(
+                [
+                    self._decay * z[:n] + gain * bound,
+                    v,
+                    self._decay * z[2 * n :] + gain * qdd,
+                ]
+            )
         )
