@@ -57,7 +57,7 @@ def test_task_key_is_the_hash_of_the_canonical_task():
     scenario = load_scenario("no_relaxation")
     # The YAML the scenario had before estimator.dynamic_threshold and
     # lag_window existed: at their defaults the fields are left out, so
-    # older study folders resume.
+    # older study folders resume. The same for later fields below.
     text = scenario_to_yaml(scenario)
     older = text.replace("  dynamic_threshold: false\n", "")
     older = older.replace("  lag_window: 1\n", "")
@@ -67,6 +67,11 @@ def test_task_key_is_the_hash_of_the_canonical_task():
     observer_end = "  friction: false\n  torque_delay: false\ncontroller:"
     assert observer_end in older
     older = older.replace(observer_end, "  friction: false\ncontroller:")
+    # And before the supervisor's threshold_reversal_gain and threshold_lag_gain.
+    zeros = "[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]"
+    late_terms = f"  threshold_reversal_gain: {zeros}\n  threshold_lag_gain: {zeros}\n"
+    assert late_terms in older
+    older = older.replace(late_terms, "")
     assert len(older) < len(text.replace("  dynamic_threshold: false\n", ""))
     digest = hashlib.sha256(older.encode()).hexdigest()[:16]
     assert task_key(scenario) == digest == task_key(load_scenario("no_relaxation"))
@@ -79,6 +84,7 @@ def test_task_key_is_the_hash_of_the_canonical_task():
         .replace("  lag_window: 1\n", "")
         .replace("  identified: false\n", "")
         .replace(observer_end, "  friction: false\ncontroller:")
+        .replace(late_terms, "")
     )
     assert task_key(dynamic) == hashlib.sha256(dynamic_text.encode()).hexdigest()[:16]
     changed = apply_overrides(scenario, ["supervisor.r_relax=3"])
