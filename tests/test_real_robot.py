@@ -554,33 +554,58 @@ def test_dynamic_threshold_lag_term_ignores_a_steady_acceleration_not_a_switch()
     )
 
 
+def test_coulomb_turn_bounds_the_friction_models_error_for_any_smaller_error():
+    from lwr_safety.systems.dynamic_threshold import coulomb_turn
+
+    rng = np.random.default_rng(3)
+    speed = rng.uniform(-0.05, 0.05, 2000)
+    bound = rng.uniform(0, 0.02, 2000)
+    error = bound * rng.uniform(-1, 1, 2000)
+    turn = coulomb_turn(speed, bound, 0.01)
+    change = np.abs(np.tanh((speed + error) / 0.01) - np.tanh(speed / 0.01))
+    assert np.all(change <= turn + 1e-15)
+    # Reached at the ends of the interval, at most 2, nothing far from 0.
+    np.testing.assert_allclose(coulomb_turn(0.0, 1.0, 0.01), np.tanh(100.0))
+    assert coulomb_turn(-0.005, 0.02, 0.01) > 1.0
+    assert coulomb_turn(1.0, 0.01, 0.01) < 1e-12
+
+
 def test_dynamic_threshold_reversal_term_is_filtered_where_the_velocity_turns():
+    from lwr_safety.systems.dynamic_threshold import coulomb_turn
+
     r_low, K_I, v_eps = np.full(N, 0.5), 100.0, 0.01
-    k_c = np.linspace(0.2, 1.5, N)
+    coulomb, lag, error = np.linspace(0.2, 1.5, N) * 8, 1.3e-3, 2.4e-3
     system = DynamicThreshold(
         r_low,
         np.zeros(N),
         np.zeros(N),
         K_I,
         T,
-        reversal_gain=k_c,
+        reversal_gain=coulomb,
         reversal_velocity=v_eps,
+        velocity_lag=lag,
+        velocity_error=error,
     )
     qdd = 5.0
-    velocities = [np.full(N, -0.05 + qdd * T * k) for k in range(25)]
+    # 40 samples at -0.05 rad/s (the first, from the default rest, is a
+    # jump), then a steady acceleration through 0 at sample 50.
+    velocities = [np.full(N, -0.05)] * 40 + [
+        np.full(N, -0.05 + qdd * T * k) for k in range(1, 25)
+    ]
     out = _threshold_samples(system, velocities)
     decay, y, previous = np.exp(-K_I * T), np.zeros(N), np.zeros(N)
     for k, v in enumerate(velocities):
         np.testing.assert_allclose(out[k], r_low + y, rtol=1e-12, atol=1e-15)
         a = (v - previous) / T
-        y = decay * y + (1 - decay) * k_c * np.abs(a) / np.cosh(v / v_eps) ** 2
+        y = decay * y + (1 - decay) * coulomb * coulomb_turn(
+            v, lag * np.abs(a) + error, v_eps
+        )
         previous = v
-    # Far from the reversal (k = 1: |qd| = 0.045 rad/s) the term is
-    # negligible; the filtered term peaks once |qd| has grown past v_eps
-    # again, a few samples after qd crosses 0 (k = 10).
-    peak = int(np.argmax(out[:, -1]))
-    assert 10 < peak <= 14
-    assert out[peak, -1] - r_low[-1] > 100 * (out[2, -1] - r_low[-1])
+    # Far from the reversal the term is small; the filtered term peaks once
+    # |qd| has grown past v_eps again, a few samples after qd crosses 0.
+    peak = int(np.argmax(out[30:, -1])) + 30
+    assert 50 < peak <= 54
+    assert out[peak, -1] - r_low[-1] > 20 * (out[40, -1] - r_low[-1])
 
 
 def test_lag_gains_are_the_late_velocitys_bounds():
@@ -594,7 +619,7 @@ def test_lag_gains_are_the_late_velocitys_bounds():
     lag = 0.5e-3 + 1 / (2 * np.pi * 200.0)
     assert velocity_lag(1e-3, 200.0) == pytest.approx(lag)
     plain = dynamic_gains(0.02, K_I=200.0)
-    gains = dynamic_gains(0.02, K_I=200.0, lag_terms=True, friction_velocity=0.02)
+    gains = dynamic_gains(0.02, K_I=200.0, lag_terms=True)
     assert "threshold_lag_gain" not in plain
     np.testing.assert_allclose(
         plain["threshold_acceleration_gain"],
@@ -604,7 +629,7 @@ def test_lag_gains_are_the_late_velocitys_bounds():
         gains["threshold_acceleration_gain"], 0.02 * np.asarray(REFLECTED_INERTIA)
     )
     np.testing.assert_allclose(
-        gains["threshold_reversal_gain"], np.asarray(JUBIEN_COULOMB) * lag / 0.02
+        gains["threshold_reversal_gain"], 1.02 * np.asarray(JUBIEN_COULOMB)
     )
     largest = np.asarray(largest_joint_inertias())
     np.testing.assert_allclose(gains["threshold_lag_gain"], 200.0 * lag * largest)

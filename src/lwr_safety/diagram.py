@@ -59,7 +59,7 @@ from lwr_safety.systems.contact_estimator import ContactEstimator, collision_sha
 from lwr_safety.systems.contact_monitor import ContactMonitor
 from lwr_safety.systems.dynamic_threshold import DynamicThreshold
 from lwr_safety.systems.joint_friction import JointFriction, friction_torque
-from lwr_safety.systems.joint_sensing import JointSensing
+from lwr_safety.systems.joint_sensing import JointSensing, velocity_error_bounds
 from lwr_safety.systems.momentum_observer import MomentumObserver
 from lwr_safety.systems.task_space_controller import TaskSpaceController
 
@@ -322,6 +322,10 @@ def build_diagram(scenario: Scenario, meshcat=None) -> tuple[Diagram, DiagramPar
     threshold = None
     sup_config = scenario.supervisor
     if sup_config.threshold == "dynamic":
+        # The measured velocity's lag and error, for the late velocity's terms.
+        velocity_lag, velocity_error = velocity_error_bounds(
+            sensing_config, scenario.controller.period or sup_config.period
+        )
         threshold = builder.AddNamedSystem(
             "dynamic_threshold",
             DynamicThreshold(
@@ -334,6 +338,8 @@ def build_diagram(scenario: Scenario, meshcat=None) -> tuple[Diagram, DiagramPar
                 reversal_gain=sup_config.threshold_reversal_gain,
                 reversal_velocity=scenario.model_error.friction_velocity,
                 lag_gain=sup_config.threshold_lag_gain,
+                velocity_lag=velocity_lag,
+                velocity_error=velocity_error,
             ),
         )
         builder.Connect(measured, threshold.GetInputPort("state"))

@@ -92,12 +92,13 @@ VELOCITY_CUTOFF = 200.0
 
 
 def velocity_lag(period: float = 1e-3, velocity_cutoff: float = VELOCITY_CUTOFF):
-    """How late the differentiated velocity is (s).
+    """How late the campaign's differentiated velocity is (s).
 
-    Half a period for the backward difference plus the low-pass's time
-    constant.
+    :func:`~lwr_safety.systems.joint_sensing.differentiated_velocity_lag`.
     """
-    return period / 2 + 1.0 / (2.0 * math.pi * velocity_cutoff)
+    from lwr_safety.systems.joint_sensing import differentiated_velocity_lag
+
+    return differentiated_velocity_lag(period, velocity_cutoff)
 
 
 @functools.lru_cache(maxsize=1)
@@ -126,7 +127,6 @@ def dynamic_gains(
     period: float = 1e-3,
     velocity_cutoff: float = VELOCITY_CUTOFF,
     lag_terms: bool = False,
-    friction_velocity: float = 0.01,
 ) -> dict:
     """The dynamic threshold's gains for a model error of +-``model_error``.
 
@@ -142,9 +142,9 @@ def dynamic_gains(
     With ``lag_terms`` the late velocity is bounded by the terms made for
     it instead (see :class:`~lwr_safety.systems.dynamic_threshold.
     DynamicThreshold`): k_a = x B, the friction model's error where its
-    Coulomb term turns, k_c = F_S lag / v_eps, and the momentum's, k_l =
-    K_I lag max M_ii (:func:`largest_joint_inertias`), on the fast part of
-    the acceleration.
+    Coulomb term turns, for F_S (1 + x), and the momentum's, k_l = K_I lag
+    max M_ii (:func:`largest_joint_inertias`), on the fast part of the
+    acceleration.
 
     Returns:
         The gain lists, by scenario field name (with ``lag_terms``, also
@@ -165,7 +165,7 @@ def dynamic_gains(
             model_error * b for b in REFLECTED_INERTIA
         ]
         gains["threshold_reversal_gain"] = [
-            f * lag / friction_velocity for f in JUBIEN_COULOMB
+            (1.0 + model_error) * f for f in JUBIEN_COULOMB
         ]
         gains["threshold_lag_gain"] = [K_I * lag * m for m in largest_joint_inertias()]
     return gains
@@ -198,7 +198,7 @@ RECOMMENDED_IDENTIFIED = {
     # propose_r_low(rows, 1.5) on the unsaturated free runs of
     # lwr-safety campaign detection --runs 40 --seed 1000
     # --collision-fraction 0 --identified
-    "r_low": [1.75, 2.47, 1.48, 1.12, 0.79, 0.46, 0.34],
+    "r_low": [2.63, 1.86, 1.28, 1.38, 0.42, 0.29, 0.29],
     **dynamic_gains(IDENTIFIED_MODEL_ERROR, K_I=IDENTIFIED_K_I, lag_terms=True),
     "K_I": [IDENTIFIED_K_I] * NUM_JOINTS,
 }

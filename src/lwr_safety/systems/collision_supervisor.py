@@ -68,10 +68,10 @@ class SupervisorConfig:
     threshold_torque_gain: list[float] = field(
         [0.0] * 7, length=PER_JOINT, nonnegative=True
     )
-    # Dynamic threshold: gain on sech^2(qd_i / v_eps) |qdd_i| (Nm s^2/rad),
-    # 7 values, v_eps = model_error.friction_velocity: the observer's
-    # friction model at a late velocity where its Coulomb term turns,
-    # F_S lag / v_eps.
+    # Dynamic threshold: the Coulomb friction F_S (Nm), 7 values, whose turn
+    # at a velocity reversal the bound covers: the observer's friction model
+    # (smoothed over model_error.friction_velocity) at a measured velocity
+    # off by the sensing's lag times |qdd| plus its quantization step.
     threshold_reversal_gain: list[float] = field(
         [0.0] * 7, length=PER_JOINT, nonnegative=True
     )

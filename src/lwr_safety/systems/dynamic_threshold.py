@@ -17,6 +17,21 @@ def threshold_bound(
     )
 
 
+def coulomb_turn(speed, uncertainty, smoothing) -> np.ndarray:
+    """The largest change of tanh(qd / v_eps) for qd off by up to Delta.
+
+    max(|tanh((qd + Delta) / v_eps) - tanh(qd / v_eps)|, |tanh((qd - Delta)
+    / v_eps) - tanh(qd / v_eps)|): times F_S, what a velocity error of up to
+    Delta does to a smoothed Coulomb friction; at most 2.
+    """
+    speed, uncertainty = np.asarray(speed), np.asarray(uncertainty)
+    at = np.tanh(speed / smoothing)
+    return np.maximum(
+        np.abs(np.tanh((speed + uncertainty) / smoothing) - at),
+        np.abs(np.tanh((speed - uncertainty) / smoothing) - at),
+    )
+
+
 class DynamicThreshold(LeafSystem):
     r"""r_thr = r_low + F[bound] + k_l |qdd - F[qdd]|, per joint, sampled.
 
@@ -34,13 +49,16 @@ class DynamicThreshold(LeafSystem):
     measured velocity over one period (the robot measures no acceleration);
     a context's default state is a robot at rest.
 
-    Two terms bound what a velocity measured ``lag`` late does to r:
+    Two terms bound what a velocity measured late and quantized does to r,
+    the measured velocity being off by up to Delta = lag |qdd| + e (its
+    ``velocity_lag`` and its other ``velocity_error``):
 
     - through the friction model f(qd) = F_V qd + F_S tanh(qd / v_eps) that
-      the observer evaluates at the late velocity, an error of about
-      F_S lag |qdd| / v_eps sech^2(qd / v_eps) where the Coulomb term turns
-      (a velocity reversal, a start from rest): the gain k_c = F_S lag /
-      v_eps on sech^2(qd_i / v_eps) |qdd_i|, added to b_i;
+      the observer evaluates at the measured velocity: where the Coulomb
+      term turns (a velocity reversal, a start from rest), an error of up
+      to F_S max(|tanh((qd + Delta) / v_eps) - tanh(qd / v_eps)|,
+      |tanh((qd - Delta) / v_eps) - tanh(qd / v_eps)|) (tanh being
+      monotonic), added to b_i with F_S the ``reversal_gain``;
     - through the momentum p = M qd of eq. (7): an error M lag qdd in p
       enters r as K_I lag times the fast part of M qdd, (M qdd) - F[M qdd],
       at once, not filtered: the gain k_l (about K_I lag max M_ii) on
@@ -53,9 +71,8 @@ class DynamicThreshold(LeafSystem):
     .. math::
         y_{k+1} = e^{-K_I T} y_k + (1 - e^{-K_I T}) b_k,\quad
         a_{k+1} = e^{-K_I T} a_k + (1 - e^{-K_I T}) \ddot q_k,\\
-        b_k = k_v |\dot q_k| + \left(k_a + k_c\,\mathrm{sech}^2
-              \frac{\dot q_k}{v_\epsilon}\right) |\ddot q_k|
-              + k_\tau |\tau_k|,\quad
+        b_k = k_v |\dot q_k| + k_a |\ddot q_k| + k_\tau |\tau_k|
+              + F_S\,c(\dot q_k, \Delta_k),\quad
         \ddot q_k = \frac{\dot q_k - \dot q_{k-1}}{T},\\
         r_{thr,k} = r_{low} + y_k + k_l |\ddot q_k - a_k|.
 
@@ -83,9 +100,13 @@ class DynamicThreshold(LeafSystem):
         K_I: the observer's gain (1/s), scalar or n values > 0.
         period: T (s), > 0.
         acceleration_gain: k_a (kg m^2), n values >= 0; None for zeros.
-        reversal_gain: k_c (Nm s^2/rad), n values >= 0; None for zeros.
+        reversal_gain: F_S (Nm), the Coulomb friction whose turn the bound
+            covers, n values >= 0; None for zeros.
         reversal_velocity: v_eps (rad/s), > 0: the friction model's
             smoothing speed.
+        velocity_lag: how late the measured velocity is (s), >= 0.
+        velocity_error: the measured velocity's other error (rad/s), >= 0,
+            e.g. a quantization step over the period.
         lag_gain: k_l (kg m^2), n values >= 0; None for zeros.
 
     Raises:
@@ -103,6 +124,8 @@ class DynamicThreshold(LeafSystem):
         reversal_gain=None,
         reversal_velocity: float = 0.01,
         lag_gain=None,
+        velocity_lag: float = 0.0,
+        velocity_error: float = 0.0,
     ):
         super().__init__()
         r_low = np.asarray(r_low, dtype=float).reshape(-1)
@@ -141,6 +164,12 @@ class DynamicThreshold(LeafSystem):
                 "DynamicThreshold: reversal_velocity must be > 0, got "
                 f"{reversal_velocity}"
             )
+        for name, value in (
+            ("velocity_lag", velocity_lag),
+            ("velocity_error", velocity_error),
+        ):
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"DynamicThreshold: {name} must be >= 0, got {value}")
         self._n = n
         self._r_low = r_low
         self._k_v = values["velocity_gain"]
@@ -149,6 +178,8 @@ class DynamicThreshold(LeafSystem):
         self._k_c = values["reversal_gain"]
         self._k_l = values["lag_gain"]
         self._v_eps = float(reversal_velocity)
+        self._velocity_lag = float(velocity_lag)
+        self._velocity_error = float(velocity_error)
         self._period = float(period)
         self._decay = np.exp(-values["K_I"] * period)
         self._state = self.DeclareVectorInputPort("state", 2 * n)
@@ -198,8 +229,11 @@ class DynamicThreshold(LeafSystem):
             v, qdd, self._actuation.Eval(context), self._k_v, self._k_a, self._k_tau
         )
         if np.any(self._k_c > 0):
-            sech2 = 1.0 - np.tanh(v / self._v_eps) ** 2
-            bound = bound + self._k_c * sech2 * np.abs(qdd)
+            bound = bound + self._k_c * coulomb_turn(
+                v,
+                self._velocity_lag * np.abs(qdd) + self._velocity_error,
+                self._v_eps,
+            )
         gain = 1.0 - self._decay
         discrete_state.get_mutable_vector(0).SetFromVector(
             np.concatenate(

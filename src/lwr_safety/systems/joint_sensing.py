@@ -72,6 +72,31 @@ class SensingConfig:
         return None
 
 
+def differentiated_velocity_lag(period: float, cutoff: float) -> float:
+    """How late a differentiated velocity is (s).
+
+    Half a period for the backward difference plus the first-order
+    low-pass's time constant 1 / (2 pi cutoff).
+    """
+    return period / 2 + 1.0 / (2.0 * math.pi * cutoff)
+
+
+def velocity_error_bounds(sensing: SensingConfig, period: float):
+    """(lag in s, other error in rad/s) of the velocity ``sensing`` measures.
+
+    Differentiated: :func:`differentiated_velocity_lag`, and one encoder
+    step over a period (the backward difference of two rounded positions is
+    off by at most that; the low-pass, of unit gain, keeps the bound). The
+    true velocity plus noise: no lag, three standard deviations.
+    """
+    if sensing.velocity == "differentiated":
+        return (
+            differentiated_velocity_lag(period, sensing.velocity_cutoff),
+            sensing.encoder_resolution / period,
+        )
+    return 0.0, 3.0 * sensing.velocity_noise
+
+
 def sensing_needs_samples(sensing: SensingConfig) -> bool:
     """Whether the sensing options need the sampled loop (noise, delay, differences)."""
     return sensing.sampled_option() is not None
