@@ -198,7 +198,7 @@ RECOMMENDED_IDENTIFIED = {
     # propose_r_low(rows, 1.5) on the unsaturated free runs of
     # lwr-safety campaign detection --runs 40 --seed 1000
     # --collision-fraction 0 --identified
-    "r_low": [2.63, 1.86, 1.28, 1.38, 0.42, 0.29, 0.29],
+    "r_low": [1.89, 1.84, 1.27, 1.28, 0.37, 0.19, 0.26],
     **dynamic_gains(IDENTIFIED_MODEL_ERROR, K_I=IDENTIFIED_K_I, lag_terms=True),
     "K_I": [IDENTIFIED_K_I] * NUM_JOINTS,
 }
