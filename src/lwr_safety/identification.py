@@ -373,6 +373,7 @@ def filtered_samples(
     period: float,
     friction_velocity: float,
     cutoff: float = FILTER_CUTOFF,
+    torque_delay: bool = False,
 ) -> dict:
     """The samples of ``data`` that identification fits, filtered.
 
@@ -383,16 +384,28 @@ def filtered_samples(
     filtered at :data:`SIGN_CUTOFF`) and filtered as the torques are, so
     that its step at a velocity reversal is smeared as theirs. One sample
     in :data:`DECIMATION` is kept, the filter's first and last 0.5 s
-    dropped.
+    dropped. With ``torque_delay`` (the actuators apply the torque one
+    sample late, as the robot knows) each recorded torque is paired with
+    the next sample's positions, those of the instant it acts at.
+
+    Args:
+        data: what :func:`excitation_data` gives (``q``, ``tau``).
+        period: the sampling period (s).
+        friction_velocity: v_eps of the Coulomb term (rad/s).
+        cutoff: the low-pass's cut-off (Hz).
+        torque_delay: whether the torque acts one sample after its record.
 
     Returns:
         ``q``, ``qd``, ``qdd``, ``tau`` and ``sign`` (the filtered Coulomb
         regressor), (N, n) each.
     """
-    q = zero_phase_lowpass(data["q"], cutoff, period)
+    positions, torques = data["q"], data["tau"]
+    if torque_delay:
+        positions, torques = positions[1:], torques[:-1]
+    q = zero_phase_lowpass(positions, cutoff, period)
     qd = np.gradient(q, period, axis=0)
     fast = np.gradient(
-        zero_phase_lowpass(data["q"], SIGN_CUTOFF, period), period, axis=0
+        zero_phase_lowpass(positions, SIGN_CUTOFF, period), period, axis=0
     )
     edge = int(round(0.5 / period))
     keep = slice(edge, len(q) - edge, DECIMATION)
@@ -400,7 +413,7 @@ def filtered_samples(
         "q": q[keep],
         "qd": qd[keep],
         "qdd": np.gradient(qd, period, axis=0)[keep],
-        "tau": zero_phase_lowpass(data["tau"], cutoff, period)[keep],
+        "tau": zero_phase_lowpass(torques, cutoff, period)[keep],
         "sign": zero_phase_lowpass(np.tanh(fast / friction_velocity), cutoff, period)[
             keep
         ],
@@ -667,7 +680,9 @@ def _identify_cached(key: str, scenario, prior_error: float) -> IdentifiedModel:
     noise = np.asarray(sensing.torque_noise, dtype=float)
     result = identify_parameters(
         model,
-        filtered_samples(data, period, config.friction_velocity),
+        filtered_samples(
+            data, period, config.friction_velocity, torque_delay=sensing.torque_delay
+        ),
         reflected_inertia=np.asarray(robot.reflected_inertia, dtype=float),
         viscous=viscous,
         coulomb=coulomb,

@@ -127,6 +127,7 @@ def dynamic_gains(
     period: float = 1e-3,
     velocity_cutoff: float = VELOCITY_CUTOFF,
     lag_terms: bool = False,
+    friction_spread: float = MODEL_ERROR,
 ) -> dict:
     """The dynamic threshold's gains for a model error of +-``model_error``.
 
@@ -142,9 +143,11 @@ def dynamic_gains(
     With ``lag_terms`` the late velocity is bounded by the terms made for
     it instead (see :class:`~lwr_safety.systems.dynamic_threshold.
     DynamicThreshold`): k_a = x B, the friction model's error where its
-    Coulomb term turns, for F_S (1 + x), and the momentum's, k_l = K_I lag
-    max M_ii (:func:`largest_joint_inertias`), on the fast part of the
-    acceleration.
+    Coulomb term turns, for a Coulomb friction of Jubien et al.'s F_S times
+    1 + ``friction_spread`` (that of any arm whose friction is off by up to
+    that: an identified observer models the arm's own), and the
+    momentum's, about K_I lag max M_ii (:func:`largest_joint_inertias`;
+    the diagonal of M only), on the fast part of the acceleration.
 
     Returns:
         The gain lists, by scenario field name (with ``lag_terms``, also
@@ -165,7 +168,7 @@ def dynamic_gains(
             model_error * b for b in REFLECTED_INERTIA
         ]
         gains["threshold_reversal_gain"] = [
-            (1.0 + model_error) * f for f in JUBIEN_COULOMB
+            (1.0 + friction_spread) * f for f in JUBIEN_COULOMB
         ]
         gains["threshold_lag_gain"] = [K_I * lag * m for m in largest_joint_inertias()]
     return gains
