@@ -188,8 +188,9 @@ def test_identification_recovers_the_simulated_arms_torques():
         assert ident.spatial_inertia(pi).IsPhysicallyValid()
 
 
-def test_identified_field_gives_the_robots_model():
+def test_identified_field_gives_the_robots_model_and_the_observers_friction():
     from lwr_safety.diagram import build_diagram
+    from lwr_safety.model_error import friction_coefficients, model_friction
 
     scenario = _real_robot(5)
     scenario = dc.replace(
@@ -200,6 +201,14 @@ def test_identified_field_gives_the_robots_model():
     )
     model = ident.identify(scenario)
     robot, text = robot_model(scenario)
+    # The reflected inertias and the links' parameters are the identified
+    # ones, not the erroneous model's.
+    prior, _ = robot_model(
+        dc.replace(
+            scenario, model_error=dc.replace(scenario.model_error, identified=False)
+        )
+    )
+    assert robot.reflected_inertia != prior.reflected_inertia
     np.testing.assert_allclose(robot.reflected_inertia, model.reflected_inertia)
     plant = make_arm_plant(robot, text)
     context = plant.CreateDefaultContext()
@@ -209,8 +218,35 @@ def test_identified_field_gives_the_robots_model():
             pi,
             atol=1e-12,
         )
-    diagram, parts = build_diagram(scenario)
-    assert diagram.num_input_ports() == 0 and parts.observer is not None
+    # The observer's friction model: identified, not Jubien's.
+    viscous, coulomb = model_friction(scenario)
+    np.testing.assert_array_equal(coulomb, model.coulomb)
+    assert not np.allclose(
+        coulomb, friction_coefficients(scenario.model_error, with_error=False)[1]
+    )
+    _, parts = build_diagram(scenario)
+    np.testing.assert_array_equal(parts.observer._friction.keywords["coulomb"], coulomb)
+
+
+@pytest.mark.parametrize("delay", [False, True])
+def test_identification_pairs_a_late_torque_with_its_instant(delay):
+    # Noise-free records, late actuators or not: the reflected inertias
+    # come out within 0.5 % (pairing a late torque with the positions of
+    # its record, not of its action, biases them by 1-2 %).
+    scenario = _real_robot(3)
+    scenario = dc.replace(
+        scenario,
+        sensing=dc.replace(
+            scenario.sensing,
+            encoder_resolution=0.0,
+            torque_noise=[0.0] * 7,
+            torque_delay=delay,
+        ),
+    )
+    model = ident.identify(scenario)
+    np.testing.assert_allclose(
+        model.reflected_inertia, RobotConfig().reflected_inertia, rtol=5e-3
+    )
 
 
 def test_simulated_arm_is_the_scenes_arm_with_its_payload():

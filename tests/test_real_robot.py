@@ -608,6 +608,42 @@ def test_dynamic_threshold_reversal_term_is_filtered_where_the_velocity_turns():
     assert out[peak, -1] - r_low[-1] > 20 * (out[40, -1] - r_low[-1])
 
 
+def test_the_diagrams_dynamic_threshold_has_the_scenarios_gains_and_bounds():
+    from lwr_safety.campaigns.detection import (
+        RECOMMENDED_IDENTIFIED,
+        real_robot_conditions,
+    )
+
+    scene = real_robot_conditions(
+        load_scenario("no_relaxation"), 2, thresholds=RECOMMENDED_IDENTIFIED
+    )
+    _, parts = build_diagram(scene)
+    sup = scene.supervisor
+    expected = DynamicThreshold(
+        sup.r_low,
+        sup.threshold_velocity_gain,
+        sup.threshold_torque_gain,
+        200.0,
+        1e-3,
+        acceleration_gain=sup.threshold_acceleration_gain,
+        reversal_gain=RECOMMENDED_IDENTIFIED["threshold_reversal_gain"],
+        reversal_velocity=0.01,
+        lag_gain=RECOMMENDED_IDENTIFIED["threshold_lag_gain"],
+        # The differentiated velocity at 1 kHz through 200 Hz: half a period
+        # and the low-pass's time constant late, off by an encoder step (2^14
+        # counts a motor turn through the 160:1 gear) over the period.
+        velocity_lag=0.5e-3 + 1 / (2 * np.pi * 200.0),
+        velocity_error=2 * np.pi / (2**14 * 160) / 1e-3,
+    )
+    rng = np.random.default_rng(5)
+    velocities = np.cumsum(rng.normal(0, 0.004, (40, N)), axis=0)
+    np.testing.assert_allclose(
+        _threshold_samples(parts.threshold, velocities),
+        _threshold_samples(expected, velocities),
+        rtol=1e-12,
+    )
+
+
 def test_lag_gains_are_the_late_velocitys_bounds():
     from lwr_safety.campaigns.detection import (
         dynamic_gains,

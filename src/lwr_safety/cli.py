@@ -386,7 +386,7 @@ def _cmd_campaign_detection(args) -> int:
         "model_error": args.model_error,
         "payload_mass": args.payload,
         "thresholds": PAPER if args.thresholds == "paper" else recommended,
-        # Only when asked, so that the keys of earlier campaigns stay.
+        # Only when asked: a campaign without it keeps its task keys.
         **({"identified": True} if args.identified else {}),
     }
     summary = detection_campaign(

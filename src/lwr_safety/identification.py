@@ -139,10 +139,20 @@ def spatial_inertia(parameters, check: bool = True) -> SpatialInertia:
 
 
 def inverse_dynamics(plant: MultibodyPlant, context, q, v, vdot) -> np.ndarray:
-    """Tau = M(q) vdot + C(q, v) v + g(q) (Nm), samples by rows (N, n).
+    """The torques tau = M(q) vdot + C(q, v) v + g(q) (Nm), by rows (N, n).
 
     Drake's inverse dynamics with the plant's force elements (gravity) on
     the right-hand side, so that tau is the actuation that produces vdot.
+
+    Args:
+        plant: a finalized plant.
+        context: its context (its parameters are used; the state is set).
+        q: positions (rad), (N, n).
+        v: velocities (rad/s), (N, n).
+        vdot: accelerations (rad/s^2), (N, n).
+
+    Returns:
+        tau (Nm), (N, n).
     """
     forces = MultibodyForces(plant)
     tau = np.empty((len(q), plant.num_velocities()))
@@ -205,6 +215,19 @@ def excitation_motion(
     period, the coefficients seeded, each joint scaled so that its excursion
     stays within ``amplitude`` and its speed within ``speed_fraction`` of
     its limit.
+
+    Args:
+        times: the sample times (s), N values.
+        velocity_limits: each joint's speed limit (rad/s), n values.
+        center: the pose moved about (rad), n values.
+        amplitude: the largest excursion from it (rad).
+        speed_fraction: the share of the speed limits used.
+        harmonics: the number of harmonics.
+        period: the series' period (s).
+        seed: the coefficients' seed.
+
+    Returns:
+        (q, qd, qdd), each (N, n), in rad, rad/s, rad/s^2.
     """
     t = np.asarray(times, dtype=float)[:, None]
     n = len(center)
@@ -251,7 +274,16 @@ def _filter(b, a, x):
 
 
 def zero_phase_lowpass(x, cutoff: float, period: float) -> np.ndarray:
-    """X (N, ...) through a 2nd-order Butterworth forwards then backwards."""
+    """The samples x (N, ...) through a 2nd-order Butterworth, both ways.
+
+    Forwards then backwards: no phase, the gain the filter's squared,
+    1 / (1 + (f / cutoff)^4) (with the bilinear transform's warping of f).
+
+    Args:
+        x: samples by rows.
+        cutoff: the cut-off frequency (Hz).
+        period: the sampling period (s).
+    """
     b, a = _butterworth2(cutoff, period)
     x = np.asarray(x, dtype=float)
     return _filter(b, a, _filter(b, a, x)[::-1])[::-1]
@@ -581,6 +613,15 @@ def identify_parameters(
             phi[4:] = valid
     identified = np.array([central_to_standard(phi)[0] for phi in central])
 
+    others = theta[K:]
+    if np.any(others < 0):
+        names = ("reflected inertia", "viscous friction", "Coulomb friction")
+        kind, joint = divmod(int(np.flatnonzero(others < 0)[0]), n)
+        raise IdentificationError(
+            f"{names[kind]} of joint {joint + 1} came out negative "
+            f"({others[kind * n + joint]:.3g}): the excitation does not show it"
+        )
+
     def rms(theta):
         error = (y - torques(theta)[0]).reshape(N, n)
         return np.sqrt(np.mean(error**2, axis=0))
@@ -623,6 +664,18 @@ def identify(scenario: Scenario, prior_error: float = PRIOR_ERROR) -> Identified
     robot's erroneous model (``model_error`` without ``identified``). The
     result is kept per scenario's arm, sensing and errors: runs that share
     them identify once.
+
+    Args:
+        scenario: the scenario whose arm and robot's model to identify.
+        prior_error: the prior's relative standard deviation (see
+            :func:`identify_parameters`).
+
+    Returns:
+        The identified model.
+
+    Raises:
+        IdentificationError: the estimate is not a physical arm (naming the
+            link or joint).
     """
     from lwr_safety.scenario import scenario_to_yaml
 
@@ -678,18 +731,27 @@ def _identify_cached(key: str, scenario, prior_error: float) -> IdentifiedModel:
     viscous, coulomb = friction_coefficients(config, with_error=False)
     limits = np.asarray(scenario.robot.effort_limits, dtype=float)
     noise = np.asarray(sensing.torque_noise, dtype=float)
-    result = identify_parameters(
-        model,
-        filtered_samples(
-            data, period, config.friction_velocity, torque_delay=sensing.torque_delay
-        ),
-        reflected_inertia=np.asarray(robot.reflected_inertia, dtype=float),
-        viscous=viscous,
-        coulomb=coulomb,
-        # The filtered noise, floored at what the data's rounding leaves.
-        torque_sigma=np.maximum(noise, 1e-3 * limits),
-        prior_error=prior_error,
-    )
+    try:
+        result = identify_parameters(
+            model,
+            filtered_samples(
+                data,
+                period,
+                config.friction_velocity,
+                torque_delay=sensing.torque_delay,
+            ),
+            reflected_inertia=np.asarray(robot.reflected_inertia, dtype=float),
+            viscous=viscous,
+            coulomb=coulomb,
+            # The torque noise's standard deviation as recorded (the filtered
+            # samples carry less of it, alike on every joint: the data then weigh
+            # less against the prior than they could), floored at a thousandth of
+            # the limits for a noise-free record.
+            torque_sigma=np.maximum(noise, 1e-3 * limits),
+            prior_error=prior_error,
+        )
+    except IdentificationError as error:
+        raise IdentificationError(f"model identification: {error}") from None
     if len(_CACHE) >= 64:
         _CACHE.pop(next(iter(_CACHE)))
     _CACHE[(key, prior_error)] = result

@@ -91,6 +91,13 @@ class Scenario:
                 "discrete observer needing the torque held over its period; got "
                 f"{observer}",
             )
+        if self.observer.torque_delay and not self.sensing.torque_delay:
+            raise field_error(
+                "observer",
+                "torque_delay",
+                "aligns the observer with late actuators: it needs "
+                "sensing.torque_delay = true, got false",
+            )
         if self.observer.torque_delay and observer == 0:
             raise field_error(
                 "observer",

@@ -370,7 +370,9 @@ def real_robot_conditions(
             fraction of each joint's torque limit (>= 0).
         payload_mass: the largest payload (kg, >= 0); 0 for none.
         thresholds: the supervisor's thresholds (a dict like
-            :data:`RECOMMENDED`); None for :data:`RECOMMENDED`.
+            :data:`RECOMMENDED`, with the fields of :data:`THRESHOLD_FIELDS`,
+            the last two optional, and optionally the observer's ``K_I``, a
+            number or n values); None for :data:`RECOMMENDED`.
         conditions: which of the conditions to apply ("all" or names of
             :data:`CONDITIONS`, see :func:`condition_names`); the others
             keep the scenario's own settings. The thresholds and the
@@ -434,7 +436,8 @@ def real_robot_conditions(
         errors = dc.replace(errors, friction=True, friction_error=model_error)
     observer, controller = scenario.observer, scenario.controller
     if "K_I" in thresholds:
-        observer = dc.replace(observer, K_I=[float(k) for k in thresholds["K_I"]])
+        gain = np.broadcast_to(np.asarray(thresholds["K_I"], dtype=float), NUM_JOINTS)
+        observer = dc.replace(observer, K_I=gain.tolist())
     if "sampling" in chosen:
         observer = dc.replace(observer, period=1e-3)
         controller = dc.replace(controller, period=1e-3)

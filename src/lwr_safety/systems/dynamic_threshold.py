@@ -45,7 +45,8 @@ class DynamicThreshold(LeafSystem):
     times, then, F having a positive impulse response, |F[Delta_i]| <=
     F[b_i]: a threshold of r_low plus this filtered bound is crossed by the
     collision torque only. r_low keeps what the bound does not cover
-    (noise, delays). The acceleration is the backward difference of the
+    (noise, delays, and Coulomb friction unless the reversal term below
+    bounds it). The acceleration is the backward difference of the
     measured velocity over one period (the robot measures no acceleration);
     a context's default state is a robot at rest.
 
@@ -61,8 +62,9 @@ class DynamicThreshold(LeafSystem):
       monotonic), added to b_i with F_S the ``reversal_gain``;
     - through the momentum p = M qd of eq. (7): an error M lag qdd in p
       enters r as K_I lag times the fast part of M qdd, (M qdd) - F[M qdd],
-      at once, not filtered: the gain k_l (about K_I lag max M_ii) on
-      |qdd - F[qdd]|, added to r_thr directly. A steady acceleration adds
+      at once, not filtered: the gain k_l (about K_I lag max M_ii, the
+      diagonal's share: the coupling through M's other entries is left to
+      r_low) on |qdd - F[qdd]|, added to r_thr directly. A steady acceleration adds
       nothing; a torque that switches sign adds the change of qdd.
 
     A discrete system of period T (the supervisor's): the filter is the
