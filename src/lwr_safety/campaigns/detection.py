@@ -201,7 +201,7 @@ RECOMMENDED_IDENTIFIED = {
     # propose_r_low(rows, 1.5) on the unsaturated free runs of
     # lwr-safety campaign detection --runs 40 --seed 1000
     # --collision-fraction 0 --identified
-    "r_low": [1.89, 1.84, 1.27, 1.28, 0.37, 0.19, 0.26],
+    "r_low": [2.34, 1.89, 1.38, 1.46, 0.37, 0.18, 0.2],
     **dynamic_gains(IDENTIFIED_MODEL_ERROR, K_I=IDENTIFIED_K_I, lag_terms=True),
     "K_I": [IDENTIFIED_K_I] * NUM_JOINTS,
 }
