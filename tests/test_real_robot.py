@@ -664,8 +664,14 @@ def test_lag_gains_are_the_late_velocitys_bounds():
     np.testing.assert_allclose(
         gains["threshold_acceleration_gain"], 0.02 * np.asarray(REFLECTED_INERTIA)
     )
+    # The Coulomb friction of any arm whose friction is off by up to 10 %
+    # (the default spread), or by what is given.
     np.testing.assert_allclose(
-        gains["threshold_reversal_gain"], 1.02 * np.asarray(JUBIEN_COULOMB)
+        gains["threshold_reversal_gain"], 1.1 * np.asarray(JUBIEN_COULOMB)
+    )
+    narrow = dynamic_gains(0.02, lag_terms=True, friction_spread=0.05)
+    np.testing.assert_allclose(
+        narrow["threshold_reversal_gain"], 1.05 * np.asarray(JUBIEN_COULOMB)
     )
     largest = np.asarray(largest_joint_inertias())
     np.testing.assert_allclose(gains["threshold_lag_gain"], 200.0 * lag * largest)
