@@ -7,7 +7,10 @@ each under real-robot conditions drawn from its own seed
 (:func:`real_robot_conditions`: 1 kHz sampling, encoder quantization,
 differentiated velocities, torque noise and a one-sample delay, +-10 %
 errors on every link's mass and inertia and on the reflected inertias,
-joint friction that the observer models with +-10 % error). It writes:
+joint friction that the observer models with +-10 % error; with
+``--identified``, the robot's model is identified first and the observer
+aligned with the torque delay, see :data:`RECOMMENDED_IDENTIFIED`). It
+writes:
 
 - ``campaign.csv``, one row per run (:data:`COLUMNS`; units in
   :data:`UNITS`): whether the supervisor would leave NOMINAL with no

@@ -64,8 +64,9 @@ class DynamicThreshold(LeafSystem):
       enters r as K_I lag times the fast part of M qdd, (M qdd) - F[M qdd],
       at once, not filtered: the gain k_l (about K_I lag max M_ii, the
       diagonal's share: the coupling through M's other entries is left to
-      r_low) on |qdd - F[qdd]|, added to r_thr directly. A steady acceleration adds
-      nothing; a torque that switches sign adds the change of qdd.
+      r_low) on |qdd - F[qdd]|, added to r_thr directly. A steady
+      acceleration adds nothing; a torque that switches sign adds the
+      change of qdd.
 
     A discrete system of period T (the supervisor's): the filter is the
     exact discretization of F for inputs held over each period,
@@ -78,8 +79,8 @@ class DynamicThreshold(LeafSystem):
         \ddot q_k = \frac{\dot q_k - \dot q_{k-1}}{T},\\
         r_{thr,k} = r_{low} + y_k + k_l |\ddot q_k - a_k|.
 
-    With k_l > 0 the threshold output reads the ``state`` input (the
-    current sample's acceleration).
+    with c = :func:`coulomb_turn`. With k_l > 0 the threshold output reads
+    the ``state`` input (the current sample's acceleration).
 
     .. pydrake_system::
 
@@ -106,10 +107,10 @@ class DynamicThreshold(LeafSystem):
             covers, n values >= 0; None for zeros.
         reversal_velocity: v_eps (rad/s), > 0: the friction model's
             smoothing speed.
+        lag_gain: k_l (kg m^2), n values >= 0; None for zeros.
         velocity_lag: how late the measured velocity is (s), >= 0.
         velocity_error: the measured velocity's other error (rad/s), >= 0,
             e.g. a quantization step over the period.
-        lag_gain: k_l (kg m^2), n values >= 0; None for zeros.
 
     Raises:
         ValueError: values of the wrong sign or length.
