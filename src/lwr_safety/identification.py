@@ -36,16 +36,20 @@ from __future__ import annotations
 import dataclasses as dc
 import math
 import xml.etree.ElementTree as ET
-from typing import TYPE_CHECKING
 
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import MultibodyForces, SpatialInertia, UnitInertia
 
+from lwr_safety.model_error import (
+    INERTIA_KEYS,
+    add_payload,
+    friction_coefficients,
+    robot_model,
+)
+from lwr_safety.plant import add_arm, make_arm_plant
+from lwr_safety.scenario import Scenario, scenario_to_yaml
 from lwr_safety.systems.joint_friction import friction_torque
-
-if TYPE_CHECKING:
-    from lwr_safety.scenario import Scenario
 
 NUM_LINK_PARAMETERS = 10
 """Standard inertial parameters per link: m, m c_x, m c_y, m c_z, and the
@@ -237,8 +241,8 @@ def excitation_motion(
     q = np.empty((len(t), n))
     qd = np.empty_like(q)
     qdd = np.empty_like(q)
+    s, c = np.sin(t * w), np.cos(t * w)
     for j in range(n):
-        s, c = np.sin(t * w), np.cos(t * w)
         shape = s @ a[j] + c @ b[j]
         rate = (c * w) @ a[j] - (s * w) @ b[j]
         accel = -(s * w**2) @ a[j] - (c * w**2) @ b[j]
@@ -321,21 +325,15 @@ class IdentifiedModel:
         """The URDF ``text`` with the links' inertial elements identified."""
         root = ET.fromstring(text)
         for i, pi in enumerate(self.link_parameters):
-            link = root.find(f"link[@name='lwr_link_{i + 1}']")
-            inertial = link.find("inertial")
-            M = spatial_inertia(pi)
-            c = np.asarray(M.get_com())
-            I_c = M.Shift(c).CalcRotationalInertia().CopyToFullMatrix3()
-            inertial.find("origin").set("xyz", " ".join(repr(float(x)) for x in c))
+            spatial_inertia(pi)  # raises if no body has them
+            m, h, I_c = np.split(standard_to_central(pi), [1, 4])
+            inertial = root.find(f"link[@name='lwr_link_{i + 1}']").find("inertial")
+            inertial.find("origin").set("xyz", " ".join(repr(float(x)) for x in h / m))
             inertial.find("origin").set("rpy", "0 0 0")
-            inertial.find("mass").set("value", repr(float(pi[0])))
+            inertial.find("mass").set("value", repr(float(m[0])))
             element = inertial.find("inertia")
-            for key, (r, s) in zip(
-                ("ixx", "iyy", "izz", "ixy", "ixz", "iyz"),
-                ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)),
-                strict=True,
-            ):
-                element.set(key, repr(float(I_c[r, s])))
+            for key, value in zip(INERTIA_KEYS, I_c, strict=True):
+                element.set(key, repr(float(value)))
         return ET.tostring(root, encoding="unicode")
 
 
@@ -642,9 +640,6 @@ def _simulated_arm(scenario: Scenario) -> MultibodyPlant:
 
     The model file's links, the scenario's reflected inertias, its payload.
     """
-    from lwr_safety.model_error import add_payload
-    from lwr_safety.plant import add_arm
-
     plant = MultibodyPlant(time_step=0.0)
     instance = add_arm(plant, scenario.robot, hydroelastic=False)
     config = scenario.model_error
@@ -677,8 +672,6 @@ def identify(scenario: Scenario, prior_error: float = PRIOR_ERROR) -> Identified
         IdentificationError: the estimate is not a physical arm (naming the
             link or joint).
     """
-    from lwr_safety.scenario import scenario_to_yaml
-
     key = scenario_to_yaml(
         dc.replace(
             type(scenario)(),
@@ -690,20 +683,20 @@ def identify(scenario: Scenario, prior_error: float = PRIOR_ERROR) -> Identified
             ),
         )
     )
-    return _identify_cached(key, scenario, float(prior_error))
+    key = (key, float(prior_error))
+    if key not in _CACHE:
+        if len(_CACHE) >= 64:
+            _CACHE.pop(next(iter(_CACHE)))
+        _CACHE[key] = _identify(scenario, float(prior_error))
+    return _CACHE[key]
 
 
 _CACHE: dict = {}
 """Identified models by (arm, sensing and errors as YAML, prior error)."""
 
 
-def _identify_cached(key: str, scenario, prior_error: float) -> IdentifiedModel:
-    cached = _CACHE.get((key, prior_error))
-    if cached is not None:
-        return cached
-    from lwr_safety.model_error import friction_coefficients, robot_model
-    from lwr_safety.plant import make_arm_plant
-
+def _identify(scenario: Scenario, prior_error: float) -> IdentifiedModel:
+    """:func:`identify`'s work, not cached."""
     config = scenario.model_error
     sensing = scenario.sensing
     period = scenario.controller.period or 1e-3
@@ -752,7 +745,4 @@ def _identify_cached(key: str, scenario, prior_error: float) -> IdentifiedModel:
         )
     except IdentificationError as error:
         raise IdentificationError(f"model identification: {error}") from None
-    if len(_CACHE) >= 64:
-        _CACHE.pop(next(iter(_CACHE)))
-    _CACHE[(key, prior_error)] = result
     return result

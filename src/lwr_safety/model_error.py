@@ -85,7 +85,9 @@ class ModelErrorConfig:
 
 
 PAYLOAD_BODY = "payload"
-_INERTIA_KEYS = ("ixx", "iyy", "izz", "ixy", "ixz", "iyz")
+INERTIA_KEYS = ("ixx", "iyy", "izz", "ixy", "ixz", "iyz")
+"""The URDF inertia element's attributes, in the order of the 6 entries
+(xx yy zz xy xz yz) that inertias are given as here."""
 # One stream of random numbers per kind of error.
 _STREAM_MASS, _STREAM_INERTIA, _STREAM_REFLECTED, _STREAM_FRICTION = range(4)
 
@@ -119,7 +121,7 @@ def scaled_model_text(text: str, mass_factors, inertia_factors) -> str:
         mass = link.find("inertial/mass")
         mass.set("value", repr(float(mass.get("value")) * float(fm)))
         inertia = link.find("inertial/inertia")
-        for key in _INERTIA_KEYS:
+        for key in INERTIA_KEYS:
             inertia.set(key, repr(float(inertia.get(key)) * float(fi)))
     return ET.tostring(root, encoding="unicode")
 
