@@ -192,8 +192,11 @@ class DynamicThreshold(LeafSystem):
         self.DeclarePeriodicDiscreteUpdateEvent(
             period_sec=period, offset_sec=0.0, update=self._update
         )
+        # Which of the late velocity's terms are on, once for every sample.
+        self._has_reversal = bool(np.any(self._k_c > 0))
+        self._has_lag = bool(np.any(self._k_l > 0))
         prerequisites = {self.xd_ticket()}
-        if np.any(self._k_l > 0):
+        if self._has_lag:
             prerequisites.add(self.input_port_ticket(self._state.get_index()))
         self._threshold = self.DeclareVectorOutputPort(
             "threshold",
@@ -214,24 +217,28 @@ class DynamicThreshold(LeafSystem):
         """The ``threshold`` output port (n; Nm)."""
         return self._threshold
 
+    def _acceleration(self, context, z) -> tuple[np.ndarray, np.ndarray]:
+        """(qd_k, qdd_k): the measured velocity and its backward difference."""
+        v = self._state.Eval(context)[self._n :]
+        return v, (v - z[self._n : 2 * self._n]) / self._period
+
     def _calc_threshold(self, context, output) -> None:
         n = self._n
         z = context.get_discrete_state(0).get_value()
         threshold = self._r_low + z[:n]
-        if np.any(self._k_l > 0):
-            qdd = (self._state.Eval(context)[n:] - z[n : 2 * n]) / self._period
+        if self._has_lag:
+            _, qdd = self._acceleration(context, z)
             threshold = threshold + self._k_l * np.abs(qdd - z[2 * n :])
         output.SetFromVector(threshold)
 
     def _update(self, context, discrete_state) -> None:
         n = self._n
         z = context.get_discrete_state(0).get_value()
-        v = self._state.Eval(context)[n:]
-        qdd = (v - z[n : 2 * n]) / self._period
+        v, qdd = self._acceleration(context, z)
         bound = threshold_bound(
             v, qdd, self._actuation.Eval(context), self._k_v, self._k_a, self._k_tau
         )
-        if np.any(self._k_c > 0):
+        if self._has_reversal:
             bound = bound + self._k_c * coulomb_turn(
                 v,
                 self._velocity_lag * np.abs(qdd) + self._velocity_error,
