@@ -872,7 +872,7 @@ def test_campaign_overrides_apply_to_every_run_after_the_conditions(tmp_path):
     from lwr_safety.campaigns.detection import detection_run, make_tasks
 
     plain = make_tasks(1, 4)[0]
-    assert "overrides" not in plain  # earlier campaigns keep their keys
+    assert "overrides" not in plain  # no overrides: the key has no such entry
     gain = "observer.K_I=[200, 200, 200, 200, 200, 200, 200]"
     (task,) = make_tasks(1, 4, overrides=[gain])
     assert task["overrides"] == [gain] and task["seed"] == plain["seed"]

@@ -461,7 +461,7 @@ def test_rows_hold_the_seeds_of_their_runs(dask_client):
 
 
 def test_a_resumed_study_gives_its_kept_rows_the_seed_columns(dask_client, tmp_path):
-    # A folder written before the seed columns existed: its rows lack them.
+    # A folder whose kept rows lack the seed columns.
     import pyarrow as pa
 
     base = apply_overrides(load_scenario("no_relaxation"), ["simulator.duration=0.05"])
