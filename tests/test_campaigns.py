@@ -132,12 +132,13 @@ def test_identified_conditions_identify_the_model_and_align_the_observer():
     assert known.model_error.inertia == plain.model_error.inertia > 0
     assert known.supervisor.r_low == RECOMMENDED_IDENTIFIED["r_low"]
     assert (
-        known.supervisor.threshold_lag_gain
-        == (RECOMMENDED_IDENTIFIED["threshold_lag_gain"])
+        known.supervisor.threshold_momentum_lag_gain
+        == (RECOMMENDED_IDENTIFIED["threshold_momentum_lag_gain"])
+        == [1.0] * 7
     )
     # The settings' observer gain; a thresholds dict without one keeps it.
     assert known.observer.K_I == RECOMMENDED_IDENTIFIED["K_I"] != plain.observer.K_I
-    assert plain.supervisor.threshold_lag_gain == [0.0] * 7
+    assert plain.supervisor.threshold_momentum_lag_gain == [0.0] * 7
     # No delay to align with: the observer stays as it is.
     late_free = real_robot_conditions(scene, 5, conditions="model", identified=True)
     assert late_free.model_error.identified and not late_free.observer.torque_delay

@@ -67,9 +67,13 @@ def test_task_key_is_the_hash_of_the_canonical_task():
     observer_end = "  friction: false\n  torque_delay: false\ncontroller:"
     assert observer_end in older
     older = older.replace(observer_end, "  friction: false\ncontroller:")
-    # And before the supervisor's threshold_reversal_gain and threshold_lag_gain.
+    # And before the supervisor's threshold_reversal_gain, threshold_lag_gain
+    # and threshold_momentum_lag_gain.
     zeros = "[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]"
-    late_terms = f"  threshold_reversal_gain: {zeros}\n  threshold_lag_gain: {zeros}\n"
+    late_terms = (
+        f"  threshold_reversal_gain: {zeros}\n  threshold_lag_gain: {zeros}\n"
+        f"  threshold_momentum_lag_gain: {zeros}\n"
+    )
     assert late_terms in older
     older = older.replace(late_terms, "")
     assert len(older) < len(text.replace("  dynamic_threshold: false\n", ""))

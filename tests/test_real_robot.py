@@ -272,6 +272,74 @@ def test_observer_friction_model_enters_f():
     )
 
 
+@pytest.mark.parametrize("backend", ["compiled", "drake"])
+def test_inertial_torque_is_the_plants_M_qdd_with_no_collision(backend):
+    # The plant's own forward dynamics give qdd for the torque: M qdd is
+    # then what accelerates it, tau - C qd - g - f.
+    plant = make_arm_plant()
+    friction = JointFriction(np.array(JUBIEN_VISCOUS), np.array(JUBIEN_COULOMB))
+    rng = np.random.default_rng(8)
+    for model_friction in (None, friction.torque):
+        observer = MomentumObserver(
+            plant, 100.0, backend=backend, period=1e-3, friction=model_friction
+        )
+        context = observer.CreateDefaultContext()
+        plant_context = plant.CreateDefaultContext()
+        for _ in range(3):
+            q, v, tau = rng.uniform(-1.5, 1.5, (3, N))
+            observer.GetInputPort("state").FixValue(context, np.r_[q, v])
+            observer.GetInputPort("actuation").FixValue(context, tau)
+            plant.SetPositionsAndVelocities(plant_context, np.r_[q, v])
+            applied = tau if model_friction is None else tau + model_friction(v)
+            plant.get_actuation_input_port().FixValue(plant_context, applied)
+            qdd = plant.EvalTimeDerivatives(plant_context).get_vector()
+            M = plant.CalcMassMatrix(plant_context)
+            np.testing.assert_allclose(
+                observer.GetOutputPort("inertial_torque").Eval(context),
+                M @ qdd.CopyToVector()[N:],
+                rtol=1e-9,
+                atol=1e-9,
+            )
+
+
+def test_momentum_lag_term_predicts_the_residual_of_a_late_velocity():
+    # Free motion, exact model, a differentiated velocity (200 Hz) and no
+    # other error: the residual is then the late velocity's momentum error
+    # alone, and the term (gain 1) is its prediction from the torque.
+    K_I, small = 200.0, 1e-3
+    ones = [1.0] * N
+    scene = apply_overrides(
+        load_scenario("no_relaxation"),
+        SAMPLED
+        + [
+            "obstacle.enabled=false",
+            f"observer.K_I={[K_I] * N}",
+            "sensing.velocity=differentiated",
+            "sensing.velocity_cutoff=200",
+            "supervisor.threshold=dynamic",
+            "supervisor.react=false",
+            f"supervisor.r_low={[small] * N}",
+            f"supervisor.threshold_momentum_lag_gain={ones}",
+        ],
+    )
+    logs = simulate(scene).logs
+    r, term = np.abs(logs["residual"]), logs["threshold"] - small
+    # The error is real (over 1 Nm on joint 1), the prediction follows it to
+    # within 0.1 Nm at every sample, and its peaks are 0.95-1.25 times the
+    # error's (joint 1's within 1 %); what it leaves is the error of C^T qd
+    # at the late velocity and M's change over the lag, which r_low keeps.
+    assert r[:, 0].max() > 1.0
+    assert np.all(r - term < 0.1)
+    assert term[:, 0].max() == pytest.approx(r[:, 0].max(), rel=0.01)
+    assert np.all(term.max(0) >= 0.95 * r.max(0))
+    assert np.all(term.max(0) <= 1.25 * r.max(0) + 0.02)
+    # With the velocity measured exactly, nothing is predicted.
+    exact = simulate(apply_overrides(scene, ["sensing.velocity='true'"])).logs[
+        "threshold"
+    ]
+    np.testing.assert_allclose(exact, small, atol=1e-12)
+
+
 # ------------------------------------------------------------ model error
 
 
@@ -518,12 +586,15 @@ def test_dynamic_threshold_acceleration_term_uses_the_velocity_difference():
     np.testing.assert_allclose(out, expected, rtol=1e-9)
 
 
-def _threshold_samples(system, velocities):
+def _threshold_samples(system, velocities, inertial_torques=None):
     """The threshold output at each sample, then the update, as in the loop."""
     context = system.CreateDefaultContext()
     system.GetInputPort("actuation").FixValue(context, np.zeros(N))
+    if inertial_torques is None:
+        inertial_torques = np.zeros((len(velocities), N))
     out = []
-    for v in velocities:
+    for v, u in zip(velocities, inertial_torques, strict=True):
+        system.GetInputPort("inertial_torque").FixValue(context, u)
         system.GetInputPort("state").FixValue(context, np.r_[np.zeros(N), v])
         out.append(system.get_output_port().Eval(context).copy())
         update = system.EvalUniquePeriodicDiscreteUpdate(context)
@@ -617,7 +688,7 @@ def test_the_diagrams_dynamic_threshold_has_the_scenarios_gains_and_bounds():
     scene = real_robot_conditions(
         load_scenario("no_relaxation"), 2, thresholds=RECOMMENDED_IDENTIFIED
     )
-    _, parts = build_diagram(scene)
+    diagram, parts = build_diagram(scene)
     sup = scene.supervisor
     expected = DynamicThreshold(
         sup.r_low,
@@ -628,19 +699,29 @@ def test_the_diagrams_dynamic_threshold_has_the_scenarios_gains_and_bounds():
         acceleration_gain=sup.threshold_acceleration_gain,
         reversal_gain=RECOMMENDED_IDENTIFIED["threshold_reversal_gain"],
         reversal_velocity=0.01,
-        lag_gain=RECOMMENDED_IDENTIFIED["threshold_lag_gain"],
+        momentum_lag_gain=np.ones(N),
         # The differentiated velocity at 1 kHz through 200 Hz: half a period
         # and the low-pass's time constant late, off by an encoder step (2^14
         # counts a motor turn through the 160:1 gear) over the period.
         velocity_lag=0.5e-3 + 1 / (2 * np.pi * 200.0),
         velocity_error=2 * np.pi / (2**14 * 160) / 1e-3,
+        velocity_cutoff=200.0,
     )
     rng = np.random.default_rng(5)
     velocities = np.cumsum(rng.normal(0, 0.004, (40, N)), axis=0)
+    torques = rng.normal(0, 20.0, (40, N))
     np.testing.assert_allclose(
-        _threshold_samples(parts.threshold, velocities),
-        _threshold_samples(expected, velocities),
+        _threshold_samples(parts.threshold, velocities, torques),
+        _threshold_samples(expected, velocities, torques),
         rtol=1e-12,
+    )
+    # The block reads the observer's inertial torque.
+    context = diagram.CreateDefaultContext()
+    observer_context = parts.observer.GetMyContextFromRoot(context)
+    threshold_context = parts.threshold.GetMyContextFromRoot(context)
+    np.testing.assert_array_equal(
+        parts.threshold.GetInputPort("inertial_torque").Eval(threshold_context),
+        parts.observer.GetOutputPort("inertial_torque").Eval(observer_context),
     )
 
 
@@ -656,7 +737,7 @@ def test_lag_gains_are_the_late_velocitys_bounds():
     assert velocity_lag(1e-3, 200.0) == pytest.approx(lag)
     plain = dynamic_gains(0.02, K_I=200.0)
     gains = dynamic_gains(0.02, K_I=200.0, lag_terms=True)
-    assert "threshold_lag_gain" not in plain
+    assert "threshold_momentum_lag_gain" not in plain
     np.testing.assert_allclose(
         plain["threshold_acceleration_gain"],
         (0.02 + 200.0 * lag) * np.asarray(REFLECTED_INERTIA),
@@ -673,8 +754,9 @@ def test_lag_gains_are_the_late_velocitys_bounds():
     np.testing.assert_allclose(
         narrow["threshold_reversal_gain"], 1.05 * np.asarray(JUBIEN_COULOMB)
     )
+    # The momentum's error as predicted, with no margin of its own.
+    assert gains["threshold_momentum_lag_gain"] == [1.0] * N
     largest = np.asarray(largest_joint_inertias())
-    np.testing.assert_allclose(gains["threshold_lag_gain"], 200.0 * lag * largest)
     # The largest M_ii bounds the mass matrix's diagonal over the joint ranges
     # (sampled: within 2 %), and is at least the rotor's own inertia.
     plant = make_arm_plant()

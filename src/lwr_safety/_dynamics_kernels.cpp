@@ -517,14 +517,15 @@ class ArmModel {
     return result;
   }
 
-  // The observer's terms: p = M v and C^T v - g - f (n each, one array).
+  // The observer's terms: p = M v, C^T v - g - f and -C v - g - f (n each,
+  // one array).
   py::array_t<double> ObserverTerms(const Array& q, const Array& v) const {
     CheckShape(q, {n_}, "q");
     CheckShape(v, {n_}, "v");
     const py::ssize_t n = n_;
     Terms t;
     Compute(q.data(), v.data(), &t, /*kinematics=*/false);
-    py::array_t<double> result(2 * n);
+    py::array_t<double> result(3 * n);
     double* out = result.mutable_data();
     const double* qd = v.data();
     for (py::ssize_t i = 0; i < n; ++i) {
@@ -532,6 +533,7 @@ class ArmModel {
       for (py::ssize_t j = 0; j < n; ++j) p += t.M[n * i + j] * qd[j];
       out[i] = p;
       out[n + i] = t.CTv[i] - t.g[i] - damping_[i] * qd[i];
+      out[2 * n + i] = -t.Cv[i] - t.g[i] - damping_[i] * qd[i];
     }
     return result;
   }
@@ -1115,7 +1117,8 @@ PYBIND11_MODULE(_dynamics_kernels, m) {
       .def("calc", &ArmModel::Calc, py::arg("q"), py::arg("v"),
            "M, g, C v, C^T v, f, X_WE (3 x 4), J (6 x n), A_bias, flat.")
       .def("observer_terms", &ArmModel::ObserverTerms, py::arg("q"),
-           py::arg("v"), "p = M v, then C^T v - g - f, flat (2n).")
+           py::arg("v"),
+           "p = M v, then C^T v - g - f, then -C v - g - f, flat (3n).")
       .def("controller_terms", &ArmModel::ControllerTerms, py::arg("q"),
            py::arg("v"), py::arg("rows"), py::arg("singularity_damping"),
            "The task-space controller's terms at (q, v), flat.");

@@ -340,10 +340,20 @@ def build_diagram(scenario: Scenario, meshcat=None) -> tuple[Diagram, DiagramPar
                 lag_gain=sup_config.threshold_lag_gain,
                 velocity_lag=velocity_lag,
                 velocity_error=velocity_error,
+                momentum_lag_gain=sup_config.threshold_momentum_lag_gain,
+                velocity_cutoff=(
+                    sensing_config.velocity_cutoff
+                    if sensing_config.velocity == "differentiated"
+                    else None
+                ),
             ),
         )
         builder.Connect(measured, threshold.GetInputPort("state"))
         builder.Connect(applied, threshold.GetInputPort("actuation"))
+        builder.Connect(
+            observer.GetOutputPort("inertial_torque"),
+            threshold.GetInputPort("inertial_torque"),
+        )
         builder.Connect(
             threshold.get_output_port(), supervisor.GetInputPort("threshold")
         )

@@ -174,6 +174,9 @@ KEY_NEUTRAL_DEFAULTS = {
     ("observer", "torque_delay"): "false",
     ("supervisor", "threshold_reversal_gain"): "[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]",
     ("supervisor", "threshold_lag_gain"): "[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]",
+    ("supervisor", "threshold_momentum_lag_gain"): (
+        "[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]"
+    ),
 }
 """Scenario fields added after studies were first written, with the YAML of
 the default that gives the earlier behaviour: at that default a field is

@@ -148,13 +148,13 @@ def dynamic_gains(
     DynamicThreshold`): k_a = x B, the friction model's error where its
     Coulomb term turns, for a Coulomb friction of Jubien et al.'s F_S times
     1 + ``friction_spread`` (that of any arm whose friction is off by up to
-    that: an identified observer models the arm's own), and the
-    momentum's, about K_I lag max M_ii (:func:`largest_joint_inertias`;
-    the diagonal of M only), on the fast part of the acceleration.
+    that: an identified observer models the arm's own), and the momentum's
+    error, predicted from the torque that accelerates the arm (gain 1: the
+    prediction itself; what it leaves is r_low's).
 
     Returns:
         The gain lists, by scenario field name (with ``lag_terms``, also
-        ``threshold_reversal_gain`` and ``threshold_lag_gain``).
+        ``threshold_reversal_gain`` and ``threshold_momentum_lag_gain``).
     """
     from lwr_safety.scenario import JUBIEN_COULOMB, JUBIEN_VISCOUS, REFLECTED_INERTIA
 
@@ -173,7 +173,7 @@ def dynamic_gains(
         gains["threshold_reversal_gain"] = [
             (1.0 + friction_spread) * f for f in JUBIEN_COULOMB
         ]
-        gains["threshold_lag_gain"] = [K_I * lag * m for m in largest_joint_inertias()]
+        gains["threshold_momentum_lag_gain"] = [1.0] * NUM_JOINTS
     return gains
 
 
@@ -223,9 +223,10 @@ THRESHOLD_FIELDS = (
     "threshold_torque_gain",
     "threshold_reversal_gain",
     "threshold_lag_gain",
+    "threshold_momentum_lag_gain",
 )
 """The supervisor's fields that a thresholds dict (:data:`RECOMMENDED`) may
-set; the last two are optional (zero when absent). A dict may also hold
+set; the last three are optional (zero when absent). A dict may also hold
 ``K_I``, the observer's gain it was made for."""
 
 PAPER = {
@@ -461,6 +462,9 @@ def real_robot_conditions(
         ),
         threshold_lag_gain=list(
             thresholds.get("threshold_lag_gain", [0.0] * NUM_JOINTS)
+        ),
+        threshold_momentum_lag_gain=list(
+            thresholds.get("threshold_momentum_lag_gain", [0.0] * NUM_JOINTS)
         ),
         react=False,
         r_relax=None,

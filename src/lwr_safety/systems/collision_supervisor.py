@@ -81,6 +81,14 @@ class SupervisorConfig:
     threshold_lag_gain: list[float] = field(
         [0.0] * 7, length=PER_JOINT, nonnegative=True
     )
+    # Dynamic threshold: gain (dimensionless; 1 = the prediction itself) on
+    # the residual's error that a differentiated velocity's lag predicts,
+    # from the torque tau - C qd - g - f that accelerates the arm, added
+    # unfiltered: the momentum error of a late velocity, from the model
+    # instead of the measured acceleration (a collision does not raise it).
+    threshold_momentum_lag_gain: list[float] = field(
+        [0.0] * 7, length=PER_JOINT, nonnegative=True
+    )
     # Whether the controller reacts. False = detect only: the supervisor
     # records its modes (transitions, CD) but its mode output stays NOMINAL,
     # so that the motion, and the residual, are those of the free task (what

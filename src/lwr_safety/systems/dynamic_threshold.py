@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
@@ -33,7 +35,7 @@ def coulomb_turn(speed, uncertainty, smoothing) -> np.ndarray:
 
 
 class DynamicThreshold(LeafSystem):
-    r"""r_thr = r_low + F[bound] + k_l |qdd - F[qdd]|, per joint, sampled.
+    r"""r_thr = r_low + F[bound] + the late velocity's terms, per joint, sampled.
 
     In the spirit of De Luca and Mattone's thresholds for residual-based
     fault detection (ICRA 2004): with model error, the residual r of eq. (7)
@@ -66,7 +68,18 @@ class DynamicThreshold(LeafSystem):
       diagonal's share: the coupling through M's other entries is left to
       r_low) on |qdd - F[qdd]|, added to r_thr directly. A steady
       acceleration adds nothing; a torque that switches sign adds the
-      change of qdd.
+      change of qdd;
+    - the same momentum error predicted by the model instead, from the
+      torque u = tau - C qd - g - f that accelerates the arm, M qdd with no
+      collision (the observer's ``inertial_torque``): the velocity's
+      measurement (backward difference, then a first-order low-pass of gain
+      a per sample) applied to a velocity of rate M^-1 u gives M times its
+      error, e, and the observer's filter turns e into the residual's error
+      K_T (e - F[e]), K_T = (1 - e^{-K_I T}) / T the sampled observer's
+      gain: the gain k_p (dimensionless: 1 for the prediction itself, more
+      for a margin) on its magnitude, added to r_thr directly. It takes M's
+      coupling terms into account, and a collision does not raise it (its
+      torque is not in u, which moves only as the controller answers).
 
     A discrete system of period T (the supervisor's): the filter is the
     exact discretization of F for inputs held over each period,
@@ -77,10 +90,19 @@ class DynamicThreshold(LeafSystem):
         b_k = k_v |\dot q_k| + k_a |\ddot q_k| + k_\tau |\tau_k|
               + F_S\,c(\dot q_k, \Delta_k),\quad
         \ddot q_k = \frac{\dot q_k - \dot q_{k-1}}{T},\\
-        r_{thr,k} = r_{low} + y_k + k_l |\ddot q_k - a_k|.
+        e_{k+1} = (1 - a)\,e_k - (1 - a/2)\,T\,u_k,\quad
+        \zeta_{k+1} = e^{-K_I T} \zeta_k + (1 - e^{-K_I T}) e_k,\\
+        r_{thr,k} = r_{low} + y_k + k_l |\ddot q_k - a_k|
+                    + k_p K_T |e_k - \zeta_k|.
+
+    (e_k: M times the measured velocity's error at t_k, the velocity taken
+    as linear over each period and M as constant over the lag.)
 
     with c = :func:`coulomb_turn`. With k_l > 0 the threshold output reads
-    the ``state`` input (the current sample's acceleration).
+    the ``state`` input (the current sample's acceleration); the
+    ``inertial_torque`` input is read at the updates only, and only with
+    k_p > 0 and a differentiated velocity (it may be left unconnected
+    otherwise).
 
     .. pydrake_system::
 
@@ -88,11 +110,13 @@ class DynamicThreshold(LeafSystem):
         input_ports:
         - state
         - actuation
+        - inertial_torque
         output_ports:
         - threshold
 
     - ``state`` (2n): the measured state [q; qd] the observer sees.
     - ``actuation`` (n): the commanded torque the observer integrates.
+    - ``inertial_torque`` (n): u (Nm), the observer's ``inertial_torque``.
     - ``threshold`` (n): r_thr (Nm), for the supervisor's ``threshold``
       input.
 
@@ -111,6 +135,13 @@ class DynamicThreshold(LeafSystem):
         velocity_lag: how late the measured velocity is (s), >= 0.
         velocity_error: the measured velocity's other error (rad/s), >= 0,
             e.g. a quantization step over the period.
+        momentum_lag_gain: k_p (dimensionless), n values >= 0; None for
+            zeros.
+        velocity_cutoff: the cut-off of the differentiated velocity's
+            low-pass (Hz), > 0, a = 1 - exp(-2 pi cutoff T) (see
+            :class:`~lwr_safety.systems.joint_sensing.JointSensing`); None
+            for a velocity that is not differentiated (no lag: the momentum
+            term is zero).
 
     Raises:
         ValueError: values of the wrong sign or length.
@@ -129,6 +160,8 @@ class DynamicThreshold(LeafSystem):
         lag_gain=None,
         velocity_lag: float = 0.0,
         velocity_error: float = 0.0,
+        momentum_lag_gain=None,
+        velocity_cutoff: float | None = None,
     ):
         super().__init__()
         r_low = np.asarray(r_low, dtype=float).reshape(-1)
@@ -137,6 +170,7 @@ class DynamicThreshold(LeafSystem):
             "acceleration_gain": acceleration_gain,
             "reversal_gain": reversal_gain,
             "lag_gain": lag_gain,
+            "momentum_lag_gain": momentum_lag_gain,
         }
         values = {
             "velocity_gain": np.asarray(velocity_gain, dtype=float).reshape(-1),
@@ -180,21 +214,38 @@ class DynamicThreshold(LeafSystem):
         self._k_tau = values["torque_gain"]
         self._k_c = values["reversal_gain"]
         self._k_l = values["lag_gain"]
+        self._k_p = values["momentum_lag_gain"]
         self._v_eps = float(reversal_velocity)
+        if velocity_cutoff is not None and not (
+            np.isfinite(velocity_cutoff) and velocity_cutoff > 0
+        ):
+            raise ValueError(
+                f"DynamicThreshold: velocity_cutoff must be > 0, got {velocity_cutoff}"
+            )
         self._velocity_lag = float(velocity_lag)
         self._velocity_error = float(velocity_error)
         self._period = float(period)
         self._decay = np.exp(-values["K_I"] * period)
+        # The velocity low-pass's gain a per sample, and k_p K_T.
+        self._a = (
+            None
+            if velocity_cutoff is None
+            else -math.expm1(-2.0 * math.pi * velocity_cutoff * period)
+        )
+        self._k_pK = self._k_p * (1.0 - self._decay) / period
         self._state = self.DeclareVectorInputPort("state", 2 * n)
         self._actuation = self.DeclareVectorInputPort("actuation", n)
-        # [y (n), the previous sample's velocity (n), F[qdd] (n)].
-        self.DeclareDiscreteState(3 * n)
+        self._inertial_torque = self.DeclareVectorInputPort("inertial_torque", n)
+        # [y (n), the previous sample's velocity (n), F[qdd] (n),
+        #  the measured momentum's error e (n), F[e] (n)].
+        self.DeclareDiscreteState(5 * n)
         self.DeclarePeriodicDiscreteUpdateEvent(
             period_sec=period, offset_sec=0.0, update=self._update
         )
         # Which of the late velocity's terms are on, once for every sample.
         self._has_reversal = bool(np.any(self._k_c > 0))
         self._has_lag = bool(np.any(self._k_l > 0))
+        self._has_momentum_lag = bool(np.any(self._k_p > 0)) and self._a is not None
         prerequisites = {self.xd_ticket()}
         if self._has_lag:
             prerequisites.add(self.input_port_ticket(self._state.get_index()))
@@ -213,6 +264,10 @@ class DynamicThreshold(LeafSystem):
         """The ``actuation`` input port (tau, n; Nm)."""
         return self._actuation
 
+    def get_inertial_torque_input_port(self):
+        """The ``inertial_torque`` input port (u, n; Nm)."""
+        return self._inertial_torque
+
     def get_threshold_output_port(self):
         """The ``threshold`` output port (n; Nm)."""
         return self._threshold
@@ -228,7 +283,9 @@ class DynamicThreshold(LeafSystem):
         threshold = self._r_low + z[:n]
         if self._has_lag:
             _, qdd = self._acceleration(context, z)
-            threshold = threshold + self._k_l * np.abs(qdd - z[2 * n :])
+            threshold = threshold + self._k_l * np.abs(qdd - z[2 * n : 3 * n])
+        if self._has_momentum_lag:
+            threshold = threshold + self._k_pK * np.abs(z[3 * n : 4 * n] - z[4 * n :])
         output.SetFromVector(threshold)
 
     def _update(self, context, discrete_state) -> None:
@@ -245,12 +302,20 @@ class DynamicThreshold(LeafSystem):
                 self._v_eps,
             )
         gain = 1.0 - self._decay
+        e = z[3 * n : 4 * n]
+        if self._has_momentum_lag:
+            u = self._inertial_torque.Eval(context)
+            e_next = (1.0 - self._a) * e - (1.0 - self._a / 2) * self._period * u
+        else:
+            e_next = e
         discrete_state.get_mutable_vector(0).SetFromVector(
             np.concatenate(
                 [
                     self._decay * z[:n] + gain * bound,
                     v,
-                    self._decay * z[2 * n :] + gain * qdd,
+                    self._decay * z[2 * n : 3 * n] + gain * qdd,
+                    e_next,
+                    self._decay * z[4 * n :] + gain * e,
                 ]
             )
         )

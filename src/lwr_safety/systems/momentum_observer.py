@@ -54,11 +54,13 @@ class _ObserverTerms:
             backend; None before the first computation).
         p: the momentum M(q) qd (Nm s), n values.
         beta: C^T(q, qd) qd - g(q) - f(q, qd) (Nm), n values.
+        bias: -C(q, qd) qd - g(q) - f(q, qd) (Nm), n values.
     """
 
     state: list | None = None
     p: np.ndarray | None = None
     beta: np.ndarray | None = None
+    bias: np.ndarray | None = None
 
 
 class MomentumObserver(LeafSystem):
@@ -137,6 +139,7 @@ class MomentumObserver(LeafSystem):
         - actuation
         output_ports:
         - residual
+        - inertial_torque
 
     - ``state`` (2n): the robot state [q; qd] (rad, rad/s), the plant's
       state output.
@@ -146,6 +149,9 @@ class MomentumObserver(LeafSystem):
     - ``residual`` (n): r (Nm). It has no direct feedthrough from
       ``actuation`` (only from ``state``), so a controller may read the
       residual and drive the observer's actuation without an algebraic loop.
+    - ``inertial_torque`` (n): tau - C(q, qd) qd - g - f (Nm), M(q) qdd as
+      the model predicts it with no collision (M qdd - tau_K), at the state
+      and torque inputs.
 
     Args:
         plant: a finalized MultibodyPlant with revolute or prismatic joints
@@ -259,6 +265,13 @@ class MomentumObserver(LeafSystem):
             self._calc_residual,
             prerequisites_of_calc=terms_tickets | {z_ticket},
         )
+        self._inertial_torque_port = self.DeclareVectorOutputPort(
+            "inertial_torque",
+            BasicVector(n),
+            self._calc_inertial_torque,
+            prerequisites_of_calc=terms_tickets
+            | {self.input_port_ticket(self._actuation_port.get_index())},
+        )
         self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
 
     @property
@@ -288,6 +301,10 @@ class MomentumObserver(LeafSystem):
         """The ``residual`` output port (n)."""
         return self._residual_port
 
+    def get_inertial_torque_output_port(self):
+        """The ``inertial_torque`` output port (n)."""
+        return self._inertial_torque_port
+
     def _new_plant_context(self):
         # Through self, not a closure over the plant, so that
         # simulation.release_python_systems can free the plant.
@@ -310,12 +327,13 @@ class MomentumObserver(LeafSystem):
         if terms is not None and terms.state == state:
             return terms
         n = self._n
-        # p = M v and C^T v - g - f, one compiled call.
+        # p = M v, C^T v - g - f and -C v - g - f, one compiled call.
         out = self._observer_terms(x[:n], x[n:])
-        beta = out[n:]
+        beta, bias = out[n : 2 * n], out[2 * n :]
         if self._friction is not None:
-            beta = beta + self._friction(x[n:])
-        terms = _ObserverTerms(state=state, p=out[:n], beta=beta)
+            friction = self._friction(x[n:])
+            beta, bias = beta + friction, bias + friction
+        terms = _ObserverTerms(state=state, p=out[:n], beta=beta, bias=bias)
         self._last_terms = terms
         return terms
 
@@ -331,8 +349,11 @@ class MomentumObserver(LeafSystem):
         # -g - f: every force element (gravity, damping, ...), Drake's sign.
         forces = dynamics.force_element_forces(plant, plant_context)
         terms.beta = self._coriolis_transpose(plant_context, v) + forces
+        terms.bias = forces - plant.CalcBiasTerm(plant_context)
         if self._friction is not None:
-            terms.beta = terms.beta + self._friction(x[n:])
+            friction = self._friction(x[n:])
+            terms.beta = terms.beta + friction
+            terms.bias = terms.bias + friction
 
     def _z(self, context) -> np.ndarray:
         if self._period == 0:
@@ -344,6 +365,11 @@ class MomentumObserver(LeafSystem):
 
     def _calc_residual(self, context, output):
         output.SetFromVector(self._residual(context))
+
+    def _calc_inertial_torque(self, context, output):
+        output.SetFromVector(
+            self._actuation_port.Eval(context) + self._eval_terms(context).bias
+        )
 
     def DoCalcTimeDerivatives(self, context, derivatives):
         """dz/dt = tau + C^T qd - g - f + r (continuous-state observer only)."""
