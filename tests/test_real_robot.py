@@ -416,6 +416,20 @@ def test_inertia_errors_go_into_the_robots_model_seeded():
 # ------------------------------------------------------------ thresholds
 
 
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"momentum_lag_gain": [-1.0] * N}, "momentum_lag_gain must be >= 0"),
+        ({"momentum_lag_gain": [1.0] * 3}, "momentum_lag_gain has 3 values"),
+        ({"velocity_cutoff": 0.0}, "velocity_cutoff must be > 0"),
+        ({"velocity_cutoff": float("nan")}, "velocity_cutoff must be > 0"),
+    ],
+)
+def test_dynamic_threshold_refuses_bad_momentum_terms_by_name(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        DynamicThreshold(np.ones(N), np.zeros(N), np.zeros(N), 100.0, T, **kwargs)
+
+
 def test_dynamic_threshold_is_r_low_plus_the_filtered_bound():
     r_low = np.array([2, 2, 1, 1, 1, 0.4, 0.4])
     k_v, k_tau, K_I = np.full(N, 0.5), np.full(N, 0.1), 100.0

@@ -52,7 +52,8 @@ class DynamicThreshold(LeafSystem):
     measured velocity over one period (the robot measures no acceleration);
     a context's default state is a robot at rest.
 
-    Two terms bound what a velocity measured late and quantized does to r,
+    Three terms bound what a velocity measured late and quantized does to r
+    (the last two are two ways to bound the same error),
     the measured velocity being off by up to Delta = lag |qdd| + e (its
     ``velocity_lag`` and its other ``velocity_error``):
 
@@ -73,7 +74,7 @@ class DynamicThreshold(LeafSystem):
       torque u = tau - C qd - g - f that accelerates the arm, M qdd with no
       collision (the observer's ``inertial_torque``): the velocity's
       measurement (backward difference, then a first-order low-pass of gain
-      a per sample) applied to a velocity of rate M^-1 u gives M times its
+      alpha per sample) applied to a velocity of rate M^-1 u gives M times its
       error, e, and the observer's filter turns e into the residual's error
       K_T (e - F[e]), K_T = (1 - e^{-K_I T}) / T the sampled observer's
       gain: the gain k_p (dimensionless: 1 for the prediction itself, more
@@ -90,15 +91,14 @@ class DynamicThreshold(LeafSystem):
         b_k = k_v |\dot q_k| + k_a |\ddot q_k| + k_\tau |\tau_k|
               + F_S\,c(\dot q_k, \Delta_k),\quad
         \ddot q_k = \frac{\dot q_k - \dot q_{k-1}}{T},\\
-        e_{k+1} = (1 - a)\,e_k - (1 - a/2)\,T\,u_k,\quad
+        e_{k+1} = (1 - \alpha)\,e_k - (1 - \alpha/2)\,T\,u_k,\quad
         \zeta_{k+1} = e^{-K_I T} \zeta_k + (1 - e^{-K_I T}) e_k,\\
         r_{thr,k} = r_{low} + y_k + k_l |\ddot q_k - a_k|
-                    + k_p K_T |e_k - \zeta_k|.
+                    + k_p K_T |e_k - \zeta_k|,
 
-    (e_k: M times the measured velocity's error at t_k, the velocity taken
-    as linear over each period and M as constant over the lag.)
-
-    with c = :func:`coulomb_turn`. With k_l > 0 the threshold output reads
+    with c = :func:`coulomb_turn`, and e_k M times the measured velocity's
+    error at t_k (the velocity taken as linear over each period, M as
+    constant over the lag). With k_l > 0 the threshold output reads
     the ``state`` input (the current sample's acceleration); the
     ``inertial_torque`` input is read at the updates only, and only with
     k_p > 0 and a differentiated velocity (it may be left unconnected
@@ -138,7 +138,7 @@ class DynamicThreshold(LeafSystem):
         momentum_lag_gain: k_p (dimensionless), n values >= 0; None for
             zeros.
         velocity_cutoff: the cut-off of the differentiated velocity's
-            low-pass (Hz), > 0, a = 1 - exp(-2 pi cutoff T) (see
+            low-pass (Hz), > 0, alpha = 1 - exp(-2 pi cutoff T) (see
             :class:`~lwr_safety.systems.joint_sensing.JointSensing`); None
             for a velocity that is not differentiated (no lag: the momentum
             term is zero).
@@ -226,8 +226,8 @@ class DynamicThreshold(LeafSystem):
         self._velocity_error = float(velocity_error)
         self._period = float(period)
         self._decay = np.exp(-values["K_I"] * period)
-        # The velocity low-pass's gain a per sample, and k_p K_T.
-        self._a = (
+        # The velocity low-pass's gain alpha per sample, and k_p K_T.
+        self._alpha = (
             None
             if velocity_cutoff is None
             else -math.expm1(-2.0 * math.pi * velocity_cutoff * period)
@@ -245,7 +245,7 @@ class DynamicThreshold(LeafSystem):
         # Which of the late velocity's terms are on, once for every sample.
         self._has_reversal = bool(np.any(self._k_c > 0))
         self._has_lag = bool(np.any(self._k_l > 0))
-        self._has_momentum_lag = bool(np.any(self._k_p > 0)) and self._a is not None
+        self._has_momentum_lag = bool(np.any(self._k_p > 0)) and self._alpha is not None
         prerequisites = {self.xd_ticket()}
         if self._has_lag:
             prerequisites.add(self.input_port_ticket(self._state.get_index()))
@@ -305,7 +305,9 @@ class DynamicThreshold(LeafSystem):
         e = z[3 * n : 4 * n]
         if self._has_momentum_lag:
             u = self._inertial_torque.Eval(context)
-            e_next = (1.0 - self._a) * e - (1.0 - self._a / 2) * self._period * u
+            e_next = (1.0 - self._alpha) * e - (
+                1.0 - self._alpha / 2
+            ) * self._period * u
         else:
             e_next = e
         discrete_state.get_mutable_vector(0).SetFromVector(
