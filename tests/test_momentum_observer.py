@@ -113,6 +113,14 @@ def test_output_and_derivatives_with_fixed_inputs():
         f = TEST_ROBOT_DAMPING * v
         zdot = observer.EvalTimeDerivatives(context).CopyToVector()
         np.testing.assert_allclose(zdot, tau + CTv - g - f + r, rtol=1e-10, atol=1e-10)
+        # M qdd with no collision: tau - C qd - g - f, Pinocchio's C qd.
+        Cv = pin.computeCoriolisMatrix(model, data, q, v) @ v
+        np.testing.assert_allclose(
+            observer.GetOutputPort("inertial_torque").Eval(context),
+            tau - Cv - g - f,
+            rtol=1e-10,
+            atol=1e-10,
+        )
 
 
 def test_two_contexts_keep_their_own_terms():

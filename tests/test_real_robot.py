@@ -326,10 +326,13 @@ def test_momentum_lag_term_predicts_the_residual_of_a_late_velocity():
     r, term = np.abs(logs["residual"]), logs["threshold"] - small
     # The error is real (over 1 Nm on joint 1), the prediction follows it to
     # within 0.1 Nm at every sample, and its peaks are 0.95-1.25 times the
-    # error's (joint 1's within 1 %); what it leaves is the error of C^T qd
-    # at the late velocity and M's change over the lag, which r_low keeps.
+    # error's (joint 1's within 1 %); what it leaves is mostly the error of
+    # C^T qd at the late velocity, which r_low keeps.
     assert r[:, 0].max() > 1.0
     assert np.all(r - term < 0.1)
+    # Sample by sample on joint 1 and the wrist, where little else is left
+    # (a prediction one sample early or late is off by up to 0.09 Nm).
+    np.testing.assert_allclose(term[:, [0, 4, 5, 6]], r[:, [0, 4, 5, 6]], atol=0.01)
     assert term[:, 0].max() == pytest.approx(r[:, 0].max(), rel=0.01)
     assert np.all(term.max(0) >= 0.95 * r.max(0))
     assert np.all(term.max(0) <= 1.25 * r.max(0) + 0.02)
@@ -338,6 +341,9 @@ def test_momentum_lag_term_predicts_the_residual_of_a_late_velocity():
         "threshold"
     ]
     np.testing.assert_allclose(exact, small, atol=1e-12)
+    # The term replays the measurement at its own rate: another is refused.
+    with pytest.raises(ScenarioError, match="'supervisor.period'"):
+        apply_overrides(scene, ["supervisor.period=2e-3"])
 
 
 # ------------------------------------------------------------ model error

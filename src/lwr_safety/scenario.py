@@ -68,8 +68,9 @@ class Scenario:
     def check(self, name: str = "") -> None:
         """The rules between sections.
 
-        Periods within the run, one sampled loop, the estimator's dynamic
-        thresholds only with the supervisor's.
+        Periods within the run, one sampled loop, a momentum lag term at the
+        velocity's sampling period, the estimator's dynamic thresholds only
+        with the supervisor's.
         """
         duration = self.simulator.duration
         for section in ("supervisor", "controller", "observer"):
@@ -113,6 +114,21 @@ class Scenario:
                 "needs the sampled loop, controller.period = observer.period > 0 "
                 f"(e.g. 1e-3, the LWR's 1 kHz); got controller.period "
                 f"{controller}, observer.period {observer}",
+            )
+        sup = self.supervisor
+        if (
+            sup.threshold == "dynamic"
+            and any(k > 0 for k in sup.threshold_momentum_lag_gain)
+            and self.sensing.velocity == "differentiated"
+            and sup.period != controller
+        ):
+            # The term replays the velocity's measurement sample by sample.
+            raise field_error(
+                "supervisor",
+                "period",
+                "must equal controller.period, the differentiated velocity's "
+                f"sampling period ({controller} s), for "
+                f"threshold_momentum_lag_gain > 0; got {sup.period}",
             )
         if self.estimator.dynamic_threshold and self.supervisor.threshold != "dynamic":
             raise field_error(

@@ -85,7 +85,7 @@ class SupervisorConfig:
     # the residual's error that a differentiated velocity's lag predicts,
     # from the torque tau - C qd - g - f that accelerates the arm, added
     # unfiltered: the momentum error of a late velocity, from the model
-    # instead of the measured acceleration (a collision does not raise it).
+    # instead of the measured acceleration (it holds no collision torque).
     threshold_momentum_lag_gain: list[float] = field(
         [0.0] * 7, length=PER_JOINT, nonnegative=True
     )

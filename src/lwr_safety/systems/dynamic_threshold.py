@@ -52,10 +52,11 @@ class DynamicThreshold(LeafSystem):
     measured velocity over one period (the robot measures no acceleration);
     a context's default state is a robot at rest.
 
-    Three terms bound what a velocity measured late and quantized does to r
-    (the last two are two ways to bound the same error),
-    the measured velocity being off by up to Delta = lag |qdd| + e (its
-    ``velocity_lag`` and its other ``velocity_error``):
+    Three terms cover what a velocity measured late and quantized does to r
+    (the last two are two ways to cover the same error). The first two
+    bound it, the measured velocity being off by up to Delta = lag |qdd| + e
+    (its ``velocity_lag`` and its other ``velocity_error``); the third
+    predicts it from the measurement's own filter:
 
     - through the friction model f(qd) = F_V qd + F_S tanh(qd / v_eps) that
       the observer evaluates at the measured velocity: where the Coulomb
@@ -79,8 +80,9 @@ class DynamicThreshold(LeafSystem):
       K_T (e - F[e]), K_T = (1 - e^{-K_I T}) / T the sampled observer's
       gain: the gain k_p (dimensionless: 1 for the prediction itself, more
       for a margin) on its magnitude, added to r_thr directly. It takes M's
-      coupling terms into account, and a collision does not raise it (its
-      torque is not in u, which moves only as the controller answers).
+      coupling terms into account, and it holds no collision torque: u
+      moves with a collision only as the controller answers it and the
+      state changes.
 
     A discrete system of period T (the supervisor's): the filter is the
     exact discretization of F for inputs held over each period,

@@ -129,7 +129,7 @@ class MomentumObserver(LeafSystem):
     Drake's queries on the model's context through pydrake (any force
     element), as cache entries as in Drake's InverseDynamics: the robot
     model's context with the measured state set depends on the ``state``
-    input, and p = M qd and C^T qd - g - f on it.
+    input, and p = M qd, C^T qd - g - f and -C qd - g - f on it.
 
     .. pydrake_system::
 
@@ -250,7 +250,7 @@ class MomentumObserver(LeafSystem):
                 {state_ticket},
             )
             self._terms_entry = self.DeclareCacheEntry(
-                "p = M qd and C^T qd - g - f",
+                "p = M qd, C^T qd - g - f and -C qd - g - f",
                 ValueProducer(
                     allocate=lambda: AbstractValue.Make(_ObserverTerms()),
                     calc=self._calc_terms,
