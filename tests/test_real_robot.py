@@ -346,6 +346,36 @@ def test_momentum_lag_term_predicts_the_residual_of_a_late_velocity():
         apply_overrides(scene, ["supervisor.period=2e-3"])
 
 
+def test_quantized_velocitys_noise_in_the_residual_scales_with_K_I_M():
+    # Exact model, quantized positions differentiated, nothing else: the
+    # residual's fast part is K_I M times the velocity's noise, so it halves
+    # with K_I and is largest where M_ii is (the shoulder).
+    base = apply_overrides(
+        load_scenario("no_relaxation"),
+        SAMPLED
+        + [
+            "obstacle.enabled=false",
+            "sensing.velocity=differentiated",
+            "sensing.velocity_cutoff=200",
+            "sensing.encoder_resolution=2.4e-6",
+            "supervisor.react=false",
+        ],
+    )
+    noise = {}
+    for K_I in (100.0, 200.0):
+        residual = simulate(apply_overrides(base, [f"observer.K_I={[K_I] * N}"])).logs[
+            "residual"
+        ]
+        # What a 21-sample moving average does not follow.
+        smooth = np.array(
+            [np.convolve(residual[:, j], np.ones(21) / 21, "same") for j in range(N)]
+        ).T
+        noise[K_I] = (residual - smooth)[20:-20].std(axis=0)
+    np.testing.assert_allclose(noise[100.0] / noise[200.0], 0.5, rtol=0.05)
+    assert np.argmax(noise[200.0]) in (0, 1)
+    assert noise[200.0][:2].min() > 3 * noise[200.0][4:].max()
+
+
 # ------------------------------------------------------------ model error
 
 
@@ -714,7 +744,8 @@ def test_the_diagrams_dynamic_threshold_has_the_scenarios_gains_and_bounds():
         sup.r_low,
         sup.threshold_velocity_gain,
         sup.threshold_torque_gain,
-        200.0,
+        # Half the gain on the shoulder's two joints.
+        [100.0, 100.0, 200.0, 200.0, 200.0, 200.0, 200.0],
         1e-3,
         acceleration_gain=sup.threshold_acceleration_gain,
         reversal_gain=RECOMMENDED_IDENTIFIED["threshold_reversal_gain"],

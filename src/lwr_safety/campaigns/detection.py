@@ -196,8 +196,14 @@ identified from is about a tenth of that of a +-10 % model (see
 :mod:`lwr_safety.identification`); twice that, for margin."""
 
 IDENTIFIED_K_I = 200.0
-"""The observer's gain for an identified robot (1/s): with the model's error
-gone, a faster residual's noise is affordable."""
+"""The observer's gain for an identified robot (1/s), joints 3-7: with the
+model's error gone, a faster residual's noise is affordable."""
+
+IDENTIFIED_SHOULDER_K_I = 100.0
+"""The observer's gain for an identified robot's joints 1 and 2 (1/s): their
+M_ii, the largest, makes the quantized velocity's noise in r (K_I M qd)
+the largest too; at half the gain their r_low halves, so that a push near
+the shoulder's axes, whose torque is small there, is still seen."""
 
 RECOMMENDED_IDENTIFIED = {
     "threshold": "dynamic",
@@ -206,14 +212,15 @@ RECOMMENDED_IDENTIFIED = {
     # --collision-fraction 0 --identified
     "r_low": [2.5, 2.19, 1.19, 1.0, 0.4, 0.21, 0.2],
     **dynamic_gains(IDENTIFIED_MODEL_ERROR, K_I=IDENTIFIED_K_I, lag_terms=True),
-    "K_I": [IDENTIFIED_K_I] * NUM_JOINTS,
+    "K_I": [IDENTIFIED_SHOULDER_K_I] * 2 + [IDENTIFIED_K_I] * (NUM_JOINTS - 2),
 }
 """The recommended detection settings for a robot whose model is identified
 and whose observer is aligned with its torque interface's delay
-(``real_robot_conditions(..., identified=True)``): the observer's gain
-:data:`IDENTIFIED_K_I` (key ``K_I``), the gains of :func:`dynamic_gains` at
-:data:`IDENTIFIED_MODEL_ERROR` with the late velocity's own terms, and the
-r_low of a calibration campaign (see the README)."""
+(``real_robot_conditions(..., identified=True)``): the observer's gains
+:data:`IDENTIFIED_SHOULDER_K_I` and :data:`IDENTIFIED_K_I` (key ``K_I``),
+the gains of :func:`dynamic_gains` at :data:`IDENTIFIED_MODEL_ERROR` with
+the late velocity's own terms, and the r_low of a calibration campaign (see
+the README)."""
 
 THRESHOLD_FIELDS = (
     "threshold",
