@@ -210,7 +210,7 @@ RECOMMENDED_IDENTIFIED = {
     # propose_r_low(rows, 1.5) on the unsaturated free runs of
     # lwr-safety campaign detection --runs 40 --seed 1000
     # --collision-fraction 0 --identified
-    "r_low": [2.5, 2.19, 1.19, 1.0, 0.4, 0.21, 0.2],
+    "r_low": [1.28, 1.06, 1.19, 1.0, 0.4, 0.21, 0.2],
     **dynamic_gains(IDENTIFIED_MODEL_ERROR, K_I=IDENTIFIED_K_I, lag_terms=True),
     "K_I": [IDENTIFIED_SHOULDER_K_I] * 2 + [IDENTIFIED_K_I] * (NUM_JOINTS - 2),
 }
