@@ -222,15 +222,19 @@ the gains of :func:`dynamic_gains` at :data:`IDENTIFIED_MODEL_ERROR` with
 the late velocity's own terms, and the r_low of a calibration campaign (see
 the README)."""
 
+_OPTIONAL_THRESHOLD_FIELDS = (
+    "threshold_reversal_gain",
+    "threshold_lag_gain",
+    "threshold_momentum_lag_gain",
+)
+
 THRESHOLD_FIELDS = (
     "threshold",
     "r_low",
     "threshold_velocity_gain",
     "threshold_acceleration_gain",
     "threshold_torque_gain",
-    "threshold_reversal_gain",
-    "threshold_lag_gain",
-    "threshold_momentum_lag_gain",
+    *_OPTIONAL_THRESHOLD_FIELDS,
 )
 """The supervisor's fields that a thresholds dict (:data:`RECOMMENDED`) may
 set; the last three are optional (zero when absent). A dict may also hold
@@ -382,7 +386,7 @@ def real_robot_conditions(
         payload_mass: the largest payload (kg, >= 0); 0 for none.
         thresholds: the supervisor's thresholds (a dict like
             :data:`RECOMMENDED`, with the fields of :data:`THRESHOLD_FIELDS`,
-            the last two optional, and optionally the observer's ``K_I``, a
+            the last three optional, and optionally the observer's ``K_I``, a
             number or n values); None for :data:`RECOMMENDED`.
         conditions: which of the conditions to apply ("all" or names of
             :data:`CONDITIONS`, see :func:`condition_names`); the others
@@ -464,15 +468,10 @@ def real_robot_conditions(
         threshold_velocity_gain=list(thresholds["threshold_velocity_gain"]),
         threshold_acceleration_gain=list(thresholds["threshold_acceleration_gain"]),
         threshold_torque_gain=list(thresholds["threshold_torque_gain"]),
-        threshold_reversal_gain=list(
-            thresholds.get("threshold_reversal_gain", [0.0] * NUM_JOINTS)
-        ),
-        threshold_lag_gain=list(
-            thresholds.get("threshold_lag_gain", [0.0] * NUM_JOINTS)
-        ),
-        threshold_momentum_lag_gain=list(
-            thresholds.get("threshold_momentum_lag_gain", [0.0] * NUM_JOINTS)
-        ),
+        **{
+            name: list(thresholds.get(name, [0.0] * NUM_JOINTS))
+            for name in _OPTIONAL_THRESHOLD_FIELDS
+        },
         react=False,
         r_relax=None,
         r_abort=None,

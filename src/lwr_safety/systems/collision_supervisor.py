@@ -50,7 +50,8 @@ class SupervisorConfig:
     # Detection threshold: "fixed" (r_low, the paper's) or "dynamic" (r_low
     # plus a bound on the residual's model error that grows with the motion:
     # r_thr,i = r_low,i + F[k_v,i |qd_i| + k_a,i |qdd_i| + k_tau,i |tau_i|],
-    # F the observer's filter K_I / (s + K_I); see DynamicThreshold).
+    # F the observer's filter K_I / (s + K_I), plus the late velocity's terms
+    # of the gains below; see DynamicThreshold).
     threshold: str = field("fixed", choices=THRESHOLDS)
     # Dynamic threshold: gain on the measured joint speed |qd_i| (Nm s/rad),
     # 7 values.

@@ -209,6 +209,12 @@ class DynamicThreshold(LeafSystem):
         ):
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(f"DynamicThreshold: {name} must be >= 0, got {value}")
+        if velocity_cutoff is not None and not (
+            np.isfinite(velocity_cutoff) and velocity_cutoff > 0
+        ):
+            raise ValueError(
+                f"DynamicThreshold: velocity_cutoff must be > 0, got {velocity_cutoff}"
+            )
         self._n = n
         self._r_low = r_low
         self._k_v = values["velocity_gain"]
@@ -218,12 +224,6 @@ class DynamicThreshold(LeafSystem):
         self._k_l = values["lag_gain"]
         self._k_p = values["momentum_lag_gain"]
         self._v_eps = float(reversal_velocity)
-        if velocity_cutoff is not None and not (
-            np.isfinite(velocity_cutoff) and velocity_cutoff > 0
-        ):
-            raise ValueError(
-                f"DynamicThreshold: velocity_cutoff must be > 0, got {velocity_cutoff}"
-            )
         self._velocity_lag = float(velocity_lag)
         self._velocity_error = float(velocity_error)
         self._period = float(period)
