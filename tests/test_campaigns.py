@@ -131,11 +131,17 @@ def test_identified_conditions_identify_the_model_and_align_the_observer():
     # The errors the identification starts from are the same draws.
     assert known.model_error.inertia == plain.model_error.inertia > 0
     assert known.supervisor.r_low == RECOMMENDED_IDENTIFIED["r_low"]
+    # The late velocity's momentum error cancelled rather than covered, the
+    # compared residual low-passed.
+    assert known.supervisor.momentum_lag_compensation
+    assert known.supervisor.threshold_momentum_lag_gain == [0.0] * 7
     assert (
-        known.supervisor.threshold_momentum_lag_gain
-        == (RECOMMENDED_IDENTIFIED["threshold_momentum_lag_gain"])
-        == [1.0] * 7
+        known.supervisor.residual_cutoff
+        == RECOMMENDED_IDENTIFIED["residual_cutoff"]
+        == 100.0
     )
+    assert not plain.supervisor.momentum_lag_compensation
+    assert plain.supervisor.residual_cutoff is None
     # The settings' observer gain; a thresholds dict without one keeps it.
     assert known.observer.K_I == RECOMMENDED_IDENTIFIED["K_I"] != plain.observer.K_I
     assert plain.supervisor.threshold_momentum_lag_gain == [0.0] * 7

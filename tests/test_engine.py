@@ -67,12 +67,14 @@ def test_task_key_is_the_hash_of_the_canonical_task():
     observer_end = "  friction: false\n  torque_delay: false\ncontroller:"
     assert observer_end in older
     older = older.replace(observer_end, "  friction: false\ncontroller:")
-    # And before the supervisor's threshold_reversal_gain, threshold_lag_gain
-    # and threshold_momentum_lag_gain.
+    # And before the supervisor's threshold_reversal_gain, threshold_lag_gain,
+    # threshold_momentum_lag_gain and momentum_lag_compensation (a null
+    # residual_cutoff, like r_relax, is not written).
     zeros = "[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]"
     late_terms = (
         f"  threshold_reversal_gain: {zeros}\n  threshold_lag_gain: {zeros}\n"
         f"  threshold_momentum_lag_gain: {zeros}\n"
+        "  momentum_lag_compensation: false\n"
     )
     assert late_terms in older
     older = older.replace(late_terms, "")
@@ -95,6 +97,8 @@ def test_task_key_is_the_hash_of_the_canonical_task():
     assert task_key(changed) != digest
     windowed = apply_overrides(scenario, ["estimator.lag_window=10"])
     assert task_key(windowed) != digest
+    low_passed = apply_overrides(dynamic, ["supervisor.residual_cutoff=100"])
+    assert task_key(low_passed) != task_key(dynamic)
     assert task_key({"scenario": changed}) != task_key({"scenario": scenario})
     with pytest.raises(TypeError, match="a task must be a Scenario or a dict"):
         task_key([1, 2])

@@ -346,6 +346,48 @@ def test_momentum_lag_term_predicts_the_residual_of_a_late_velocity():
         apply_overrides(scene, ["supervisor.period=2e-3"])
 
 
+def test_momentum_lag_compensation_cancels_the_residual_of_a_late_velocity():
+    # The scene above, the prediction subtracted from the residual that the
+    # supervisor compares instead of added to its threshold.
+    K_I, r_low = 200.0, 0.5
+    scene = apply_overrides(
+        load_scenario("no_relaxation"),
+        SAMPLED
+        + [
+            "obstacle.enabled=false",
+            f"observer.K_I={[K_I] * N}",
+            "sensing.velocity=differentiated",
+            "sensing.velocity_cutoff=200",
+            "supervisor.threshold=dynamic",
+            "supervisor.react=false",
+            f"supervisor.r_low={[r_low] * N}",
+            "supervisor.momentum_lag_compensation=true",
+        ],
+    )
+    logs = simulate(scene).logs
+    r, compared = logs["residual"], logs["detection_residual"]
+    # The observer's residual is the late velocity's error (over 1 Nm on
+    # joint 1); what the supervisor compares has it cancelled, to 0.01 Nm
+    # on joint 1 and the wrist at every sample. Joints 2-4 keep a little
+    # more, the error of C^T qd at the late velocity (as above), less than
+    # their residual and 0.15 Nm.
+    assert np.abs(r[:, 0]).max() > 1.0
+    assert np.abs(compared[:, [0, 4, 5, 6]]).max() < 0.01
+    assert np.all(np.abs(compared).max(0) < np.abs(r).max(0))
+    assert np.abs(compared).max() < 0.15
+    # The threshold does not grow (no gains), and the supervisor's CD is
+    # that of the compensated residual.
+    np.testing.assert_allclose(logs["threshold"], r_low, atol=1e-12)
+    np.testing.assert_allclose(
+        logs["collision_index"], np.abs(compared).max(axis=1) / r_low, rtol=1e-12
+    )
+    # Cancelled and covered at once is refused, as is another period.
+    with pytest.raises(ScenarioError, match="'supervisor.momentum_lag_compensation'"):
+        apply_overrides(scene, [f"supervisor.threshold_momentum_lag_gain={[1] * N}"])
+    with pytest.raises(ScenarioError, match="'supervisor.period'"):
+        apply_overrides(scene, ["supervisor.period=2e-3"])
+
+
 def test_quantized_velocitys_noise_in_the_residual_scales_with_K_I_M():
     # Exact model, quantized positions differentiated, nothing else: the
     # residual's fast part is K_I M times the velocity's noise, so it halves
@@ -459,6 +501,16 @@ def test_inertia_errors_go_into_the_robots_model_seeded():
         ({"momentum_lag_gain": [1.0] * 3}, "momentum_lag_gain has 3 values"),
         ({"velocity_cutoff": 0.0}, "velocity_cutoff must be > 0"),
         ({"velocity_cutoff": float("nan")}, "velocity_cutoff must be > 0"),
+        ({"residual_cutoff": 0.0}, "residual_cutoff must be > 0"),
+        ({"residual_cutoff": float("inf")}, "residual_cutoff must be > 0"),
+        (
+            {"momentum_lag_compensation": 1},
+            "momentum_lag_compensation must be True or False",
+        ),
+        (
+            {"momentum_lag_compensation": True, "momentum_lag_gain": [1.0] * N},
+            "momentum_lag_compensation and momentum_lag_gain > 0",
+        ),
     ],
 )
 def test_dynamic_threshold_refuses_bad_momentum_terms_by_name(kwargs, message):
@@ -488,6 +540,63 @@ def test_dynamic_threshold_is_r_low_plus_the_filtered_bound():
         # Updates at t = 0, T, ..., kT: k + 1 steps of the exact filter.
         expected = r_low + (1 - np.exp(-K_I * T * (k + 1))) * bound
         np.testing.assert_allclose(out, expected, rtol=1e-12)
+
+
+def test_residual_low_pass_is_the_exact_first_order_filter_of_both():
+    # Constant inputs: the bound b = k_v |qd| and a residual r0. The growth
+    # before the low-pass is y_k = (1 - mu^k) b (k updates of F, mu =
+    # e^{-K_I T}), and the low-pass of pole lam = e^{-2 pi f_c T} gives
+    # D_k = (1 - lam) sum_j lam^(k-j) y_j and S_k = (1 - lam^(k+1)) r0.
+    r_low, k_v, K_I, cutoff = np.full(N, 0.3), np.full(N, 0.5), 200.0, 100.0
+    system = DynamicThreshold(r_low, k_v, np.zeros(N), K_I, T, residual_cutoff=cutoff)
+    steps = 80
+    qd = np.linspace(-2, 2, N)
+    r0 = np.linspace(3, -1, N)
+    thresholds, compared = _block_samples(
+        system, np.tile(qd, (steps, 1)), residuals=np.tile(r0, (steps, 1))
+    )
+    mu, lam = np.exp(-K_I * T), np.exp(-2 * np.pi * cutoff * T)
+    b = k_v * np.abs(qd)
+    for k in (0, 1, 7, 79):
+        # sum_j lam^(k-j) (1 - mu^j) for j = 0..k, in closed form.
+        total = (1 - lam ** (k + 1)) / (1 - lam) - (lam ** (k + 1) - mu ** (k + 1)) / (
+            lam - mu
+        )
+        np.testing.assert_allclose(
+            thresholds[k], r_low + (1 - lam) * total * b, rtol=1e-10
+        )
+        np.testing.assert_allclose(compared[k], (1 - lam ** (k + 1)) * r0, rtol=1e-10)
+    # Unit gain: at rest the threshold tends to r_low + b, the residual to r0.
+    np.testing.assert_allclose(thresholds[-1], r_low + b, rtol=1e-6)
+    np.testing.assert_allclose(compared[-1], r0, rtol=1e-6)
+
+
+def test_low_passed_residual_stays_within_the_low_passed_bound():
+    # A model error |Delta_k| <= b_k through the observer's sampled filter,
+    # r_{k+1} = mu r_k + (1 - mu) Delta_k (eq. (8) discretized), low-passed
+    # as the block does: it stays within the low-passed bound, and equals it
+    # when Delta = b throughout (the two filters aligned to the sample).
+    K_I, cutoff = np.linspace(100.0, 400.0, N), 80.0
+    k_v = np.full(N, 0.7)
+    system = DynamicThreshold(
+        np.full(N, 1e-3), k_v, np.zeros(N), K_I, T, residual_cutoff=cutoff
+    )
+    rng = np.random.default_rng(3)
+    steps = 300
+    velocities = np.cumsum(rng.normal(0, 0.05, (steps, N)), axis=0)
+    bound = k_v * np.abs(velocities)
+    mu = np.exp(-K_I * T)
+    for share in (np.ones((steps, N)), rng.uniform(-1, 1, (steps, N))):
+        residuals = np.zeros((steps, N))
+        for k in range(steps - 1):
+            residuals[k + 1] = mu * residuals[k] + (1 - mu) * share[k] * bound[k]
+        thresholds, compared = _block_samples(system, velocities, residuals=residuals)
+        growth = thresholds - 1e-3
+        assert np.all(np.abs(compared) <= growth + 1e-12)
+        if np.all(share == 1):
+            np.testing.assert_allclose(compared, growth, rtol=1e-9, atol=1e-12)
+        else:
+            assert np.abs(compared).max() < 0.8 * growth.max()
 
 
 def test_supervisor_reads_the_dynamic_threshold_and_may_only_detect():
@@ -573,6 +682,13 @@ def test_every_option_is_off_by_default():
         ("supervisor.threshold_torque_gain=[1,1]", "supervisor.threshold_torque_gain"),
         # The estimator's dynamic thresholds are the supervisor's: fixed here.
         ("estimator.dynamic_threshold=true", "estimator.dynamic_threshold"),
+        # The residual's options are the dynamic threshold's: fixed here.
+        (
+            "supervisor.momentum_lag_compensation=true",
+            "supervisor.momentum_lag_compensation",
+        ),
+        ("supervisor.residual_cutoff=100", "supervisor.residual_cutoff"),
+        ("supervisor.residual_cutoff=0", "supervisor.residual_cutoff"),
     ],
 )
 def test_bad_fields_are_refused_by_name(override, field):
@@ -636,20 +752,35 @@ def test_dynamic_threshold_acceleration_term_uses_the_velocity_difference():
     np.testing.assert_allclose(out, expected, rtol=1e-9)
 
 
-def _threshold_samples(system, velocities, inertial_torques=None):
-    """The threshold output at each sample, then the update, as in the loop."""
+def _block_samples(system, velocities, inertial_torques=None, residuals=None):
+    """The block's outputs at each sample, then the update, as in the loop.
+
+    Returns the thresholds and, for a block that shapes the residual (fed
+    ``residuals``, zeros if None), its detection residuals (else None).
+    """
     context = system.CreateDefaultContext()
     system.GetInputPort("actuation").FixValue(context, np.zeros(N))
-    if inertial_torques is None:
-        inertial_torques = np.zeros((len(velocities), N))
-    out = []
-    for v, u in zip(velocities, inertial_torques, strict=True):
+    zeros = np.zeros((len(velocities), N))
+    inertial_torques = zeros if inertial_torques is None else inertial_torques
+    residuals = zeros if residuals is None else residuals
+    thresholds, detection = [], []
+    for v, u, r in zip(velocities, inertial_torques, residuals, strict=True):
         system.GetInputPort("inertial_torque").FixValue(context, u)
         system.GetInputPort("state").FixValue(context, np.r_[np.zeros(N), v])
-        out.append(system.get_output_port().Eval(context).copy())
+        thresholds.append(system.GetOutputPort("threshold").Eval(context).copy())
+        if system.shapes_residual:
+            system.GetInputPort("residual").FixValue(context, r)
+            detection.append(
+                system.GetOutputPort("detection_residual").Eval(context).copy()
+            )
         update = system.EvalUniquePeriodicDiscreteUpdate(context)
         context.get_mutable_discrete_state().SetFrom(update)
-    return np.array(out)
+    return np.array(thresholds), (np.array(detection) if detection else None)
+
+
+def _threshold_samples(system, velocities, inertial_torques=None):
+    """The threshold output at each sample (see :func:`_block_samples`)."""
+    return _block_samples(system, velocities, inertial_torques)[0]
 
 
 def test_dynamic_threshold_lag_term_ignores_a_steady_acceleration_not_a_switch():
@@ -745,35 +876,52 @@ def test_the_diagrams_dynamic_threshold_has_the_scenarios_gains_and_bounds():
         sup.threshold_velocity_gain,
         sup.threshold_torque_gain,
         # Half the gain on the shoulder's two joints.
-        [100.0, 100.0, 200.0, 200.0, 200.0, 200.0, 200.0],
+        [200.0, 200.0, 400.0, 400.0, 400.0, 400.0, 400.0],
         1e-3,
         acceleration_gain=sup.threshold_acceleration_gain,
         reversal_gain=RECOMMENDED_IDENTIFIED["threshold_reversal_gain"],
         reversal_velocity=0.01,
-        momentum_lag_gain=np.ones(N),
         # The differentiated velocity at 1 kHz through 200 Hz: half a period
         # and the low-pass's time constant late, off by an encoder step (2^14
         # counts a motor turn through the 160:1 gear) over the period.
         velocity_lag=0.5e-3 + 1 / (2 * np.pi * 200.0),
         velocity_error=2 * np.pi / (2**14 * 160) / 1e-3,
         velocity_cutoff=200.0,
+        # The late velocity's momentum error cancelled, the residual
+        # low-passed at 100 Hz.
+        momentum_lag_compensation=True,
+        residual_cutoff=100.0,
     )
     rng = np.random.default_rng(5)
     velocities = np.cumsum(rng.normal(0, 0.004, (40, N)), axis=0)
     torques = rng.normal(0, 20.0, (40, N))
-    np.testing.assert_allclose(
-        _threshold_samples(parts.threshold, velocities, torques),
-        _threshold_samples(expected, velocities, torques),
-        rtol=1e-12,
-    )
-    # The block reads the observer's inertial torque.
+    residuals = rng.normal(0, 2.0, (40, N))
+    ours = _block_samples(parts.threshold, velocities, torques, residuals)
+    theirs = _block_samples(expected, velocities, torques, residuals)
+    for got, want in zip(ours, theirs, strict=True):
+        np.testing.assert_allclose(got, want, rtol=1e-12)
+    # The block reads the observer's inertial torque and residual; the
+    # supervisor compares the block's detection residual, the controller
+    # and the estimator keep the observer's.
     context = diagram.CreateDefaultContext()
     observer_context = parts.observer.GetMyContextFromRoot(context)
     threshold_context = parts.threshold.GetMyContextFromRoot(context)
-    np.testing.assert_array_equal(
-        parts.threshold.GetInputPort("inertial_torque").Eval(threshold_context),
-        parts.observer.GetOutputPort("inertial_torque").Eval(observer_context),
-    )
+    for name in ("inertial_torque", "residual"):
+        np.testing.assert_array_equal(
+            parts.threshold.GetInputPort(name).Eval(threshold_context),
+            parts.observer.GetOutputPort(name).Eval(observer_context),
+        )
+    residual_source = {
+        system.get_name(): diagram.connection_map()[
+            (system, system.GetInputPort("residual").get_index())
+        ][0].get_name()
+        for system in (parts.supervisor, parts.controller, parts.estimator)
+    }
+    assert residual_source == {
+        parts.supervisor.get_name(): "dynamic_threshold",
+        parts.controller.get_name(): "observer",
+        parts.estimator.get_name(): "observer",
+    }
 
 
 def test_lag_gains_are_the_late_velocitys_bounds():
@@ -805,8 +953,15 @@ def test_lag_gains_are_the_late_velocitys_bounds():
     np.testing.assert_allclose(
         narrow["threshold_reversal_gain"], 1.05 * np.asarray(JUBIEN_COULOMB)
     )
-    # The momentum's error as predicted, with no margin of its own.
+    # The momentum's error as predicted, with no margin of its own; or
+    # cancelled in the residual instead, the same gains otherwise.
     assert gains["threshold_momentum_lag_gain"] == [1.0] * N
+    cancelled = dynamic_gains(0.02, lag_terms=True, momentum_lag_compensation=True)
+    assert cancelled.pop("momentum_lag_compensation") is True
+    assert "threshold_momentum_lag_gain" not in cancelled
+    assert cancelled == {
+        k: v for k, v in gains.items() if k != "threshold_momentum_lag_gain"
+    }
     largest = np.asarray(largest_joint_inertias())
     # The largest M_ii bounds the mass matrix's diagonal over the joint ranges
     # (sampled: within 2 %), and is at least the rotor's own inertia.

@@ -41,6 +41,9 @@ def _systems():
     yield ContactEstimator(arm, threshold_input=True)
     yield ContactEstimateVisualizer(Meshcat())
     yield DynamicThreshold(np.ones(N), np.ones(N), np.ones(N), 50.0, 1e-3)
+    yield DynamicThreshold(
+        np.ones(N), np.ones(N), np.ones(N), 50.0, 1e-3, residual_cutoff=100.0
+    )
     yield JointFriction(np.ones(N), np.ones(N))
     yield JointSensing(N, 1e-3)
     yield ActuatorModel(N, 1e-3)

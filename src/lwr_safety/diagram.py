@@ -314,12 +314,12 @@ def build_diagram(scenario: Scenario, meshcat=None) -> tuple[Diagram, DiagramPar
         builder.Connect(actuation, plant.get_actuation_input_port(arm))
     builder.Connect(applied, observer.GetInputPort("actuation"))
     builder.Connect(residual, controller.GetInputPort("residual"))
-    builder.Connect(residual, supervisor.GetInputPort("residual"))
     if estimator is not None:
         # The estimator reads what the robot measures, as the observer does.
         builder.Connect(measured, estimator.GetInputPort("state"))
         builder.Connect(residual, estimator.GetInputPort("residual"))
     threshold = None
+    compared = residual  # what the supervisor compares with its thresholds
     sup_config = scenario.supervisor
     if sup_config.threshold == "dynamic":
         # The measured velocity's lag and error, for the late velocity's terms.
@@ -346,6 +346,8 @@ def build_diagram(scenario: Scenario, meshcat=None) -> tuple[Diagram, DiagramPar
                     if sensing_config.velocity == "differentiated"
                     else None
                 ),
+                momentum_lag_compensation=sup_config.momentum_lag_compensation,
+                residual_cutoff=sup_config.residual_cutoff,
             ),
         )
         builder.Connect(measured, threshold.GetInputPort("state"))
@@ -355,12 +357,19 @@ def build_diagram(scenario: Scenario, meshcat=None) -> tuple[Diagram, DiagramPar
             threshold.GetInputPort("inertial_torque"),
         )
         builder.Connect(
-            threshold.get_output_port(), supervisor.GetInputPort("threshold")
+            threshold.GetOutputPort("threshold"), supervisor.GetInputPort("threshold")
         )
+        if threshold.shapes_residual:
+            # The supervisor compares the compensated or low-passed residual;
+            # the controller and the estimator keep the observer's.
+            builder.Connect(residual, threshold.GetInputPort("residual"))
+            compared = threshold.GetOutputPort("detection_residual")
         if estimator is not None and scenario.estimator.dynamic_threshold:
             builder.Connect(
-                threshold.get_output_port(), estimator.GetInputPort("threshold")
+                threshold.GetOutputPort("threshold"),
+                estimator.GetInputPort("threshold"),
             )
+    builder.Connect(compared, supervisor.GetInputPort("residual"))
     builder.Connect(supervisor.GetOutputPort("mode"), controller.GetInputPort("mode"))
     builder.Connect(
         plant.get_contact_results_output_port(),
@@ -396,7 +405,11 @@ def build_diagram(scenario: Scenario, meshcat=None) -> tuple[Diagram, DiagramPar
     if actuator is not None:
         sources["tau_applied"] = actuator.get_output_port()
     if threshold is not None:
-        sources["threshold"] = threshold.get_output_port()
+        sources["threshold"] = threshold.GetOutputPort("threshold")
+        if threshold.shapes_residual:
+            sources["detection_residual"] = threshold.GetOutputPort(
+                "detection_residual"
+            )
     loggers = {}
     for name, port in sources.items():
         logger = LogVectorOutput(port, builder, period)

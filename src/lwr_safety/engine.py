@@ -177,6 +177,7 @@ KEY_NEUTRAL_DEFAULTS = {
     ("supervisor", "threshold_momentum_lag_gain"): (
         "[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]"
     ),
+    ("supervisor", "momentum_lag_compensation"): "false",
 }
 """Scenario fields added after studies were first written, with the YAML of
 the default that gives the earlier behaviour: at that default a field is

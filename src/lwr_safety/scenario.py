@@ -116,19 +116,27 @@ class Scenario:
                 f"{controller}, observer.period {observer}",
             )
         sup = self.supervisor
+        predicts = (
+            "momentum_lag_compensation"
+            if sup.momentum_lag_compensation
+            else "threshold_momentum_lag_gain > 0"
+            if any(k > 0 for k in sup.threshold_momentum_lag_gain)
+            else None
+        )
         if (
             sup.threshold == "dynamic"
-            and any(k > 0 for k in sup.threshold_momentum_lag_gain)
+            and predicts
             and self.sensing.velocity == "differentiated"
             and sup.period != controller
         ):
-            # The term replays the velocity's measurement sample by sample.
+            # The prediction replays the velocity's measurement sample by
+            # sample.
             raise field_error(
                 "supervisor",
                 "period",
                 "must equal controller.period, the differentiated velocity's "
-                f"sampling period ({controller} s), for "
-                f"threshold_momentum_lag_gain > 0; got {sup.period}",
+                f"sampling period ({controller} s), for {predicts}; got "
+                f"{sup.period}",
             )
         if self.estimator.dynamic_threshold and self.supervisor.threshold != "dynamic":
             raise field_error(

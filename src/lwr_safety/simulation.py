@@ -111,7 +111,7 @@ def _logs(parts: DiagramParts, context: Context) -> dict[str, np.ndarray]:
     if "measured_state" in data:
         logs["q_measured"] = data["measured_state"][:, :n]
         logs["v_measured"] = data["measured_state"][:, n:]
-    for name in ("tau_applied", "threshold"):
+    for name in ("tau_applied", "threshold", "detection_residual"):
         if name in data:
             logs[name] = data[name]
     # g(q) of the robot's own arm model, for the torque plots and metrics.

@@ -42,6 +42,7 @@ for from the first contact until :data:`CONTACT_TAIL` after the last.
 
 from __future__ import annotations
 
+import copy
 import csv
 import dataclasses as dc
 import functools
@@ -131,6 +132,7 @@ def dynamic_gains(
     velocity_cutoff: float = VELOCITY_CUTOFF,
     lag_terms: bool = False,
     friction_spread: float = MODEL_ERROR,
+    momentum_lag_compensation: bool = False,
 ) -> dict:
     """The dynamic threshold's gains for a model error of +-``model_error``.
 
@@ -150,11 +152,14 @@ def dynamic_gains(
     1 + ``friction_spread`` (that of any arm whose friction is off by up to
     that: an identified observer models the arm's own), and the momentum's
     error, predicted from the torque that accelerates the arm (gain 1: the
-    prediction itself; what it leaves is r_low's).
+    prediction itself; what it leaves is r_low's). With
+    ``momentum_lag_compensation`` as well, that prediction is subtracted from the
+    residual instead (``momentum_lag_compensation: True``, the gain left out).
 
     Returns:
         The gain lists, by scenario field name (with ``lag_terms``, also
-        ``threshold_reversal_gain`` and ``threshold_momentum_lag_gain``).
+        ``threshold_reversal_gain`` and ``threshold_momentum_lag_gain`` or
+        ``momentum_lag_compensation``).
     """
     from lwr_safety.scenario import JUBIEN_COULOMB, JUBIEN_VISCOUS, REFLECTED_INERTIA
 
@@ -173,7 +178,10 @@ def dynamic_gains(
         gains["threshold_reversal_gain"] = [
             (1.0 + friction_spread) * f for f in JUBIEN_COULOMB
         ]
-        gains["threshold_momentum_lag_gain"] = [1.0] * NUM_JOINTS
+        if momentum_lag_compensation:
+            gains["momentum_lag_compensation"] = True
+        else:
+            gains["threshold_momentum_lag_gain"] = [1.0] * NUM_JOINTS
     return gains
 
 
@@ -195,15 +203,22 @@ IDENTIFIED_MODEL_ERROR = 0.02
 identified from is about a tenth of that of a +-10 % model (see
 :mod:`lwr_safety.identification`); twice that, for margin."""
 
-IDENTIFIED_K_I = 200.0
+IDENTIFIED_K_I = 400.0
 """The observer's gain for an identified robot (1/s), joints 3-7: with the
-model's error gone, a faster residual's noise is affordable."""
+model's error gone and the late velocity's error cancelled, a fast
+residual's noise is affordable behind the residual's low-pass
+(:data:`IDENTIFIED_RESIDUAL_CUTOFF`)."""
 
-IDENTIFIED_SHOULDER_K_I = 100.0
+IDENTIFIED_SHOULDER_K_I = 200.0
 """The observer's gain for an identified robot's joints 1 and 2 (1/s): their
 M_ii, the largest, makes the quantized velocity's noise in r (K_I M qd)
 the largest too; at half the gain their r_low halves, so that a push near
 the shoulder's axes, whose torque is small there, is still seen."""
+
+IDENTIFIED_RESIDUAL_CUTOFF = 100.0
+"""The cut-off of the low-pass on the residual the supervisor compares, for
+an identified robot (Hz): it cuts the quantized velocity's noise that the
+observer's gains pass, at a lag of 1.6 ms on the collision torque."""
 
 RECOMMENDED_IDENTIFIED = {
     "threshold": "dynamic",
@@ -211,7 +226,10 @@ RECOMMENDED_IDENTIFIED = {
     # lwr-safety campaign detection --runs 40 --seed 1000
     # --collision-fraction 0 --identified
     "r_low": [1.28, 1.06, 1.19, 1.0, 0.4, 0.21, 0.2],
-    **dynamic_gains(IDENTIFIED_MODEL_ERROR, K_I=IDENTIFIED_K_I, lag_terms=True),
+    **dynamic_gains(
+        IDENTIFIED_MODEL_ERROR, lag_terms=True, momentum_lag_compensation=True
+    ),
+    "residual_cutoff": IDENTIFIED_RESIDUAL_CUTOFF,
     "K_I": [IDENTIFIED_SHOULDER_K_I] * 2 + [IDENTIFIED_K_I] * (NUM_JOINTS - 2),
 }
 """The recommended detection settings for a robot whose model is identified
@@ -219,10 +237,21 @@ and whose observer is aligned with its torque interface's delay
 (``real_robot_conditions(..., identified=True)``): the observer's gains
 :data:`IDENTIFIED_SHOULDER_K_I` and :data:`IDENTIFIED_K_I` (key ``K_I``),
 the gains of :func:`dynamic_gains` at :data:`IDENTIFIED_MODEL_ERROR` with
-the late velocity's own terms, and the r_low of a calibration campaign (see
-the README)."""
+the late velocity's own terms and its momentum error cancelled in the
+residual, the residual's low-pass at :data:`IDENTIFIED_RESIDUAL_CUTOFF`, and
+the r_low of a calibration campaign (see the README)."""
 
-_OPTIONAL_THRESHOLD_FIELDS = (
+_OPTIONAL_THRESHOLD_FIELDS = {
+    "threshold_reversal_gain": [0.0] * NUM_JOINTS,
+    "threshold_lag_gain": [0.0] * NUM_JOINTS,
+    "threshold_momentum_lag_gain": [0.0] * NUM_JOINTS,
+    "momentum_lag_compensation": False,
+    "residual_cutoff": None,
+}
+"""The optional fields of a thresholds dict, with the value they take when
+absent (that of the paper's detection)."""
+
+THRESHOLD_FIELDS = (
     "threshold_reversal_gain",
     "threshold_lag_gain",
     "threshold_momentum_lag_gain",
@@ -237,8 +266,9 @@ THRESHOLD_FIELDS = (
     *_OPTIONAL_THRESHOLD_FIELDS,
 )
 """The supervisor's fields that a thresholds dict (:data:`RECOMMENDED`) may
-set; the last three are optional (zero when absent). A dict may also hold
-``K_I``, the observer's gain it was made for."""
+set; the last five are optional (off when absent, as in the paper's
+detection). A dict may also hold ``K_I``, the observer's gain it was made
+for."""
 
 PAPER = {
     "threshold": "fixed",
@@ -386,7 +416,7 @@ def real_robot_conditions(
         payload_mass: the largest payload (kg, >= 0); 0 for none.
         thresholds: the supervisor's thresholds (a dict like
             :data:`RECOMMENDED`, with the fields of :data:`THRESHOLD_FIELDS`,
-            the last three optional, and optionally the observer's ``K_I``, a
+            the last five optional, and optionally the observer's ``K_I``, a
             number or n values); None for :data:`RECOMMENDED`.
         conditions: which of the conditions to apply ("all" or names of
             :data:`CONDITIONS`, see :func:`condition_names`); the others
@@ -469,8 +499,8 @@ def real_robot_conditions(
         threshold_acceleration_gain=list(thresholds["threshold_acceleration_gain"]),
         threshold_torque_gain=list(thresholds["threshold_torque_gain"]),
         **{
-            name: list(thresholds.get(name, [0.0] * NUM_JOINTS))
-            for name in _OPTIONAL_THRESHOLD_FIELDS
+            name: copy.deepcopy(thresholds.get(name, absent))
+            for name, absent in _OPTIONAL_THRESHOLD_FIELDS.items()
         },
         react=False,
         r_relax=None,
@@ -607,8 +637,12 @@ def _base() -> Scenario:
 
 
 def _joint_maxima(logs, free: np.ndarray, r_low) -> dict:
-    """Per joint, over the free part: |r| and |r| less the threshold's growth."""
-    r = np.abs(logs["residual"][free])
+    """Per joint, over the free part: |r| and |r| less the threshold's growth.
+
+    r is the residual the supervisor compared (the dynamic threshold's
+    ``detection_residual`` when it shapes it).
+    """
+    r = np.abs(logs.get("detection_residual", logs["residual"])[free])
     grown = (
         logs["threshold"][free] - np.asarray(r_low)
         if "threshold" in logs

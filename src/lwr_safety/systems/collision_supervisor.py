@@ -90,6 +90,14 @@ class SupervisorConfig:
     threshold_momentum_lag_gain: list[float] = field(
         [0.0] * 7, length=PER_JOINT, nonnegative=True
     )
+    # Dynamic threshold: cancel that predicted error in the residual the
+    # supervisor compares instead of covering it (then
+    # threshold_momentum_lag_gain stays 0): r - K_T (e - F[e]).
+    momentum_lag_compensation: bool = False
+    # Dynamic threshold: cut-off (Hz) of a first-order low-pass on the
+    # residual the supervisor compares and on the threshold's growth, which
+    # cuts the quantized velocity's noise; null = none.
+    residual_cutoff: float | None = field(None, positive=True)
     # Whether the controller reacts. False = detect only: the supervisor
     # records its modes (transitions, CD) but its mode output stays NOMINAL,
     # so that the motion, and the residual, are those of the free task (what
@@ -97,7 +105,31 @@ class SupervisorConfig:
     react: bool = True
 
     def check(self, name: str = "") -> None:
-        """Refuses thresholds out of order: r_low < r_relax < r_abort."""
+        """Refuses thresholds out of order: r_low < r_relax < r_abort.
+
+        Also the dynamic threshold's residual options without it, and the
+        late velocity's momentum error both cancelled and covered.
+        """
+        for option, given in (
+            ("momentum_lag_compensation", self.momentum_lag_compensation),
+            ("residual_cutoff", self.residual_cutoff is not None),
+        ):
+            if given and self.threshold != "dynamic":
+                raise field_error(
+                    name,
+                    option,
+                    "is an option of the dynamic threshold: it needs "
+                    f"threshold = dynamic, got {self.threshold!r}",
+                )
+        if self.momentum_lag_compensation and any(
+            k > 0 for k in self.threshold_momentum_lag_gain
+        ):
+            raise field_error(
+                name,
+                "momentum_lag_compensation",
+                "cancels the momentum error that threshold_momentum_lag_gain "
+                "covers: set that gain to 0, or momentum_lag_compensation to false",
+            )
         top = max(self.r_low)
         if self.r_relax is not None and self.r_relax <= top:
             raise field_error(

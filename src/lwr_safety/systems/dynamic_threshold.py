@@ -84,6 +84,18 @@ class DynamicThreshold(LeafSystem):
       moves with a collision only as the controller answers it and the
       state changes.
 
+    The same prediction can correct the residual instead of widening the
+    threshold (``momentum_lag_compensation``): the block then reads the observer's
+    ``residual`` and outputs the ``detection_residual`` r - K_T (e - F[e])
+    that the supervisor compares, in which the late velocity's error is
+    cancelled rather than covered, the threshold keeping r_low and F[b].
+    With ``residual_cutoff`` f_c both that residual and the threshold's
+    dynamic part pass through a first-order low-pass L of unit gain,
+    pole e^{-2 pi f_c T} per sample: L has a positive impulse response,
+    so |L[F[Delta]]| <= L[F[b]] and the bound still holds, while the
+    quantized velocity's noise, which enters r at high frequencies, is
+    cut; a larger K_I pays for the low-pass's lag on the collision torque.
+
     A discrete system of period T (the supervisor's): the filter is the
     exact discretization of F for inputs held over each period,
 
@@ -95,16 +107,27 @@ class DynamicThreshold(LeafSystem):
         \ddot q_k = \frac{\dot q_k - \dot q_{k-1}}{T},\\
         e_{k+1} = (1 - \alpha)\,e_k - (1 - \alpha/2)\,T\,u_k,\quad
         \zeta_{k+1} = e^{-K_I T} \zeta_k + (1 - e^{-K_I T}) e_k,\\
-        r_{thr,k} = r_{low} + y_k + k_l |\ddot q_k - a_k|
-                    + k_p K_T |e_k - \zeta_k|,
+        d_k = y_k + k_l |\ddot q_k - a_k| + k_p K_T |e_k - \zeta_k|,\quad
+        \rho_k = r_k - c_l K_T (e_k - \zeta_k),
 
-    with c = :func:`coulomb_turn`, and e_k M times the measured velocity's
+    with c = :func:`coulomb_turn`, e_k M times the measured velocity's
     error at t_k (the velocity taken as linear over each period, M as
-    constant over the lag). With k_l > 0 the threshold output reads
-    the ``state`` input (the current sample's acceleration); the
-    ``inertial_torque`` input is read at the updates only, and only with
-    k_p > 0 and a differentiated velocity (it may be left unconnected
-    otherwise).
+    constant over the lag) and c_l = 1 with ``momentum_lag_compensation``, else 0.
+    Without a residual cut-off, r_thr,k = r_low + d_k and the detection
+    residual is rho_k; with one, of pole lambda = e^{-2 pi f_c T},
+
+    .. math::
+        D_k = \lambda D_{k-1} + (1 - \lambda) d_k,\quad
+        S_k = \lambda S_{k-1} + (1 - \lambda) \rho_k,\quad
+        r_{thr,k} = r_{low} + D_k,
+
+    and the detection residual is S_k (D and S start at zero, the robot at
+    rest). With k_l > 0 the threshold output reads the ``state`` input (the
+    current sample's acceleration); the ``inertial_torque`` input is read at
+    the updates only, and only with k_p > 0 or ``momentum_lag_compensation`` and a
+    differentiated velocity (it may be left unconnected otherwise); the
+    ``residual`` input is read by the ``detection_residual`` output and the
+    updates.
 
     .. pydrake_system::
 
@@ -113,14 +136,22 @@ class DynamicThreshold(LeafSystem):
         - state
         - actuation
         - inertial_torque
+        - residual (optional)
         output_ports:
         - threshold
+        - detection_residual (optional)
 
     - ``state`` (2n): the measured state [q; qd] the observer sees.
     - ``actuation`` (n): the commanded torque the observer integrates.
     - ``inertial_torque`` (n): u (Nm), the observer's ``inertial_torque``.
+    - ``residual`` (n): r (Nm), the observer's ``residual``.
     - ``threshold`` (n): r_thr (Nm), for the supervisor's ``threshold``
       input.
+    - ``detection_residual`` (n): the residual to compare with r_thr (Nm),
+      for the supervisor's ``residual`` input (in place of r).
+
+    The two residual ports exist only with ``momentum_lag_compensation`` or
+    ``residual_cutoff``.
 
     Args:
         r_low: the constant part (Nm), n values > 0.
@@ -144,9 +175,16 @@ class DynamicThreshold(LeafSystem):
             :class:`~lwr_safety.systems.joint_sensing.JointSensing`); None
             for a velocity that is not differentiated (no lag: the momentum
             term is zero).
+        momentum_lag_compensation: subtract the momentum error that the velocity's
+            lag predicts from the residual (the ``detection_residual``)
+            instead of adding its magnitude to the threshold; not with
+            ``momentum_lag_gain`` > 0, which covers the same error.
+        residual_cutoff: f_c (Hz), > 0: the low-pass of the detection
+            residual and of the threshold's dynamic part; None for none.
 
     Raises:
-        ValueError: values of the wrong sign or length.
+        ValueError: values of the wrong sign or length, or both ways of
+            handling the momentum error at once.
     """
 
     def __init__(
@@ -164,6 +202,8 @@ class DynamicThreshold(LeafSystem):
         velocity_error: float = 0.0,
         momentum_lag_gain=None,
         velocity_cutoff: float | None = None,
+        momentum_lag_compensation: bool = False,
+        residual_cutoff: float | None = None,
     ):
         super().__init__()
         r_low = np.asarray(r_low, dtype=float).reshape(-1)
@@ -209,11 +249,24 @@ class DynamicThreshold(LeafSystem):
         ):
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(f"DynamicThreshold: {name} must be >= 0, got {value}")
-        if velocity_cutoff is not None and not (
-            np.isfinite(velocity_cutoff) and velocity_cutoff > 0
+        for name, value in (
+            ("velocity_cutoff", velocity_cutoff),
+            ("residual_cutoff", residual_cutoff),
         ):
+            if value is not None and not (np.isfinite(value) and value > 0):
+                raise ValueError(
+                    f"DynamicThreshold: {name} must be > 0 (Hz) or None, got {value}"
+                )
+        if not isinstance(momentum_lag_compensation, (bool, np.bool_)):
             raise ValueError(
-                f"DynamicThreshold: velocity_cutoff must be > 0, got {velocity_cutoff}"
+                "DynamicThreshold: momentum_lag_compensation must be True or "
+                f"False, got {momentum_lag_compensation!r}"
+            )
+        if momentum_lag_compensation and np.any(values["momentum_lag_gain"] > 0):
+            raise ValueError(
+                "DynamicThreshold: momentum_lag_compensation and momentum_lag_gain > 0 "
+                "handle the same momentum error (one cancels it, the other "
+                "covers it): give one"
             )
         self._n = n
         self._r_low = r_low
@@ -235,12 +288,21 @@ class DynamicThreshold(LeafSystem):
             else -math.expm1(-2.0 * math.pi * velocity_cutoff * period)
         )
         self._k_pK = self._k_p * (1.0 - self._decay) / period
+        self._K_T = (1.0 - self._decay) / period
+        self._compensate = bool(momentum_lag_compensation)
+        # The residual low-pass's pole per sample (None: no low-pass).
+        self._pole = (
+            None
+            if residual_cutoff is None
+            else math.exp(-2.0 * math.pi * residual_cutoff * period)
+        )
         self._state = self.DeclareVectorInputPort("state", 2 * n)
         self._actuation = self.DeclareVectorInputPort("actuation", n)
         self._inertial_torque = self.DeclareVectorInputPort("inertial_torque", n)
         # [y (n), the previous sample's velocity (n), F[qdd] (n),
-        #  the measured momentum's error e (n), F[e] (n)].
-        self.DeclareDiscreteState(5 * n)
+        #  the measured momentum's error e (n), F[e] (n),
+        #  the low-passed dynamic part D (n) and detection residual S (n)].
+        self.DeclareDiscreteState(7 * n)
         self.DeclarePeriodicDiscreteUpdateEvent(
             period_sec=period, offset_sec=0.0, update=self._update
         )
@@ -248,6 +310,12 @@ class DynamicThreshold(LeafSystem):
         self._has_reversal = bool(np.any(self._k_c > 0))
         self._has_lag = bool(np.any(self._k_l > 0))
         self._has_momentum_lag = bool(np.any(self._k_p > 0)) and self._alpha is not None
+        # Whether e and F[e] are needed (the term, or the compensation).
+        self._predicts = self._alpha is not None and (
+            self._has_momentum_lag or self._compensate
+        )
+        # Whether the detection residual differs from r.
+        self._shapes_residual = self._compensate or self._pole is not None
         prerequisites = {self.xd_ticket()}
         if self._has_lag:
             prerequisites.add(self.input_port_ticket(self._state.get_index()))
@@ -257,6 +325,20 @@ class DynamicThreshold(LeafSystem):
             self._calc_threshold,
             prerequisites_of_calc=prerequisites,
         )
+        # The residual's ports only when the block shapes it: the block's
+        # ports are otherwise those of the threshold alone.
+        self._residual = self._detection_residual = None
+        if self._shapes_residual:
+            self._residual = self.DeclareVectorInputPort("residual", n)
+            self._detection_residual = self.DeclareVectorOutputPort(
+                "detection_residual",
+                BasicVector(n),
+                self._calc_detection_residual,
+                prerequisites_of_calc={
+                    self.xd_ticket(),
+                    self.input_port_ticket(self._residual.get_index()),
+                },
+            )
 
     def get_state_input_port(self):
         """The ``state`` input port (q, qd; 2n)."""
@@ -270,25 +352,62 @@ class DynamicThreshold(LeafSystem):
         """The ``inertial_torque`` input port (u, n; Nm)."""
         return self._inertial_torque
 
+    def get_residual_input_port(self):
+        """The ``residual`` input port (r, n; Nm), if :attr:`shapes_residual`."""
+        return self._residual
+
     def get_threshold_output_port(self):
         """The ``threshold`` output port (n; Nm)."""
         return self._threshold
+
+    def get_detection_residual_output_port(self):
+        """The ``detection_residual`` port (n; Nm), if :attr:`shapes_residual`."""
+        return self._detection_residual
+
+    @property
+    def shapes_residual(self) -> bool:
+        """Whether the block compensates or low-passes the residual (its ports)."""
+        return self._shapes_residual
 
     def _acceleration(self, context, z) -> tuple[np.ndarray, np.ndarray]:
         """(qd_k, qdd_k): the measured velocity and its backward difference."""
         v = self._state.Eval(context)[self._n :]
         return v, (v - z[self._n : 2 * self._n]) / self._period
 
+    def _dynamic_part(self, context, z) -> np.ndarray:
+        """d_k: the threshold's growth before the residual's low-pass."""
+        n = self._n
+        grown = z[:n]
+        if self._has_lag:
+            _, qdd = self._acceleration(context, z)
+            grown = grown + self._k_l * np.abs(qdd - z[2 * n : 3 * n])
+        if self._has_momentum_lag:
+            grown = grown + self._k_pK * np.abs(z[3 * n : 4 * n] - z[4 * n : 5 * n])
+        return grown
+
+    def _rho(self, context, z) -> np.ndarray:
+        """rho_k: the residual, less the predicted momentum error if asked."""
+        n = self._n
+        r = self._residual.Eval(context)
+        if self._compensate and self._predicts:
+            r = r - self._K_T * (z[3 * n : 4 * n] - z[4 * n : 5 * n])
+        return r
+
     def _calc_threshold(self, context, output) -> None:
         n = self._n
         z = context.get_discrete_state(0).get_value()
-        threshold = self._r_low + z[:n]
-        if self._has_lag:
-            _, qdd = self._acceleration(context, z)
-            threshold = threshold + self._k_l * np.abs(qdd - z[2 * n : 3 * n])
-        if self._has_momentum_lag:
-            threshold = threshold + self._k_pK * np.abs(z[3 * n : 4 * n] - z[4 * n :])
-        output.SetFromVector(threshold)
+        grown = self._dynamic_part(context, z)
+        if self._pole is not None:
+            grown = self._pole * z[5 * n : 6 * n] + (1.0 - self._pole) * grown
+        output.SetFromVector(self._r_low + grown)
+
+    def _calc_detection_residual(self, context, output) -> None:
+        n = self._n
+        z = context.get_discrete_state(0).get_value()
+        rho = self._rho(context, z)
+        if self._pole is not None:
+            rho = self._pole * z[6 * n :] + (1.0 - self._pole) * rho
+        output.SetFromVector(rho)
 
     def _update(self, context, discrete_state) -> None:
         n = self._n
@@ -305,13 +424,19 @@ class DynamicThreshold(LeafSystem):
             )
         gain = 1.0 - self._decay
         e = z[3 * n : 4 * n]
-        if self._has_momentum_lag:
+        if self._predicts:
             u = self._inertial_torque.Eval(context)
             e_next = (1.0 - self._alpha) * e - (
                 1.0 - self._alpha / 2
             ) * self._period * u
         else:
             e_next = e
+        low_passed = z[5 * n :]
+        if self._pole is not None:
+            # D_k and S_k, the values the outputs give at this sample.
+            low_passed = self._pole * low_passed + (1.0 - self._pole) * np.concatenate(
+                [self._dynamic_part(context, z), self._rho(context, z)]
+            )
         discrete_state.get_mutable_vector(0).SetFromVector(
             np.concatenate(
                 [
@@ -319,7 +444,8 @@ class DynamicThreshold(LeafSystem):
                     v,
                     self._decay * z[2 * n : 3 * n] + gain * qdd,
                     e_next,
-                    self._decay * z[4 * n :] + gain * e,
+                    self._decay * z[4 * n : 5 * n] + gain * e,
+                    low_passed,
                 ]
             )
         )
