@@ -153,8 +153,9 @@ def dynamic_gains(
     that: an identified observer models the arm's own), and the momentum's
     error, predicted from the torque that accelerates the arm (gain 1: the
     prediction itself; what it leaves is r_low's). With
-    ``momentum_lag_compensation`` as well, that prediction is subtracted from the
-    residual instead (``momentum_lag_compensation: True``, the gain left out).
+    ``momentum_lag_compensation`` as well, that prediction is subtracted
+    from the residual instead (``momentum_lag_compensation: True``, the gain
+    left out).
 
     Returns:
         The gain lists, by scenario field name (with ``lag_terms``, also
@@ -225,7 +226,7 @@ RECOMMENDED_IDENTIFIED = {
     # propose_r_low(rows, 1.5) on the unsaturated free runs of
     # lwr-safety campaign detection --runs 40 --seed 1000
     # --collision-fraction 0 --identified
-    "r_low": [1.28, 1.06, 1.19, 1.0, 0.4, 0.21, 0.2],
+    "r_low": [1.29, 1.06, 1.05, 0.79, 0.51, 0.22, 0.17],
     **dynamic_gains(
         IDENTIFIED_MODEL_ERROR, lag_terms=True, momentum_lag_compensation=True
     ),

@@ -96,7 +96,9 @@ class SupervisorConfig:
     momentum_lag_compensation: bool = False
     # Dynamic threshold: cut-off (Hz) of a first-order low-pass on the
     # residual the supervisor compares and on the threshold's growth, which
-    # cuts the quantized velocity's noise; null = none.
+    # cuts the quantized velocity's noise; null = none. With either option
+    # every comparison of the supervisor (r_low, r_relax, r_abort) reads
+    # that residual; the controller's reaction keeps the observer's.
     residual_cutoff: float | None = field(None, positive=True)
     # Whether the controller reacts. False = detect only: the supervisor
     # records its modes (transitions, CD) but its mode output stays NOMINAL,

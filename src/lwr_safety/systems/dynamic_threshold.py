@@ -85,10 +85,11 @@ class DynamicThreshold(LeafSystem):
       state changes.
 
     The same prediction can correct the residual instead of widening the
-    threshold (``momentum_lag_compensation``): the block then reads the observer's
-    ``residual`` and outputs the ``detection_residual`` r - K_T (e - F[e])
-    that the supervisor compares, in which the late velocity's error is
-    cancelled rather than covered, the threshold keeping r_low and F[b].
+    threshold (``momentum_lag_compensation``): the block then reads the
+    observer's ``residual`` and outputs the ``detection_residual``
+    r - K_T (e - F[e]) that the supervisor compares, in which the late
+    velocity's error is cancelled rather than covered, the threshold
+    keeping r_low and F[b].
     With ``residual_cutoff`` f_c both that residual and the threshold's
     dynamic part pass through a first-order low-pass L of unit gain,
     pole e^{-2 pi f_c T} per sample: L has a positive impulse response,
@@ -112,8 +113,8 @@ class DynamicThreshold(LeafSystem):
 
     with c = :func:`coulomb_turn`, e_k M times the measured velocity's
     error at t_k (the velocity taken as linear over each period, M as
-    constant over the lag) and c_l = 1 with ``momentum_lag_compensation``, else 0.
-    Without a residual cut-off, r_thr,k = r_low + d_k and the detection
+    constant over the lag) and c_l = 1 with ``momentum_lag_compensation``,
+    else 0. Without a residual cut-off, r_thr,k = r_low + d_k and the detection
     residual is rho_k; with one, of pole lambda = e^{-2 pi f_c T},
 
     .. math::
@@ -124,8 +125,8 @@ class DynamicThreshold(LeafSystem):
     and the detection residual is S_k (D and S start at zero, the robot at
     rest). With k_l > 0 the threshold output reads the ``state`` input (the
     current sample's acceleration); the ``inertial_torque`` input is read at
-    the updates only, and only with k_p > 0 or ``momentum_lag_compensation`` and a
-    differentiated velocity (it may be left unconnected otherwise); the
+    the updates only, and only with k_p > 0 or ``momentum_lag_compensation``
+    and a differentiated velocity (it may be left unconnected otherwise); the
     ``residual`` input is read by the ``detection_residual`` output and the
     updates.
 
@@ -175,10 +176,11 @@ class DynamicThreshold(LeafSystem):
             :class:`~lwr_safety.systems.joint_sensing.JointSensing`); None
             for a velocity that is not differentiated (no lag: the momentum
             term is zero).
-        momentum_lag_compensation: subtract the momentum error that the velocity's
-            lag predicts from the residual (the ``detection_residual``)
-            instead of adding its magnitude to the threshold; not with
-            ``momentum_lag_gain`` > 0, which covers the same error.
+        momentum_lag_compensation: subtract the momentum error that the
+            velocity's lag predicts from the residual (the
+            ``detection_residual``) instead of adding its magnitude to the
+            threshold; not with ``momentum_lag_gain`` > 0, which covers the
+            same error.
         residual_cutoff: f_c (Hz), > 0: the low-pass of the detection
             residual and of the threshold's dynamic part; None for none.
 
