@@ -135,11 +135,7 @@ def test_identified_conditions_identify_the_model_and_align_the_observer():
     # compared residual low-passed.
     assert known.supervisor.momentum_lag_compensation
     assert known.supervisor.threshold_momentum_lag_gain == [0.0] * 7
-    assert (
-        known.supervisor.residual_cutoff
-        == RECOMMENDED_IDENTIFIED["residual_cutoff"]
-        == 100.0
-    )
+    assert known.supervisor.residual_cutoff == RECOMMENDED_IDENTIFIED["residual_cutoff"]
     assert not plain.supervisor.momentum_lag_compensation
     assert plain.supervisor.residual_cutoff is None
     # The settings' observer gain; a thresholds dict without one keeps it.

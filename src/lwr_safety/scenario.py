@@ -138,6 +138,33 @@ class Scenario:
                 f"sampling period ({controller} s), for {predicts}; got "
                 f"{sup.period}",
             )
+        if sup.momentum_lag_compensation and self.sensing.velocity != "differentiated":
+            raise field_error(
+                "supervisor",
+                "momentum_lag_compensation",
+                "cancels the lag of a differentiated velocity: it needs "
+                "sensing.velocity = differentiated, got "
+                f"{self.sensing.velocity!r}",
+            )
+        shaped = [
+            name
+            for name, on in (
+                ("momentum_lag_compensation", sup.momentum_lag_compensation),
+                ("residual_cutoff", sup.residual_cutoff is not None),
+            )
+            if on
+        ]
+        if self.estimator.dynamic_threshold and shaped:
+            # Those thresholds are made for the shaped residual; the
+            # estimator fits the observer's.
+            raise field_error(
+                "estimator",
+                "dynamic_threshold",
+                "takes thresholds made for the residual the supervisor "
+                f"compares, which supervisor.{shaped[0]} shapes, not for the "
+                "observer's residual the estimator reads: use the estimator's "
+                "own fixed threshold",
+            )
         if self.estimator.dynamic_threshold and self.supervisor.threshold != "dynamic":
             raise field_error(
                 "estimator",

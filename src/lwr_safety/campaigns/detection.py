@@ -21,7 +21,7 @@ writes:
   for the paper's fixed r_low on the same runs; ``ideal_delay``: the delay
   of an ideal detector that saw the plant's exact contact torque through
   the campaign's thresholds (what the thresholds alone allow; the rest of
-  ``delay`` is the residual's lag);
+  ``delay`` is the residual's lag, and its low-pass's if it has one);
 - ``summary.json`` (:func:`summarize`): false alarms (runs and per hour of
   motion), impacts of at least :data:`TARGET_FORCE` detected, median and
   largest delays, for both threshold sets, and the thresholds proposed from
@@ -638,18 +638,20 @@ def _base() -> Scenario:
 
 
 def _joint_maxima(logs, free: np.ndarray, r_low) -> dict:
-    """Per joint, over the free part: |r| and |r| less the threshold's growth.
+    """Per joint, over the free part: |r| and the compared |r| less the growth.
 
-    r is the residual the supervisor compared (the dynamic threshold's
-    ``detection_residual`` when it shapes it).
+    The excess is that of the residual the supervisor compared (the dynamic
+    threshold's ``detection_residual`` when it shapes it); the plain maximum
+    is the observer's residual's, which a fixed threshold compares.
     """
-    r = np.abs(logs.get("detection_residual", logs["residual"])[free])
+    r = np.abs(logs["residual"][free])
+    compared = np.abs(logs.get("detection_residual", logs["residual"])[free])
     grown = (
         logs["threshold"][free] - np.asarray(r_low)
         if "threshold" in logs
         else np.zeros_like(r)
     )
-    excess = np.max(r - grown, axis=0) if r.size else np.zeros(NUM_JOINTS)
+    excess = np.max(compared - grown, axis=0) if r.size else np.zeros(NUM_JOINTS)
     residual = np.max(r, axis=0) if r.size else np.zeros(NUM_JOINTS)
     row = {f"free_excess_{j + 1}": float(excess[j]) for j in range(NUM_JOINTS)}
     row.update(
@@ -671,7 +673,8 @@ def score_run(result) -> dict:
     )
     # An ideal detector: the plant's exact contact torque through the same
     # thresholds (the dynamic ones as logged, else the fixed r_low), with no
-    # residual and no noise; the delay the thresholds alone would allow.
+    # residual and no noise; the delay the thresholds alone would allow (with
+    # no filter at all: neither the observer's nor a residual low-pass).
     thresholds = logs.get("threshold", np.asarray(result.scenario.supervisor.r_low))
     ideal = detection_outcome(
         logs["time"],
@@ -793,9 +796,10 @@ def propose_r_low(
         rows: campaign rows; those of kind "free" without error (and, with
             ``skip_saturated``, without torque saturation) are used.
         margin: the factor (> 1 keeps a margin above what was seen).
-        column: ``"free_excess"`` (the residual less the dynamic threshold's
-            growth: the r_low of the campaign's dynamic threshold) or
-            ``"free_residual"`` (the residual itself: a fixed r_low).
+        column: ``"free_excess"`` (the residual the supervisor compared
+            less the dynamic threshold's growth: the r_low of the campaign's
+            dynamic threshold) or ``"free_residual"`` (the observer's
+            residual itself: a fixed r_low).
         skip_saturated: leave out runs whose torque saturated
             (:func:`unsaturated`).
 

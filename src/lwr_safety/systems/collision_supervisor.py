@@ -123,15 +123,16 @@ class SupervisorConfig:
                     "is an option of the dynamic threshold: it needs "
                     f"threshold = dynamic, got {self.threshold!r}",
                 )
-        if self.momentum_lag_compensation and any(
-            k > 0 for k in self.threshold_momentum_lag_gain
-        ):
-            raise field_error(
-                name,
-                "momentum_lag_compensation",
-                "cancels the momentum error that threshold_momentum_lag_gain "
-                "covers: set that gain to 0, or momentum_lag_compensation to false",
-            )
+        for gain in ("threshold_momentum_lag_gain", "threshold_lag_gain"):
+            if self.momentum_lag_compensation and any(
+                k > 0 for k in getattr(self, gain)
+            ):
+                raise field_error(
+                    name,
+                    "momentum_lag_compensation",
+                    f"cancels the momentum error that {gain} covers: set that "
+                    "gain to 0, or momentum_lag_compensation to false",
+                )
         top = max(self.r_low)
         if self.r_relax is not None and self.r_relax <= top:
             raise field_error(

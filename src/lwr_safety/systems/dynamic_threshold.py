@@ -37,6 +37,9 @@ def coulomb_turn(speed, uncertainty, smoothing) -> np.ndarray:
 class DynamicThreshold(LeafSystem):
     r"""r_thr = r_low + F[bound] + the late velocity's terms, per joint, sampled.
 
+    Optionally low-passed, with the residual it is compared with shaped to
+    match (``detection_residual``).
+
     In the spirit of De Luca and Mattone's thresholds for residual-based
     fault detection (ICRA 2004): with model error, the residual r of eq. (7)
     is the filter F = K_I / (s + K_I) applied to the collision torque plus
@@ -127,8 +130,8 @@ class DynamicThreshold(LeafSystem):
     current sample's acceleration); the ``inertial_torque`` input is read at
     the updates only, and only with k_p > 0 or ``momentum_lag_compensation``
     and a differentiated velocity (it may be left unconnected otherwise); the
-    ``residual`` input is read by the ``detection_residual`` output and the
-    updates.
+    ``residual`` input is read by the ``detection_residual`` output and, with
+    a residual cut-off, by the updates.
 
     .. pydrake_system::
 
@@ -179,14 +182,16 @@ class DynamicThreshold(LeafSystem):
         momentum_lag_compensation: subtract the momentum error that the
             velocity's lag predicts from the residual (the
             ``detection_residual``) instead of adding its magnitude to the
-            threshold; not with ``momentum_lag_gain`` > 0, which covers the
-            same error.
+            threshold; needs ``velocity_cutoff``, and not with
+            ``momentum_lag_gain`` or ``lag_gain`` > 0, which cover the same
+            error.
         residual_cutoff: f_c (Hz), > 0: the low-pass of the detection
             residual and of the threshold's dynamic part; None for none.
 
     Raises:
-        ValueError: values of the wrong sign or length, or both ways of
-            handling the momentum error at once.
+        ValueError: values of the wrong sign or length, both ways of
+            handling the momentum error at once, or the compensation of a
+            velocity that is not differentiated.
     """
 
     def __init__(
@@ -264,12 +269,20 @@ class DynamicThreshold(LeafSystem):
                 "DynamicThreshold: momentum_lag_compensation must be True or "
                 f"False, got {momentum_lag_compensation!r}"
             )
-        if momentum_lag_compensation and np.any(values["momentum_lag_gain"] > 0):
-            raise ValueError(
-                "DynamicThreshold: momentum_lag_compensation and momentum_lag_gain > 0 "
-                "handle the same momentum error (one cancels it, the other "
-                "covers it): give one"
-            )
+        if momentum_lag_compensation:
+            for name in ("momentum_lag_gain", "lag_gain"):
+                if np.any(values[name] > 0):
+                    raise ValueError(
+                        f"DynamicThreshold: momentum_lag_compensation and {name} "
+                        "> 0 handle the same momentum error (one cancels it, the "
+                        "other covers it): give one"
+                    )
+            if velocity_cutoff is None:
+                raise ValueError(
+                    "DynamicThreshold: momentum_lag_compensation needs the "
+                    "differentiated velocity's velocity_cutoff (a velocity that "
+                    "is not differentiated has no lag to cancel)"
+                )
         self._n = n
         self._r_low = r_low
         self._k_v = values["velocity_gain"]
