@@ -97,8 +97,9 @@ def test_task_key_is_the_hash_of_the_canonical_task():
     assert task_key(changed) != digest
     windowed = apply_overrides(scenario, ["estimator.lag_window=10"])
     assert task_key(windowed) != digest
-    low_passed = apply_overrides(dynamic, ["supervisor.residual_cutoff=100"])
-    assert task_key(low_passed) != task_key(dynamic)
+    plain_dynamic = apply_overrides(scenario, ["supervisor.threshold=dynamic"])
+    low_passed = apply_overrides(plain_dynamic, ["supervisor.residual_cutoff=100"])
+    assert task_key(low_passed) != task_key(plain_dynamic)
     assert task_key({"scenario": changed}) != task_key({"scenario": scenario})
     with pytest.raises(TypeError, match="a task must be a Scenario or a dict"):
         task_key([1, 2])
