@@ -302,25 +302,34 @@ def test_inertial_torque_is_the_plants_M_qdd_with_no_collision(backend):
             )
 
 
-def test_momentum_lag_term_predicts_the_residual_of_a_late_velocity():
-    # Free motion, exact model, a differentiated velocity (200 Hz) and no
-    # other error: the residual is then the late velocity's momentum error
-    # alone, and the term (gain 1) is its prediction from the torque.
-    K_I, small = 200.0, 1e-3
-    ones = [1.0] * N
-    scene = apply_overrides(
+def _late_velocity_scene(r_low: float, momentum_option: str):
+    """Free motion, exact model, a differentiated velocity (200 Hz, K_I 200).
+
+    No other error: the residual is the late velocity's momentum error
+    alone. ``momentum_option``: the supervisor's override for it.
+    """
+    return apply_overrides(
         load_scenario("no_relaxation"),
         SAMPLED
         + [
             "obstacle.enabled=false",
-            f"observer.K_I={[K_I] * N}",
+            f"observer.K_I={[200.0] * N}",
             "sensing.velocity=differentiated",
             "sensing.velocity_cutoff=200",
             "supervisor.threshold=dynamic",
             "supervisor.react=false",
-            f"supervisor.r_low={[small] * N}",
-            f"supervisor.threshold_momentum_lag_gain={ones}",
+            f"supervisor.r_low={[r_low] * N}",
+            momentum_option,
         ],
+    )
+
+
+def test_momentum_lag_term_predicts_the_residual_of_a_late_velocity():
+    # The residual is the late velocity's momentum error alone, and the
+    # term (gain 1) is its prediction from the torque.
+    small = 1e-3
+    scene = _late_velocity_scene(
+        small, f"supervisor.threshold_momentum_lag_gain={[1.0] * N}"
     )
     logs = simulate(scene).logs
     r, term = np.abs(logs["residual"]), logs["threshold"] - small
@@ -349,21 +358,8 @@ def test_momentum_lag_term_predicts_the_residual_of_a_late_velocity():
 def test_momentum_lag_compensation_cancels_the_residual_of_a_late_velocity():
     # The scene above, the prediction subtracted from the residual that the
     # supervisor compares instead of added to its threshold.
-    K_I, r_low = 200.0, 0.5
-    scene = apply_overrides(
-        load_scenario("no_relaxation"),
-        SAMPLED
-        + [
-            "obstacle.enabled=false",
-            f"observer.K_I={[K_I] * N}",
-            "sensing.velocity=differentiated",
-            "sensing.velocity_cutoff=200",
-            "supervisor.threshold=dynamic",
-            "supervisor.react=false",
-            f"supervisor.r_low={[r_low] * N}",
-            "supervisor.momentum_lag_compensation=true",
-        ],
-    )
+    r_low = 0.5
+    scene = _late_velocity_scene(r_low, "supervisor.momentum_lag_compensation=true")
     logs = simulate(scene).logs
     r, compared = logs["residual"], logs["detection_residual"]
     # The observer's residual is the late velocity's error (over 1 Nm on
