@@ -178,3 +178,25 @@ def test_explanatory_plots(result):
     (step,) = [ln for ln in ax_m.get_lines() if ln.get_gid() is None]
     np.testing.assert_array_equal(step.get_ydata(), result.logs["mode"])
     assert horizontal_levels(ax_r, "r_relax") == pytest.approx([3.0])
+
+
+def test_residual_figure_draws_the_compared_residual_when_shaped(result):
+    """A run whose dynamic threshold shaped the residual: both are drawn."""
+    import dataclasses as dc
+
+    logs = dict(result.logs)
+    assert "detection_residual" not in logs  # the paper's run: r only
+    fig = plotting.plot_residuals(result)
+    assert not [
+        ln
+        for ax in visible_axes(fig)
+        for ln in ax.get_lines()
+        if "compared" in ln.get_label()
+    ]
+    logs["detection_residual"] = 0.5 * np.asarray(logs["residual"])
+    fig = plotting.plot_residuals(dc.replace(result, logs=logs))
+    for j, ax in enumerate(visible_axes(fig)[:7], start=1):
+        (line,) = [ln for ln in ax.get_lines() if ln.get_label() == f"$r_{j}$ compared"]
+        np.testing.assert_allclose(
+            line.get_ydata(), logs["detection_residual"][:, j - 1]
+        )

@@ -377,11 +377,20 @@ def test_momentum_lag_compensation_cancels_the_residual_of_a_late_velocity():
     np.testing.assert_allclose(
         logs["collision_index"], np.abs(compared).max(axis=1) / r_low, rtol=1e-12
     )
-    # Cancelled and covered at once is refused, as is another period.
-    with pytest.raises(ScenarioError, match="'supervisor.momentum_lag_compensation'"):
-        apply_overrides(scene, [f"supervisor.threshold_momentum_lag_gain={[1] * N}"])
+    # Cancelled and covered at once is refused, as are another period, a
+    # velocity with no lag to cancel, and the estimator on thresholds made
+    # for the compensated residual.
+    for gain in ("threshold_momentum_lag_gain", "threshold_lag_gain"):
+        with pytest.raises(
+            ScenarioError, match="'supervisor.momentum_lag_compensation'"
+        ):
+            apply_overrides(scene, [f"supervisor.{gain}={[1] * N}"])
     with pytest.raises(ScenarioError, match="'supervisor.period'"):
         apply_overrides(scene, ["supervisor.period=2e-3"])
+    with pytest.raises(ScenarioError, match="needs sensing.velocity = differ"):
+        apply_overrides(scene, ["sensing.velocity='true'"])
+    with pytest.raises(ScenarioError, match="'estimator.dynamic_threshold'"):
+        apply_overrides(scene, ["estimator.dynamic_threshold=true"])
 
 
 def test_quantized_velocitys_noise_in_the_residual_scales_with_K_I_M():
@@ -507,6 +516,18 @@ def test_inertia_errors_go_into_the_robots_model_seeded():
             {"momentum_lag_compensation": True, "momentum_lag_gain": [1.0] * N},
             "momentum_lag_compensation and momentum_lag_gain > 0",
         ),
+        (
+            {
+                "momentum_lag_compensation": True,
+                "lag_gain": [0.1] * N,
+                "velocity_cutoff": 200.0,
+            },
+            "momentum_lag_compensation and lag_gain > 0",
+        ),
+        (
+            {"momentum_lag_compensation": True},
+            "momentum_lag_compensation needs the differentiated",
+        ),
     ],
 )
 def test_dynamic_threshold_refuses_bad_momentum_terms_by_name(kwargs, message):
@@ -545,6 +566,11 @@ def test_residual_low_pass_is_the_exact_first_order_filter_of_both():
     # D_k = (1 - lam) sum_j lam^(k-j) y_j and S_k = (1 - lam^(k+1)) r0.
     r_low, k_v, K_I, cutoff = np.full(N, 0.3), np.full(N, 0.5), 200.0, 100.0
     system = DynamicThreshold(r_low, k_v, np.zeros(N), K_I, T, residual_cutoff=cutoff)
+    # The residual's two ports with the option only.
+    plain = DynamicThreshold(r_low, k_v, np.zeros(N), K_I, T)
+    assert not plain.shapes_residual and system.shapes_residual
+    assert (plain.num_input_ports(), plain.num_output_ports()) == (3, 1)
+    assert (system.num_input_ports(), system.num_output_ports()) == (4, 2)
     steps = 80
     qd = np.linspace(-2, 2, N)
     r0 = np.linspace(3, -1, N)
@@ -958,6 +984,8 @@ def test_lag_gains_are_the_late_velocitys_bounds():
     assert cancelled == {
         k: v for k, v in gains.items() if k != "threshold_momentum_lag_gain"
     }
+    with pytest.raises(ValueError, match="needs lag_terms=True"):
+        dynamic_gains(0.02, momentum_lag_compensation=True)
     largest = np.asarray(largest_joint_inertias())
     # The largest M_ii bounds the mass matrix's diagonal over the joint ranges
     # (sampled: within 2 %), and is at least the rotor's own inertia.
@@ -1084,6 +1112,40 @@ def test_the_summary_counts_alarms_detections_and_both_delays():
     unsaturated = summary["campaign_unsaturated"]
     assert unsaturated["free_runs"] == 1
     assert unsaturated["free_runs_with_false_alarm"] == 0
+
+
+def test_free_maxima_read_the_compared_residual_and_the_observers():
+    # Synthetic logs over 4 free samples: the excess that r_low must cover is
+    # that of the residual the supervisor compared (the shaped one) less
+    # the threshold's growth; the plain maximum is the observer's residual,
+    # which a fixed r_low would compare.
+    from lwr_safety.campaigns.detection import _joint_maxima
+
+    r_low = np.full(N, 0.5)
+    residual = np.zeros((4, N))
+    residual[:, 0] = [0.1, -3.0, 0.2, 0.0]  # the observer's, with a lag error
+    compared = np.zeros((4, N))
+    compared[:, 0] = [0.1, -0.9, 0.6, 0.0]  # the error cancelled
+    threshold = np.tile(r_low, (4, 1))
+    threshold[:, 0] += [0.0, 0.4, 0.1, 0.0]  # growth 0.4 at sample 1
+    logs = {
+        "residual": residual,
+        "detection_residual": compared,
+        "threshold": threshold,
+    }
+    free = np.ones(4, dtype=bool)
+    row = _joint_maxima(logs, free, r_low)
+    # max(|compared| - growth) = max(0.1, 0.5, 0.5, 0) on joint 1.
+    assert row["free_excess_1"] == pytest.approx(0.5)
+    assert row["free_residual_1"] == pytest.approx(3.0)
+    # Without a shaped residual both read the observer's.
+    del logs["detection_residual"]
+    row = _joint_maxima(logs, free, r_low)
+    assert row["free_excess_1"] == pytest.approx(2.6)
+    assert row["free_residual_1"] == pytest.approx(3.0)
+    # Only the free part counts.
+    row = _joint_maxima(logs, np.array([True, False, True, True]), r_low)
+    assert row["free_residual_1"] == pytest.approx(0.2)
 
 
 def test_propose_r_low_is_the_largest_free_residual_times_the_margin():

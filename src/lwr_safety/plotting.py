@@ -280,7 +280,10 @@ def plot_residuals(
     One panel per joint with +-r_low,i (eq. (23)) and, when the scenario sets
     them, +-r_relax and +-r_abort (eqs. (25), (26); they apply to
     r_CD = max_i |r_i|, so they are drawn on every panel). A last panel shows
-    r_CD itself against r_relax and r_abort.
+    r_CD itself against r_relax and r_abort. When the run's dynamic
+    threshold shaped the residual the supervisor compares (its
+    ``detection_residual`` log), that residual is drawn too (orange); r_CD,
+    the supervisor's, is then that residual's.
 
     Args:
         result: the run.
@@ -295,6 +298,9 @@ def plot_residuals(
     time = _time(result)
     mask = _window_mask(time, window)
     residual = np.asarray(result.logs["residual"])
+    # The residual the supervisor compared, when the dynamic threshold
+    # shaped it (compensated, low-passed).
+    compared = result.logs.get("detection_residual")
     sup = result.scenario.supervisor
     truth = None
     if contact_torque:
@@ -311,6 +317,14 @@ def plot_residuals(
             lw=1.2,
             label=f"$r_{j}$",
         )
+        if compared is not None:
+            ax.plot(
+                time[mask],
+                np.asarray(compared)[mask, j - 1],
+                color="tab:orange",
+                lw=0.9,
+                label=f"$r_{j}$ compared",
+            )
         if truth is not None:
             ax.plot(
                 time[mask],

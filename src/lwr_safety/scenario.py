@@ -143,8 +143,8 @@ class Scenario:
                 "supervisor",
                 "momentum_lag_compensation",
                 "cancels the lag of a differentiated velocity: it needs "
-                "sensing.velocity = differentiated, got "
-                f"{self.sensing.velocity!r}",
+                "sensing.velocity = differentiated, got sensing.velocity "
+                f"{self.sensing.velocity!r} (a velocity with no lag)",
             )
         shaped = [
             name

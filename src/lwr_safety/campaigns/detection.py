@@ -155,13 +155,22 @@ def dynamic_gains(
     prediction itself; what it leaves is r_low's). With
     ``momentum_lag_compensation`` as well, that prediction is subtracted
     from the residual instead (``momentum_lag_compensation: True``, the gain
-    left out).
+    left out). ``K_I`` sizes k_a only without ``lag_terms``.
 
     Returns:
         The gain lists, by scenario field name (with ``lag_terms``, also
         ``threshold_reversal_gain`` and ``threshold_momentum_lag_gain`` or
         ``momentum_lag_compensation``).
+
+    Raises:
+        ValueError: ``momentum_lag_compensation`` without ``lag_terms``
+            (the acceleration gain would then cover the error cancelled).
     """
+    if momentum_lag_compensation and not lag_terms:
+        raise ValueError(
+            "dynamic_gains: momentum_lag_compensation needs lag_terms=True "
+            "(without it k_a covers the late velocity's error)"
+        )
     from lwr_safety.scenario import JUBIEN_COULOMB, JUBIEN_VISCOUS, REFLECTED_INERTIA
 
     lag = velocity_lag(period, velocity_cutoff)
@@ -219,7 +228,8 @@ the shoulder's axes, whose torque is small there, is still seen."""
 IDENTIFIED_RESIDUAL_CUTOFF = 100.0
 """The cut-off of the low-pass on the residual the supervisor compares, for
 an identified robot (Hz): it cuts the quantized velocity's noise that the
-observer's gains pass, at a lag of 1.6 ms on the collision torque."""
+observer's gains pass, at a time constant of 1.6 ms on the collision
+torque."""
 
 RECOMMENDED_IDENTIFIED = {
     "threshold": "dynamic",
@@ -664,8 +674,9 @@ def score_run(result) -> dict:
     """The detection columns of one run (a SimulationResult), both threshold sets.
 
     The campaign's thresholds are those the run's supervisor used (its
-    logged CD); the paper's are scored on the same residual. Also the
-    per-joint maxima over the free part that :func:`propose_r_low` reads.
+    logged CD); the paper's fixed r_low on the observer's residual. Also
+    the per-joint maxima over the free part that :func:`propose_r_low`
+    reads.
     """
     logs = result.logs
     ours = detection_outcome(

@@ -92,7 +92,8 @@ class SupervisorConfig:
     )
     # Dynamic threshold: cancel that predicted error in the residual the
     # supervisor compares instead of covering it (then
-    # threshold_momentum_lag_gain stays 0): r - K_T (e - F[e]).
+    # threshold_momentum_lag_gain and threshold_lag_gain stay 0):
+    # r - K_T (e - F[e]). Needs sensing.velocity: differentiated.
     momentum_lag_compensation: bool = False
     # Dynamic threshold: cut-off (Hz) of a first-order low-pass on the
     # residual the supervisor compares and on the threshold's growth, which
@@ -121,7 +122,9 @@ class SupervisorConfig:
                     name,
                     option,
                     "is an option of the dynamic threshold: it needs "
-                    f"threshold = dynamic, got {self.threshold!r}",
+                    f"threshold = dynamic, got {self.threshold!r} (for fixed "
+                    "thresholds set momentum_lag_compensation to false and "
+                    "residual_cutoff to null)",
                 )
         for gain in ("threshold_momentum_lag_gain", "threshold_lag_gain"):
             if self.momentum_lag_compensation and any(

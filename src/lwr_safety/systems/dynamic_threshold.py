@@ -404,7 +404,7 @@ class DynamicThreshold(LeafSystem):
         """rho_k: the residual, less the predicted momentum error if asked."""
         n = self._n
         r = self._residual.Eval(context)
-        if self._compensate and self._predicts:
+        if self._compensate:
             r = r - self._K_T * (z[3 * n : 4 * n] - z[4 * n : 5 * n])
         return r
 
