@@ -146,14 +146,7 @@ class Scenario:
                 "sensing.velocity = differentiated, got sensing.velocity "
                 f"{self.sensing.velocity!r} (a velocity with no lag)",
             )
-        shaped = [
-            name
-            for name, on in (
-                ("momentum_lag_compensation", sup.momentum_lag_compensation),
-                ("residual_cutoff", sup.residual_cutoff is not None),
-            )
-            if on
-        ]
+        shaped = sup.residual_options()
         if self.estimator.dynamic_threshold and shaped:
             # Those thresholds are made for the shaped residual; the
             # estimator fits the observer's.

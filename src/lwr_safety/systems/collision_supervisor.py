@@ -107,17 +107,29 @@ class SupervisorConfig:
     # a detection campaign measures).
     react: bool = True
 
+    def residual_options(self) -> list[str]:
+        """The fields set that shape the residual the supervisor compares.
+
+        ``momentum_lag_compensation`` and ``residual_cutoff``, those on: with
+        any, the dynamic threshold's ``detection_residual`` is compared.
+        """
+        return [
+            option
+            for option, on in (
+                ("momentum_lag_compensation", self.momentum_lag_compensation),
+                ("residual_cutoff", self.residual_cutoff is not None),
+            )
+            if on
+        ]
+
     def check(self, name: str = "") -> None:
         """Refuses thresholds out of order: r_low < r_relax < r_abort.
 
         Also the dynamic threshold's residual options without it, and the
         late velocity's momentum error both cancelled and covered.
         """
-        for option, given in (
-            ("momentum_lag_compensation", self.momentum_lag_compensation),
-            ("residual_cutoff", self.residual_cutoff is not None),
-        ):
-            if given and self.threshold != "dynamic":
+        for option in self.residual_options():
+            if self.threshold != "dynamic":
                 raise field_error(
                     name,
                     option,

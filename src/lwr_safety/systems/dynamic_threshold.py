@@ -302,8 +302,8 @@ class DynamicThreshold(LeafSystem):
             if velocity_cutoff is None
             else -math.expm1(-2.0 * math.pi * velocity_cutoff * period)
         )
-        self._k_pK = self._k_p * (1.0 - self._decay) / period
         self._K_T = (1.0 - self._decay) / period
+        self._k_pK = self._k_p * self._K_T
         self._compensate = bool(momentum_lag_compensation)
         # The residual low-pass's pole per sample (None: no low-pass).
         self._pole = (
@@ -325,10 +325,9 @@ class DynamicThreshold(LeafSystem):
         self._has_reversal = bool(np.any(self._k_c > 0))
         self._has_lag = bool(np.any(self._k_l > 0))
         self._has_momentum_lag = bool(np.any(self._k_p > 0)) and self._alpha is not None
-        # Whether e and F[e] are needed (the term, or the compensation).
-        self._predicts = self._alpha is not None and (
-            self._has_momentum_lag or self._compensate
-        )
+        # Whether e and F[e] are needed (the term, or the compensation, which
+        # is refused without a differentiated velocity).
+        self._predicts = self._has_momentum_lag or self._compensate
         # Whether the detection residual differs from r.
         self._shapes_residual = self._compensate or self._pole is not None
         prerequisites = {self.xd_ticket()}
