@@ -303,7 +303,8 @@ class DynamicThreshold(LeafSystem):
             else -math.expm1(-2.0 * math.pi * velocity_cutoff * period)
         )
         self._K_T = (1.0 - self._decay) / period
-        self._k_pK = self._k_p * self._K_T
+        # k_p K_T, in the order of its first form (bit for bit the same).
+        self._k_pK = self._k_p * (1.0 - self._decay) / period
         self._compensate = bool(momentum_lag_compensation)
         # The residual low-pass's pole per sample (None: no low-pass).
         self._pole = (
