@@ -303,7 +303,7 @@ class DynamicThreshold(LeafSystem):
             else -math.expm1(-2.0 * math.pi * velocity_cutoff * period)
         )
         self._K_T = (1.0 - self._decay) / period
-        # k_p K_T, in the order of its first form (bit for bit the same).
+        # k_p K_T = k_p (1 - e^{-K_I T}) / T.
         self._k_pK = self._k_p * (1.0 - self._decay) / period
         self._compensate = bool(momentum_lag_compensation)
         # The residual low-pass's pole per sample (None: no low-pass).
